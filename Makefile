@@ -1,0 +1,45 @@
+# pickpoint: `make run` starts the cell, `make test` checks it.
+# Each target sets up what it needs (virtual environment, pinned install) when it is
+# missing or out of date, and skips it when it is current.
+
+PYTHON ?= $(shell command -v python3.11 || command -v python3)
+VENV   := .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.pickpoint-installed
+UV_VERSION := 0.13.14
+
+.PHONY: run test lint format install lock train-install clean
+
+$(STAMP): pyproject.toml requirements.lock
+	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	@$(BIN)/python -c 'import sys; assert sys.version_info[:2] == (3, 11), "pickpoint needs Python 3.11, got %s" % sys.version.split()[0]'
+	$(BIN)/python -m pip install --quiet --disable-pip-version-check uv==$(UV_VERSION)
+	$(BIN)/uv pip sync --quiet --python $(BIN)/python requirements.lock
+	$(BIN)/uv pip install --quiet --python $(BIN)/python --no-deps -e .
+	@touch $@
+
+install: $(STAMP)
+
+run: $(STAMP)
+	$(BIN)/pickpoint --help
+
+test: $(STAMP)
+	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
+	MUJOCO_GL=egl $(BIN)/python -m pytest -q
+
+lint: $(STAMP)
+	$(BIN)/ruff check --fix .
+	$(BIN)/ruff format .
+
+# Regenerate the pins after changing dependencies in pyproject.toml.
+lock: $(STAMP)
+	$(BIN)/uv pip compile pyproject.toml --extra dev --python-version 3.11 \
+		--python-platform x86_64-unknown-linux-gnu -o requirements.lock
+
+# torch's CPU build comes from pip (uv would fetch a multi-GB CUDA build).
+train-install: $(STAMP)
+	$(BIN)/python -m pip install --quiet torch==2.13.0
+
+clean:
+	rm -rf $(VENV) .pytest_cache .ruff_cache .hypothesis

@@ -1,0 +1,90 @@
+"""``pickpoint bench NAME``: benchmarks that report medians, with the machine stated.
+
+Speed targets are measured here, not in timed unit tests (the machines are shared and noisy).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import statistics
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+BENCHMARKS: dict[str, Callable[[argparse.Namespace], dict]] = {}
+
+
+def benchmark(name: str):
+    def deco(fn):
+        BENCHMARKS[name] = fn
+        return fn
+
+    return deco
+
+
+def machine() -> str:
+    cpu = platform.processor() or platform.machine()
+    return f"{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}"
+
+
+@benchmark("ik")
+def bench_ik(args: argparse.Namespace) -> dict:
+    """IK on poses from FK of random in-limit configurations, seeded from home."""
+    from robot import limits
+    from robot.kinematics import FR3Kinematics
+
+    kin = FR3Kinematics()
+    rng = np.random.default_rng(args.seed)
+    times, successes, restarts = [], 0, []
+    for _ in range(args.n):
+        T = kin.fk(rng.uniform(limits.Q_MIN, limits.Q_MAX))
+        t0 = time.perf_counter()
+        result = kin.ik(T)
+        times.append(time.perf_counter() - t0)
+        successes += result.success
+        restarts.append(result.restarts)
+    return {
+        "benchmark": "ik",
+        "machine": machine(),
+        "poses": args.n,
+        "success_rate": successes / args.n,
+        "median_ms": statistics.median(times) * 1e3,
+        "p90_ms": float(np.percentile(times, 90) * 1e3),
+        "median_fk_us": _median_fk_us(kin, rng),
+        "mean_restarts": float(np.mean(restarts)),
+    }
+
+
+def _median_fk_us(kin, rng) -> float:
+    from robot import limits
+
+    qs = rng.uniform(limits.Q_MIN, limits.Q_MAX, size=(2000, 7))
+    times = []
+    for q in qs:
+        t0 = time.perf_counter()
+        kin.fk(q)
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times) * 1e6
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("bench", help="run a benchmark and print its figures as JSON")
+    p.add_argument("name", choices=sorted(BENCHMARKS), help="which benchmark")
+    p.add_argument("-n", type=int, default=1000, help="number of samples (default 1000)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--json", metavar="OUT", help="also write the figures to this file")
+    p.set_defaults(func=_run)
+
+
+def _run(args: argparse.Namespace) -> int:
+    result = BENCHMARKS[args.name](args)
+    text = json.dumps(result, indent=2)
+    print(text)
+    if args.json:
+        with open(args.json, "w") as f:
+            f.write(text + "\n")
+    return 0

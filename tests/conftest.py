@@ -1,0 +1,30 @@
+"""Shared test fixtures.
+
+Real reference files (never committed) live in ``../shared/reference/real/`` beside the
+checkout, or wherever ``PICKPOINT_REAL_DATA`` points; tests that need them skip when absent.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+REAL_DATA = Path(
+    os.environ.get("PICKPOINT_REAL_DATA", ROOT.parent / "shared" / "reference" / "real")
+)
+
+
+@pytest.fixture
+def real_file():
+    """Path to a file in the real reference data, skipping the test when it is absent."""
+
+    def get(name: str) -> Path:
+        path = REAL_DATA / name
+        if not path.is_file():
+            pytest.skip(f"real reference file {path} is absent")
+        return path
+
+    return get
