@@ -11,9 +11,10 @@ import logging
 import sys
 from collections.abc import Sequence
 
-from . import __version__, bench
+from . import __version__
+from .commands import bench, sim
 
-COMMANDS = (bench,)
+COMMANDS = (sim, bench)
 
 
 def build_parser() -> argparse.ArgumentParser:

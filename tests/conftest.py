@@ -28,3 +28,19 @@ def real_file():
         return path
 
     return get
+
+
+# The rig under test runs on its own loopback address so that it never meets a rig a developer
+# has running on 127.0.0.1.
+TEST_RIG_HOST = "127.0.0.77"
+TEST_RIG_PORT = 1377
+
+
+@pytest.fixture(scope="session")
+def rig(tmp_path_factory):
+    """The real rig process (``pickpoint sim``) on the default scenario, for the session."""
+    from robot.rig import sim_rig
+
+    log_file = tmp_path_factory.mktemp("rig") / "rig.log"
+    with sim_rig("default", host=TEST_RIG_HOST, port=TEST_RIG_PORT, log_file=log_file) as r:
+        yield r

@@ -1,0 +1,63 @@
+"""``pickpoint sim``: run the simulated cell in this process until interrupted."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+
+log = logging.getLogger(__name__)
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "sim",
+        help="run the simulated cell (franky-sim FR3, orchard, cameras, truth)",
+        description="Run the simulated cell. franky connects to the robot host as to a real FR3; "
+        "cameras and truth are served on the rig channel (see robot/sim/protocol.py).",
+    )
+    add_scenario_args(p)
+    p.add_argument("--host", help="loopback address to serve on (overrides the scenario)")
+    p.add_argument("--port", type=int, help="rig channel port (overrides the scenario)")
+    p.set_defaults(func=run)
+
+
+def add_scenario_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--scenario", metavar="FILE", help="scenario TOML file or shipped name (default: default)"
+    )
+    p.add_argument("--seed", type=int, help="override the scenario's seed")
+
+
+def run(args: argparse.Namespace) -> int:
+    from robot.sim.scenario import ScenarioError, load_scenario
+
+    try:
+        scenario = load_scenario(args.scenario, seed=args.seed)
+    except ScenarioError as e:
+        log.error("%s", e)
+        print(f"pickpoint sim: {e}")
+        return 2
+    overrides = {}
+    if args.host:
+        overrides["host"] = args.host
+    if args.port:
+        overrides["rig_port"] = args.port
+    if overrides:
+        scenario = scenario.model_copy(
+            update={"robot": scenario.robot.model_copy(update=overrides)}
+        )
+    from robot.sim.server import Rig
+
+    try:
+        rig = Rig(scenario)
+    except ValueError as e:  # e.g. fruit that cannot be placed
+        print(f"pickpoint sim: {e}")
+        return 2
+    rig.install_signal_handlers()
+    print(
+        f"pickpoint sim: scenario {scenario.name!r} seed {scenario.seed}; robot at "
+        f"{scenario.robot.host}, rig channel {scenario.robot.host}:{scenario.robot.rig_port}",
+        flush=True,
+    )
+    rig.run()
+    return 0

@@ -1,0 +1,106 @@
+"""Client side of the rig channel (robot/sim/protocol.py).
+
+:class:`RigChannel` is the connection; :class:`Mocap` wraps the truth commands so that code
+that reads truth says so in its types (collection and evaluation only). Cameras use
+:class:`robot.cameras.sim.SimCamera`.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import socket
+import threading
+from typing import Any
+
+import numpy as np
+
+from .protocol import MessageReader, RigProtocolError, send_message
+
+DEFAULT_PORT = 1340
+
+
+class RigError(RuntimeError):
+    """The rig refused a request; the message says why."""
+
+
+class RigUnavailable(ConnectionError):
+    """No rig answers at the address (not started, or it died)."""
+
+
+class RigChannel:
+    """A thread-safe connection to a running rig process; reconnects after a failure."""
+
+    def __init__(self, host: str = "127.0.0.1", port: int = DEFAULT_PORT, *, timeout: float = 10.0):
+        self.host, self.port, self.timeout = host, port, timeout
+        self._sock: socket.socket | None = None
+        self._reader: MessageReader | None = None
+        self._lock = threading.Lock()
+
+    def request(self, cmd: str, **args: Any) -> tuple[dict, dict[str, np.ndarray]]:
+        with self._lock:
+            try:
+                if self._sock is None:
+                    self._connect()
+                send_message(self._sock, {"cmd": cmd, **args})
+                msg = self._reader.read()
+            except (OSError, RigProtocolError) as e:
+                self._close()
+                raise RigUnavailable(f"rig at {self.host}:{self.port} is not answering: {e}") from e
+            if msg is None:
+                self._close()
+                raise RigUnavailable(f"rig at {self.host}:{self.port} closed the connection")
+        header, blobs = msg
+        if not header.pop("ok", False):
+            raise RigError(header.get("error", "unknown error"))
+        return header, blobs
+
+    def hello(self) -> dict:
+        return self.request("hello")[0]
+
+    def status(self) -> dict:
+        return self.request("status")[0]
+
+    def frame(self, camera: str, *, after: int = 0, timeout: float = 2.0, labels: bool = False):
+        """Newest frame of ``camera`` after seq ``after``: (header, color, depth, instances)."""
+        header, blobs = self.request(
+            "frame", camera=camera, after=after, timeout=timeout, labels=labels
+        )
+        return header, blobs["color"], blobs["depth"], blobs.get("instances")
+
+    def shutdown(self) -> None:
+        with contextlib.suppress(RigUnavailable):
+            self.request("shutdown")
+
+    def close(self) -> None:
+        with self._lock:
+            self._close()
+
+    def _connect(self) -> None:
+        sock = socket.create_connection((self.host, self.port), timeout=self.timeout)
+        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        self._sock, self._reader = sock, MessageReader(sock)
+
+    def _close(self) -> None:
+        if self._sock is not None:
+            try:
+                self._sock.close()
+            finally:
+                self._sock, self._reader = None, None
+
+
+class Mocap:
+    """The motion-capture feed: true fruit centres (with the scenario's mocap noise) and the
+    harvest truth. For data collection and evaluation only — never for perception."""
+
+    def __init__(self, channel: RigChannel):
+        self.channel = channel
+
+    def fruits(self) -> list[dict]:
+        """Per fruit: ``id``, ``centre`` (m, base), ``radius``, ``radii``, ``attached``,
+        ``held``, ``in_bin``."""
+        return self.channel.request("truth")[0]["fruits"]
+
+    def true_extrinsics(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(T_base_fix, T_flange_eih)`` as the rig really mounts the cameras."""
+        h = self.channel.request("true_extrinsics")[0]
+        return np.array(h["T_base_fix"]), np.array(h["T_flange_eih"])

@@ -1,0 +1,273 @@
+"""Scenario files: the TOML description of a simulated cell, validated at load.
+
+A scenario states everything the rig builds — tree, fruit, cameras, bin, lighting, sensor noise
+and the calibration error the cell starts with — and a seed; the same file and seed give the
+same world. Unknown keys, impossible values and fruit the arm cannot reach are refused with a
+message naming the field (:class:`ScenarioError`).
+
+The shipped scenarios are in ``robot/scenarios/``; ``load_scenario("default")`` finds them by
+name, any other argument is a path.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from pathlib import Path
+from typing import Annotated, Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from .. import limits
+from ..kinematics import TCP_OFFSET
+
+SCENARIO_DIR = Path(__file__).resolve().parents[1] / "scenarios"
+
+Vec3 = tuple[float, float, float]
+Colour = tuple[
+    Annotated[float, Field(ge=0, le=1)],
+    Annotated[float, Field(ge=0, le=1)],
+    Annotated[float, Field(ge=0, le=1)],
+]
+Positive = Annotated[float, Field(gt=0)]
+NonNegative = Annotated[float, Field(ge=0)]
+
+
+class ScenarioError(ValueError):
+    """A scenario file is missing, malformed or describes an impossible cell."""
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class RobotConfig(_Strict):
+    """Where franky-sim serves the FR3 and where the rig's own channel listens."""
+
+    host: str = "127.0.0.1"
+    rig_port: Annotated[int, Field(ge=1024, le=65535)] = 1340
+    initial_q: tuple[float, float, float, float, float, float, float] = (
+        0.0,
+        -0.5,
+        0.0,
+        -2.2,
+        0.0,
+        1.7,
+        0.785,
+    )
+
+
+class TreeConfig(_Strict):
+    """An artificial tree in front of the robot: a trunk, a branch to each fruit, leaves."""
+
+    trunk_position: tuple[float, float] = (0.85, 0.0)
+    trunk_height: Positive = 1.1
+    trunk_radius: Positive = 0.045
+    branch_radius: Positive = 0.008
+    extra_branches: Annotated[int, Field(ge=0, le=50)] = 6
+    leaves: Annotated[int, Field(ge=0, le=2000)] = 120
+    leaf_size: tuple[Positive, Positive] = (0.045, 0.022)
+    # Leaves placed between fruit and the cameras; 0 = none, 1 = about one per fruit.
+    occluding_leaves_per_fruit: NonNegative = 0.5
+    canopy_min: Vec3 = (0.45, -0.40, 0.25)
+    canopy_max: Vec3 = (0.90, 0.40, 1.05)
+    leaf_colour: Colour = (0.16, 0.42, 0.12)
+    bark_colour: Colour = (0.36, 0.25, 0.16)
+
+
+class FruitConfig(_Strict):
+    """Fruit hanging on stems; centres are sampled uniformly in the region."""
+
+    count: Annotated[int, Field(ge=1, le=40)] = 6
+    region_min: Vec3 = (0.48, -0.25, 0.35)
+    region_max: Vec3 = (0.62, 0.25, 0.70)
+    radius_mean: Positive = 0.035
+    radius_sd: NonNegative = 0.0
+    radius_min: Positive = 0.02
+    radius_max: Positive = 0.06
+    shape: Literal["sphere", "ellipsoid"] = "sphere"
+    # Ellipsoid semi-axes are radius · (1 + U(−spread, spread)) per axis.
+    axis_spread: Annotated[float, Field(ge=0, lt=0.5)] = 0.0
+    density: Positive = 850.0  # kg/m³ (an orange is about 0.85 g/cm³)
+    stem_length: Positive = 0.015
+    stem_break_force: Positive = 12.0  # N, a pull beyond this detaches the fruit
+    min_gap: NonNegative = 0.03  # m between fruit surfaces
+    colour: Colour = (0.95, 0.45, 0.05)
+    colour_jitter: Annotated[float, Field(ge=0, le=0.3)] = 0.05
+
+    @model_validator(mode="after")
+    def _radius_range(self) -> FruitConfig:
+        if self.radius_min > self.radius_mean or self.radius_mean > self.radius_max:
+            raise ValueError(
+                f"radius_mean {self.radius_mean} m must lie in [radius_min {self.radius_min}, "
+                f"radius_max {self.radius_max}]"
+            )
+        for i, name in enumerate("xyz"):
+            if self.region_min[i] > self.region_max[i]:
+                raise ValueError(f"region_min.{name} is above region_max.{name}")
+        return self
+
+
+class CameraIntrinsicsConfig(_Strict):
+    """Pinhole intrinsics of the colour stream (depth is aligned to it), D415 640×480 mode."""
+
+    width: Annotated[int, Field(ge=64, le=1920)] = 640
+    height: Annotated[int, Field(ge=48, le=1080)] = 480
+    fx: Positive = 615.0
+    fy: Positive = 615.0
+
+
+class FixedCameraConfig(CameraIntrinsicsConfig):
+    """The platform camera as the paper mounts it: R_fix = R_y(rotation_y_deg) of a camera that
+    looks straight down, so −60° makes it look forward (+x) and 30° down; then the offset."""
+
+    position: Vec3 = (-0.15, 0.0, 1.15)
+    rotation_y_deg: float = -60.0
+
+
+class EyeInHandCameraConfig(CameraIntrinsicsConfig):
+    """The arm camera, between the flange and joint 7: its position and the point it looks at,
+    both in the flange frame (z along the approach), and the flange-frame direction of image up."""
+
+    position: Vec3 = (0.049, -0.049, 0.035)
+    look_at: Vec3 = (0.0, 0.0, 0.45)
+    up: Vec3 = (0.707, -0.707, 0.0)
+
+
+class CamerasConfig(_Strict):
+    fixed: FixedCameraConfig = FixedCameraConfig()
+    eih: EyeInHandCameraConfig = EyeInHandCameraConfig()
+    rate_hz: Annotated[float, Field(gt=0, le=60)] = 15.0
+
+
+class NoiseConfig(_Strict):
+    """The D415 depth and colour noise (robot.cameras.noise.D415Noise)."""
+
+    enabled: bool = True
+    subpixel: Annotated[float, Field(ge=0, le=0.5)] = 0.08
+    bias_fraction: Annotated[float, Field(ge=-0.05, le=0.05)] = 0.0
+    holes: bool = True
+    colour_sigma: Annotated[float, Field(ge=0, le=30)] = 2.0
+
+
+class CalibrationErrorConfig(_Strict):
+    """How far the cell's starting calibration is from the truth (a seeded random direction of
+    exactly this size). Perception uses the calibration; only evaluation sees the truth."""
+
+    fixed_translation_mm: NonNegative = 4.0
+    fixed_rotation_deg: NonNegative = 0.5
+    eih_translation_mm: NonNegative = 1.5
+    eih_rotation_deg: NonNegative = 0.3
+
+
+class BinConfig(_Strict):
+    """An open box on the ground for harvested fruit (outer size, metres)."""
+
+    position: tuple[float, float] = (0.25, -0.50)
+    size: tuple[Positive, Positive, Positive] = (0.30, 0.26, 0.14)
+    wall: Positive = 0.01
+
+
+class LightingConfig(_Strict):
+    intensity: Annotated[float, Field(gt=0, le=3)] = 1.0
+    ambient: Annotated[float, Field(ge=0, le=1)] = 0.25
+    azimuth_deg: float = 30.0  # of the key light, about the base z axis
+    elevation_deg: Annotated[float, Field(gt=0, le=90)] = 55.0
+
+
+class Scenario(_Strict):
+    """A whole simulated cell. See robot/scenarios/default.toml for every field with comments."""
+
+    name: str = "default"
+    description: str = ""
+    seed: int = 0
+    mocap_noise_mm: NonNegative = 0.2
+    robot: RobotConfig = RobotConfig()
+    tree: TreeConfig = TreeConfig()
+    fruit: FruitConfig = FruitConfig()
+    cameras: CamerasConfig = CamerasConfig()
+    noise: NoiseConfig = NoiseConfig()
+    calibration_error: CalibrationErrorConfig = CalibrationErrorConfig()
+    bin: BinConfig = BinConfig()
+    lighting: LightingConfig = LightingConfig()
+
+    @model_validator(mode="after")
+    def _fruit_reachable(self) -> Scenario:
+        check_fruit_reachable(self.fruit)
+        return self
+
+    def with_seed(self, seed: int | None) -> Scenario:
+        return self if seed is None else self.model_copy(update={"seed": int(seed)})
+
+
+def check_fruit_reachable(fruit: FruitConfig) -> None:
+    """Every corner of the fruit region must be reachable with the TCP at the fruit centre."""
+    reach = limits.MAX_REACH + TCP_OFFSET - 0.05  # keep 5 cm from full stretch
+    ws = limits.Workspace()
+    for corner in _corners(fruit.region_min, fruit.region_max):
+        r = float(np.linalg.norm(np.array(corner) - limits.SHOULDER))
+        if r > reach:
+            raise ValueError(
+                f"fruit.region: corner {_fmt(corner)} m is {r:.3f} m from the shoulder, beyond the "
+                f"FR3's reach to the fruit centre ({reach:.3f} m)"
+            )
+        for i, name in enumerate("xyz"):
+            if not (ws.lower[i] <= corner[i] <= ws.upper[i]):
+                raise ValueError(
+                    f"fruit.region: corner {_fmt(corner)} m has {name} outside the workspace "
+                    f"[{ws.lower[i]}, {ws.upper[i]}] m"
+                )
+        if math.hypot(corner[0], corner[1]) < 0.3:
+            raise ValueError(
+                f"fruit.region: corner {_fmt(corner)} m is within 0.3 m of the robot's base axis"
+            )
+
+
+def load_scenario(name_or_path: str | Path | None = None, *, seed: int | None = None) -> Scenario:
+    """Load and validate a scenario by shipped name (``default``) or path; ``seed`` overrides."""
+    path = resolve_scenario_path(name_or_path)
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as e:
+        raise ScenarioError(f"{path}: not valid TOML: {e}") from None
+    try:
+        scenario = Scenario.model_validate(data)
+    except ValidationError as e:
+        raise ScenarioError(f"{path}: {_describe(e)}") from None
+    return scenario.with_seed(seed)
+
+
+def resolve_scenario_path(name_or_path: str | Path | None) -> Path:
+    if name_or_path is None:
+        name_or_path = "default"
+    p = Path(name_or_path)
+    if p.suffix != ".toml" and not p.exists():
+        p = SCENARIO_DIR / f"{name_or_path}.toml"
+    if not p.is_file():
+        shipped = ", ".join(shipped_scenarios())
+        raise ScenarioError(f"scenario {name_or_path!s} not found (shipped: {shipped})")
+    return p
+
+
+def shipped_scenarios() -> list[str]:
+    return sorted(p.stem for p in SCENARIO_DIR.glob("*.toml"))
+
+
+def _describe(e: ValidationError) -> str:
+    parts = []
+    for err in e.errors():
+        loc = ".".join(str(x) for x in err["loc"])
+        msg = err["msg"]
+        if err["type"] == "extra_forbidden":
+            msg = "unknown key"
+        parts.append(f"{loc}: {msg}" if loc else msg)
+    return "; ".join(parts)
+
+
+def _corners(lo: Vec3, hi: Vec3) -> list[Vec3]:
+    return [(x, y, z) for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])]
+
+
+def _fmt(p: Vec3) -> str:
+    return "(" + ", ".join(f"{v:.3f}" for v in p) + ")"

@@ -1,0 +1,364 @@
+"""The rig process: franky-sim's FR3 in the orchard, its cameras, and the truth, served.
+
+Two processes, sharing memory:
+
+- **physics** (the main thread of this process): franky-sim's 1 kHz loop — receive libfranka
+  commands, step, send the robot state — on absolute deadlines, so the simulated clock keeps
+  pace with the wall clock. After each step it breaks stems pulled past their force and, every
+  few steps, leaves a snapshot of the joint positions for the cameras.
+- **cameras** (robot/sim/render_worker.py, a process of its own so that rendering never takes
+  the GIL from the physics loop): renders both cameras from the latest snapshot, applies the
+  D415 noise model and publishes frames (and, when asked, the instance labels).
+- **channel** threads here serve the rig channel (robot/sim/protocol.py), one per client.
+
+The libfranka server is franky-sim's, so franky connects to ``robot.host`` exactly as to a real
+FR3.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import signal
+import socket
+import socketserver
+import threading
+import time
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+
+from .protocol import MessageReader, send_message
+from .render_worker import FrameSlots, StateBuffer, camera_intrinsics, start_worker
+from .scenario import Scenario
+from .scene import CAMERAS, SceneIndex, build_scene
+from .truth import fruit_truth
+from .world import generate_world, true_extrinsics
+
+log = logging.getLogger(__name__)
+_EQUALITY = int(mujoco.mjtConstraint.mjCNSTR_EQUALITY)
+
+TICK = 0.001  # s, libfranka's control period
+SNAPSHOT_EVERY = 2  # physics steps between render snapshots
+CAMERA_START_TIMEOUT = 60.0  # s
+STEM_EVERY = 4  # physics steps between stem-force checks
+STEM_FILTER = 0.4  # weight of the newest stem-force sample (≈10 ms time constant)
+
+
+@dataclass
+class PublishedFrame:
+    seq: int
+    stamp: float
+    color: np.ndarray
+    depth: np.ndarray
+    instances: np.ndarray | None = None
+    labels: list[dict] | None = None
+
+
+@dataclass
+class Rates:
+    physics_steps: int = 0
+    overruns: int = 0
+    frames: dict[str, int] = field(default_factory=lambda: dict.fromkeys(CAMERAS, 0))
+    since: float = field(default_factory=time.monotonic)
+
+
+class Rig:
+    """The simulated cell; ``run()`` blocks until ``stop()`` (or SIGINT/SIGTERM)."""
+
+    def __init__(self, scenario: Scenario):
+        from franky_sim import SimulationServer
+        from franky_sim.mujoco_simulator import MujocoSimulator
+
+        self.scenario = scenario
+        self.world = generate_world(scenario)
+        self.intrinsics = camera_intrinsics(scenario)
+        self.sim = MujocoSimulator()
+        self.robot = self.sim.add_robot(initial_q=scenario.robot.initial_q, initial_hand_width=0.08)
+        build_scene(self.sim, self.world)
+        self.sim.register_post_step_callback(self._after_step)
+        self._server_cls = SimulationServer
+        self.lock = threading.Lock()  # guards sim.data between physics and channel threads
+        self.running = False
+        self.rates = Rates()
+        self._latest: dict[str, tuple | None] = dict.fromkeys(CAMERAS)
+        self._frame_cond = threading.Condition()
+        self._labels_wanted = dict.fromkeys(CAMERAS, 0)
+        self._pipe_lock = threading.Lock()
+        self.cameras_alive = False
+        self._steps = 0
+        self._started = time.monotonic()
+        self.events: list[dict] = []
+
+    # ------------------------------------------------------------------ lifecycle
+
+    def run(self, ready: threading.Event | None = None) -> None:
+        host = self.scenario.robot.host
+        with self.sim:
+            try:
+                server = self._server_cls(self.sim, hostname_candidates=[host])
+                server.init()
+            except OSError as e:
+                raise RuntimeError(
+                    f"cannot serve the robot on {host}:1337 ({e}); is another rig running?"
+                ) from e
+            self.model, self.data = self.sim.model, self.sim.data
+            self.index = SceneIndex.resolve(self.model, self.world)
+            self._stem_force = np.zeros(len(self.world.fruits))
+            self._neq = self.model.neq
+            self._break_force = self.scenario.fruit.stem_break_force
+            self._start_cameras()
+            channel = self._start_channel()
+            self.running = True
+            log.info(
+                "rig ready: robot at %s (libfranka), rig channel at %s:%d, %d fruit",
+                host,
+                host,
+                self.scenario.robot.rig_port,
+                len(self.world.fruits),
+            )
+            if ready is not None:
+                ready.set()
+            try:
+                self._physics_loop(server)
+            finally:
+                self.running = False
+                channel.shutdown()
+                channel.server_close()
+                self._stop_cameras()
+                server.cleanup()
+
+    def stop(self) -> None:
+        self.running = False
+
+    def install_signal_handlers(self) -> None:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, lambda *_: self.stop())
+
+    # ------------------------------------------------------------------ physics thread
+
+    def _physics_loop(self, server) -> None:
+        deadline = time.perf_counter()
+        while self.running:
+            with self.lock:  # franky-sim's run_once, without its sleep(0) per tick
+                for rs in server.robot_servers:
+                    rs.process_commands()
+                self.sim.step()
+                for rs in server.robot_servers:
+                    rs.send_state()
+            self.rates.physics_steps += 1
+            deadline += TICK
+            delay = deadline - time.perf_counter()
+            if delay > 0:
+                time.sleep(delay)
+            elif delay < -0.05:  # fell far behind (machine busy): resynchronise, count it
+                self.rates.overruns += 1
+                deadline = time.perf_counter()
+
+    def _after_step(self, sim) -> None:
+        self._steps += 1
+        if self._steps % STEM_EVERY == 0:
+            self._break_stems()
+        if self._steps % SNAPSHOT_EVERY == 0:
+            self._take_snapshot()
+
+    def _break_stems(self) -> None:
+        d, idx = self.data, self.index
+        active = d.eq_active[idx.stem_eq].astype(bool)
+        if not active.any():
+            return
+        efc_type, efc_id, efc_force = d.efc_type, d.efc_id, d.efc_force
+        mask = efc_type == _EQUALITY
+        per_eq = np.bincount(efc_id[mask], weights=efc_force[mask] ** 2, minlength=self._neq)
+        force = np.sqrt(per_eq[idx.stem_eq])
+        self._stem_force += STEM_FILTER * (force - self._stem_force)
+        for i in np.flatnonzero(active & (self._stem_force > self._break_force)):
+            d.eq_active[idx.stem_eq[i]] = 0
+            event = {"event": "stem_broken", "fruit": int(i), "force_n": float(self._stem_force[i])}
+            event["sim_time"] = float(d.time)
+            self.events.append(event)
+            log.info("fruit %d detached: stem force %.1f N", i, self._stem_force[i])
+
+    def _take_snapshot(self) -> None:
+        self._state.write(self.data.qpos, float(self.data.time))
+
+    # ------------------------------------------------------------------ camera process
+
+    def _start_cameras(self) -> None:
+        self._camera_proc, self._camera_pipe, self._state_shm, self._frames_shm = start_worker(
+            self.scenario, self.model.nq
+        )
+        self._state = StateBuffer(self._state_shm, self.model.nq)
+        self._slots = FrameSlots(self._frames_shm, self.intrinsics)
+        self._take_snapshot()
+        self._cameras_ready = threading.Event()
+        threading.Thread(target=self._receive_frames, name="rig-frames", daemon=True).start()
+        if not self._cameras_ready.wait(CAMERA_START_TIMEOUT):
+            raise RuntimeError(
+                f"the camera process did not start within {CAMERA_START_TIMEOUT:.0f} s "
+                f"(exit code {self._camera_proc.exitcode})"
+            )
+
+    def _stop_cameras(self) -> None:
+        with self._pipe_lock, contextlib.suppress(OSError):
+            self._camera_pipe.send(("stop",))
+        self._camera_proc.join(timeout=5)
+        if self._camera_proc.is_alive():
+            self._camera_proc.terminate()
+        for shm in (self._state_shm, self._frames_shm):
+            shm.close()
+            shm.unlink()
+
+    def _receive_frames(self) -> None:
+        while True:
+            try:
+                kind, cam, seq, payload = self._camera_pipe.recv()
+            except (EOFError, OSError):
+                if self.running:
+                    log.error(
+                        "the camera process stopped (exit code %s)", self._camera_proc.exitcode
+                    )
+                self.cameras_alive = False
+                self._cameras_ready.set()
+                with self._frame_cond:
+                    self._frame_cond.notify_all()
+                return
+            if kind == "ready":
+                self.cameras_alive = True
+                self._cameras_ready.set()
+                log.info("camera process ready")
+                continue
+            stamp, labels = payload
+            with self._frame_cond:
+                self._latest[cam] = (seq, stamp, labels)
+                self.rates.frames[cam] += 1
+                self._frame_cond.notify_all()
+
+    def _want_labels(self, cam: str, delta: int) -> None:
+        with self._pipe_lock:
+            before = self._labels_wanted[cam]
+            self._labels_wanted[cam] += delta
+            if (before > 0) != (self._labels_wanted[cam] > 0):
+                self._camera_pipe.send(("labels", cam, self._labels_wanted[cam] > 0))
+
+    def wait_frame(self, cam: str, after: int, timeout: float, labels: bool) -> PublishedFrame:
+        if cam not in CAMERAS:
+            raise ValueError(f"unknown camera {cam!r}; cameras: {', '.join(CAMERAS)}")
+        end = time.monotonic() + timeout
+        if labels:
+            self._want_labels(cam, +1)
+        try:
+            while True:
+                with self._frame_cond:
+                    latest = self._latest[cam]
+                    if latest is None or latest[0] <= after or (labels and latest[2] is None):
+                        left = end - time.monotonic()
+                        if left <= 0 or not self.cameras_alive:
+                            why = "" if self.cameras_alive else " (the camera process is down)"
+                            raise TimeoutError(f"no new {cam} frame within {timeout:.1f} s{why}")
+                        self._frame_cond.wait(left)
+                        continue
+                seq, stamp, lab = latest
+                data = self._slots.read(cam, seq)
+                if data is not None:
+                    return PublishedFrame(
+                        seq,
+                        stamp,
+                        data["color"],
+                        data["depth"],
+                        data["instances"] if lab is not None else None,
+                        lab,
+                    )
+                after = seq - 1  # overwritten while copying: take the next one
+        finally:
+            if labels:
+                self._want_labels(cam, -1)
+
+    # ------------------------------------------------------------------ channel
+
+    def status(self) -> dict:
+        elapsed = max(time.monotonic() - self.rates.since, 1e-9)
+        out = {
+            "sim_time": float(self.data.time),
+            "uptime_s": time.monotonic() - self._started,
+            "physics_hz": self.rates.physics_steps / elapsed,
+            "render_hz": {c: n / elapsed for c, n in self.rates.frames.items()},
+            "cameras_alive": self.cameras_alive,
+            "overruns": self.rates.overruns,
+            "stems_attached": int(self.data.eq_active[self.index.stem_eq].sum()),
+            "events": self.events[-50:],
+        }
+        self.rates = Rates()
+        return out
+
+    def handle(self, req: dict) -> tuple[dict, dict]:
+        cmd = req.get("cmd")
+        if cmd == "hello":
+            return {
+                "scenario": self.scenario.model_dump(mode="json"),
+                "cameras": {c: vars(k) for c, k in self.intrinsics.items()},
+                "robot_host": self.scenario.robot.host,
+                "fruit_count": len(self.world.fruits),
+            }, {}
+        if cmd == "status":
+            return self.status(), {}
+        if cmd == "frame":
+            f = self.wait_frame(
+                str(req.get("camera")),
+                int(req.get("after", 0)),
+                float(req.get("timeout", 2.0)),
+                bool(req.get("labels", False)),
+            )
+            blobs = {"color": f.color, "depth": f.depth}
+            header = {"seq": f.seq, "stamp": f.stamp, "camera": req["camera"]}
+            if req.get("labels"):
+                blobs["instances"] = f.instances
+                header["labels"] = f.labels
+            return header, blobs
+        if cmd == "truth":
+            with self.lock:
+                fruits = fruit_truth(self.data, self.index, self.world)
+                sim_time = float(self.data.time)
+            rng = np.random.default_rng()
+            sigma = self.scenario.mocap_noise_mm * 1e-3
+            for f in fruits:
+                f["centre"] = (np.array(f["centre"]) + rng.normal(0, sigma, 3)).tolist()
+            return {"sim_time": sim_time, "fruits": fruits}, {}
+        if cmd == "true_extrinsics":
+            T_fix, T_eih = true_extrinsics(self.scenario)
+            return {"T_base_fix": T_fix.tolist(), "T_flange_eih": T_eih.tolist()}, {}
+        if cmd == "shutdown":
+            self.stop()
+            return {}, {}
+        raise ValueError(f"unknown command {cmd!r}")
+
+    def _start_channel(self) -> socketserver.ThreadingTCPServer:
+        rig = self
+
+        class Handler(socketserver.BaseRequestHandler):
+            def handle(self) -> None:
+                self.request.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+                reader = MessageReader(self.request)
+                while True:
+                    msg = reader.read()
+                    if msg is None:
+                        return
+                    req, _ = msg
+                    try:
+                        header, blobs = rig.handle(req)
+                        send_message(self.request, {"ok": True, **header}, blobs)
+                    except (ValueError, TimeoutError, KeyError) as e:
+                        send_message(self.request, {"ok": False, "error": str(e)})
+
+        class Server(socketserver.ThreadingTCPServer):
+            daemon_threads = True
+            allow_reuse_address = True
+
+        host, port = self.scenario.robot.host, self.scenario.robot.rig_port
+        try:
+            srv = Server((host, port), Handler)
+        except OSError as e:
+            raise RuntimeError(f"cannot open the rig channel on {host}:{port}: {e}") from e
+        threading.Thread(target=srv.serve_forever, name="rig-channel", daemon=True).start()
+        return srv

@@ -1,0 +1,104 @@
+"""The simulated rig, tested through its real process (``pickpoint sim``)."""
+
+import time
+
+import numpy as np
+import pytest
+
+from localisation import geometry as g
+from robot.cameras import FixedMount
+from robot.cameras.noise import depth_rms
+from robot.cameras.sim import SimCamera
+from robot.sim.client import Mocap
+
+
+def _true_pose(rig, camera: str, mocap: Mocap) -> np.ndarray:
+    T_fix, _ = mocap.true_extrinsics()
+    if camera == "fixed":
+        return T_fix
+    raise AssertionError("eye-in-hand truth needs the arm; see test_arm_rig")
+
+
+def test_rig_serves_both_cameras_with_the_scenario_intrinsics(rig):
+    for name in ("fixed", "eih"):
+        cam = SimCamera(name, mount=FixedMount(np.eye(4)), channel=rig.channel)
+        with cam:
+            f1 = cam.read(timeout=5)
+            f2 = cam.read(timeout=5)
+        assert f2.meta["seq"] > f1.meta["seq"] and f2.stamp > f1.stamp
+        k = f1.intrinsics
+        assert (k.width, k.height) == (640, 480) and k.fx == 615.0
+        assert f1.color.dtype == np.uint8 and f1.depth.dtype == np.float32
+        assert np.isfinite(f1.depth).all() and (f1.depth >= 0).all()
+        assert (f1.depth > 0).mean() > 0.3, "most of the view should have depth"
+
+
+def test_mocap_truth_projects_into_each_fruits_mask(rig):
+    mocap = Mocap(rig.channel)
+    truth = {f["id"]: f for f in mocap.fruits()}
+    T_base_cam = _true_pose(rig, "fixed", mocap)
+    header, _, _, instances = rig.channel.frame("fixed", labels=True, timeout=5)
+    k = rig.intrinsics["fixed"]
+    checked = 0
+    for label in header["labels"]:
+        if label["visible_fraction"] < 0.6:
+            continue  # the centre of a mostly hidden fruit may lie behind a leaf
+        c = np.array(truth[label["id"]]["centre"])
+        u, v = g.project(k, g.transform_points(g.invert(T_base_cam), c))
+        x0, y0, x1, y1 = label["bbox_xyxy"]
+        assert x0 <= u < x1 and y0 <= v < y1
+        assert instances[round(v), round(u)] == label["id"], label
+        checked += 1
+    assert checked >= 3, f"only {checked} well-visible fruit in the fixed camera"
+
+
+def test_depth_at_a_fruit_surface_is_within_3_rms(rig):
+    mocap = Mocap(rig.channel)
+    truth = {f["id"]: f for f in mocap.fruits()}
+    T_base_cam = _true_pose(rig, "fixed", mocap)
+    T_cam_base = g.invert(T_base_cam)
+    k = rig.intrinsics["fixed"]
+    residuals = []
+    for _ in range(3):
+        header, _, depth, instances = rig.channel.frame("fixed", labels=True, timeout=5)
+        for label in header["labels"]:
+            c_cam = g.transform_points(T_cam_base, np.array(truth[label["id"]]["centre"]))
+            r = truth[label["id"]]["radius"]
+            u, v = np.round(g.project(k, c_cam)).astype(int)
+            if instances[v, u] != label["id"] or depth[v, u] == 0:
+                continue
+            # true depth: where the ray through (u, v) meets the sphere's near side
+            ray = g.pixel_ray(k, np.array([u, v], float))
+            b = ray @ c_cam
+            t = b - np.sqrt(b * b - (c_cam @ c_cam - r * r))
+            z_true = t * ray[2]
+            sigma = float(depth_rms(z_true, k))
+            tol = 3 * np.hypot(sigma, 0.001 / np.sqrt(12)) + 0.0005  # + mocap noise
+            residuals.append((depth[v, u] - z_true) / tol)
+    assert len(residuals) >= 6
+    assert np.max(np.abs(residuals)) <= 1.0, residuals
+
+
+def test_stems_hold_the_fruits_weight_at_rest(rig):
+    mocap = Mocap(rig.channel)
+    before = {f["id"]: np.array(f["centre"]) for f in mocap.fruits()}
+    time.sleep(1.5)
+    after = mocap.fruits()
+    assert all(f["attached"] for f in after)
+    for f in after:
+        drop = before[f["id"]][2] - f["centre"][2]
+        assert abs(drop) < 0.002, f"fruit {f['id']} moved {drop * 1e3:.2f} mm"
+    status = rig.channel.status()
+    assert status["stems_attached"] == len(after)
+
+
+@pytest.mark.parametrize("camera", ["fixed", "nonexistent"])
+def test_bad_channel_requests_get_clear_errors(rig, camera):
+    from robot.sim.client import RigError
+
+    if camera == "fixed":
+        with pytest.raises(RigError, match="unknown command"):
+            rig.channel.request("teleport")
+    else:
+        with pytest.raises(RigError, match="unknown camera 'nonexistent'"):
+            rig.channel.frame(camera)
