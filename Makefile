@@ -10,7 +10,8 @@ UV_VERSION := 0.13.14
 
 .PHONY: run test lint format install lock train-install clean
 
-$(STAMP): pyproject.toml requirements.lock
+$(STAMP): pyproject.toml requirements.lock scripts/system-deps.sh
+	@bash scripts/system-deps.sh
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	@$(BIN)/python -c 'import sys; assert sys.version_info[:2] == (3, 11), "pickpoint needs Python 3.11, got %s" % sys.version.split()[0]'
 	$(BIN)/python -m pip install --quiet --disable-pip-version-check uv==$(UV_VERSION)

@@ -39,6 +39,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         level=[logging.WARNING, logging.INFO, logging.DEBUG][min(args.verbose + 1, 2)],
         format="%(asctime)s %(levelname)s %(name)s: %(message)s",
     )
+    for noisy in ("franky_sim", "trimesh", "OpenGL"):  # chatty at INFO
+        logging.getLogger(noisy).setLevel(max(logging.WARNING, logging.getLogger().level))
     if not getattr(args, "func", None):
         parser.print_help()
         return 0

@@ -102,3 +102,36 @@ class RGBDFrame:
             )
         if self.T_base_cam.shape != (4, 4):
             raise ValueError(f"T_base_cam must be 4×4, got {self.T_base_cam.shape}")
+
+
+@dataclass(frozen=True)
+class Detection:
+    """One detected object in an image.
+
+    Attributes:
+        bbox_xyxy: ``(x0, y0, x1, y1)`` in original-image pixels (continuous coordinates: the
+            top-left pixel spans 0…1), ``x1 > x0``, ``y1 > y0``.
+        score: confidence in [0, 1].
+        class_id: the model's class index.
+        class_name: the model's name for it ("orange" for the shipped model).
+    """
+
+    bbox_xyxy: tuple[float, float, float, float]
+    score: float
+    class_id: int
+    class_name: str
+
+    @property
+    def centre(self) -> tuple[float, float]:
+        """Box centre ``(u, v)`` in pixel-centre coordinates (what :func:`geometry.deproject`
+        takes): the continuous centre minus half a pixel."""
+        x0, y0, x1, y1 = self.bbox_xyxy
+        return ((x0 + x1) / 2 - 0.5, (y0 + y1) / 2 - 0.5)
+
+    @property
+    def width(self) -> float:
+        return self.bbox_xyxy[2] - self.bbox_xyxy[0]
+
+    @property
+    def height(self) -> float:
+        return self.bbox_xyxy[3] - self.bbox_xyxy[1]

@@ -59,6 +59,61 @@ def bench_ik(args: argparse.Namespace) -> dict:
     }
 
 
+@benchmark("cameras")
+def bench_cameras(args: argparse.Namespace) -> dict:
+    """Both simulated cameras read at full rate by a client, as the service reads them."""
+    import threading
+
+    from robot.cameras import FixedMount
+    from robot.cameras.sim import SimCamera
+    from robot.rig import sim_rig
+
+    with sim_rig(args.scenario) as rig:
+        counts = {"fixed": 0, "eih": 0}
+        latency: dict[str, list[float]] = {"fixed": [], "eih": []}
+        stop = threading.Event()
+
+        def reader(name: str) -> None:
+            with SimCamera(
+                name,
+                mount=FixedMount(np.eye(4)),
+                channel=None,
+                port=rig.channel.port,
+                host=rig.channel.host,
+            ) as cam:
+                while not stop.is_set():
+                    t0 = time.perf_counter()
+                    cam.read(timeout=5)
+                    latency[name].append(time.perf_counter() - t0)
+                    counts[name] += 1
+
+        threads = [threading.Thread(target=reader, args=(c,), daemon=True) for c in counts]
+        for t in threads:
+            t.start()
+        time.sleep(3.0)  # warm up
+        rig.channel.status()  # resets the rig's counters
+        start = {c: counts[c] for c in counts}
+        t0 = time.perf_counter()
+        time.sleep(args.seconds)
+        elapsed = time.perf_counter() - t0
+        status = rig.channel.status()
+        got = {c: (counts[c] - start[c]) / elapsed for c in counts}
+        stop.set()
+        for t in threads:
+            t.join(timeout=10)
+    return {
+        "benchmark": "cameras",
+        "machine": machine(),
+        "seconds": round(elapsed, 1),
+        "client_fps": got,
+        "both_cameras_fps": min(got.values()),
+        "rig_render_hz": status["render_hz"],
+        "rig_physics_hz": status["physics_hz"],
+        "rig_overruns": status["overruns"],
+        "read_ms_median": {c: statistics.median(v) * 1e3 for c, v in latency.items() if v},
+    }
+
+
 def _median_fk_us(kin, rng) -> float:
     from robot import limits
 
@@ -76,6 +131,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("name", choices=sorted(BENCHMARKS), help="which benchmark")
     p.add_argument("-n", type=int, default=1000, help="number of samples (default 1000)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seconds", type=float, default=20.0, help="duration of timed benchmarks")
+    p.add_argument("--scenario", metavar="FILE", help="scenario for benchmarks that need the rig")
     p.add_argument("--json", metavar="OUT", help="also write the figures to this file")
     p.set_defaults(func=_run)
 

@@ -193,6 +193,11 @@ def _ground_and_lights(root: ET.Element, wb: ET.Element, sc: Scenario) -> None:
         if tex.get("name") == "ground_checker":
             tex.set("rgb1", "0.30 0.24 0.17")
             tex.set("rgb2", "0.34 0.28 0.20")
+    for geom in wb.findall("geom"):
+        if geom.get("name") == "ground":
+            # A plane is drawn as a grid with the third size as spacing: franky-sim's 0.1 m
+            # makes 40 000 quads and a third of the render time on the CPU.
+            geom.set("size", "6 6 1")
     head = root.find("visual/headlight")
     a = sc.lighting.ambient
     head.set("ambient", f"{a} {a} {a}")
