@@ -12,9 +12,9 @@ import sys
 from collections.abc import Sequence
 
 from . import __version__
-from .commands import bench, sim
+from .commands import bench, detect, sim
 
-COMMANDS = (sim, bench)
+COMMANDS = (sim, bench, detect)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,183 @@
+"""Surface points and partial point clouds of detected fruit (the paper's C_fix and C_eih).
+
+A surface point is the box-centre pixel deprojected with a robust depth — the paper's Eq. 1
+inverted — and expressed in the base frame with the camera's calibrated pose. The robust depth
+is the median of the valid depth pixels in a small patch at the box centre (holes ignored),
+widened to the box's inner region when the patch has too few. The fruit's partial point cloud
+is the box's pixels inside the inscribed ellipse whose depth lies within the fruit's possible
+extent behind the surface point: background behind the fruit and occluders in front are left
+out.
+
+Missing or implausible depth gives a :class:`NoSurfacePoint` with a reason, never NaN or 0.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import StrEnum
+
+import numpy as np
+
+from . import geometry as g
+from .types import Detection, Intrinsics, RGBDFrame
+
+
+class NoDepthReason(StrEnum):
+    NO_DEPTH = "no_depth"  # too few valid depth pixels in the box centre
+    OUT_OF_RANGE = "out_of_range"  # depth outside the sensor's plausible range
+    IMPLAUSIBLE_SIZE = "implausible_size"  # box size and depth do not make a fruit
+    BAD_BOX = "bad_box"  # box empty or outside the image
+
+
+@dataclass(frozen=True)
+class SurfaceConfig:
+    """Parameters of the surface-point estimate (metres unless stated).
+
+    Attributes:
+        patch_fraction: half-size of the centre patch as a fraction of the box's smaller side.
+        min_patch_pixels: valid pixels needed in the patch before widening to the inner box.
+        inner_fraction: half-size of the inner region used as fallback.
+        min_valid_fraction: of the inner region that must have depth.
+        min_depth, max_depth: plausible range.
+        min_size, max_size: plausible metric width of a fruit's box.
+        front_margin: cloud points may lie this far in front of the surface point (noise).
+        max_radius: deepest cloud point behind the surface point is ``2 · max_radius``.
+    """
+
+    patch_fraction: float = 0.12
+    min_patch_pixels: int = 5
+    inner_fraction: float = 0.3
+    min_valid_fraction: float = 0.2
+    min_depth: float = 0.1
+    max_depth: float = 3.0
+    min_size: float = 0.01
+    max_size: float = 0.25
+    front_margin: float = 0.012
+    max_radius: float = 0.06
+
+
+@dataclass(frozen=True)
+class SurfacePoint:
+    """A fruit's surface point in one camera.
+
+    Attributes:
+        uv: the box-centre pixel.
+        depth: robust depth along the optical axis, metres.
+        p_cam: (3,) the point in the camera frame. p_base: (3,) in the base frame.
+        ray_base: (3,) unit direction of the ray through ``uv`` in the base frame.
+        cloud_base: (N, 3) the fruit's partial point cloud in the base frame.
+        depth_pixels: how many depth pixels the robust depth used.
+    """
+
+    uv: tuple[float, float]
+    depth: float
+    p_cam: np.ndarray
+    p_base: np.ndarray
+    ray_base: np.ndarray
+    cloud_base: np.ndarray
+    depth_pixels: int
+
+
+@dataclass(frozen=True)
+class NoSurfacePoint:
+    """Why a detection has no surface point."""
+
+    reason: NoDepthReason
+    detail: str
+
+    def __bool__(self) -> bool:
+        return False
+
+
+def surface_point(
+    detection: Detection,
+    depth: np.ndarray,
+    intrinsics: Intrinsics,
+    T_base_cam: np.ndarray,
+    config: SurfaceConfig = SurfaceConfig(),
+) -> SurfacePoint | NoSurfacePoint:
+    """The surface point and point cloud of ``detection`` from an aligned depth image."""
+    h, w = depth.shape
+    if (w, h) != (intrinsics.width, intrinsics.height):
+        raise ValueError(f"depth is {w}×{h}, intrinsics {intrinsics.width}×{intrinsics.height}")
+    x0, y0, x1, y1 = detection.bbox_xyxy
+    bx0, by0 = max(int(np.floor(x0)), 0), max(int(np.floor(y0)), 0)
+    bx1, by1 = min(int(np.ceil(x1)), w), min(int(np.ceil(y1)), h)
+    if bx1 - bx0 < 2 or by1 - by0 < 2:
+        return NoSurfacePoint(NoDepthReason.BAD_BOX, f"box {detection.bbox_xyxy} is empty here")
+    u, v = detection.centre
+    side = min(x1 - x0, y1 - y0)
+    d, n = _robust_depth(depth, u, v, side * config.patch_fraction, config.min_patch_pixels)
+    if d is None:
+        d, n = _robust_depth(depth, u, v, side * config.inner_fraction, 1)
+        area = (2 * side * config.inner_fraction) ** 2
+        if d is None or n < config.min_valid_fraction * area:
+            return NoSurfacePoint(
+                NoDepthReason.NO_DEPTH,
+                f"only {n} valid depth pixels at the centre of box {_box(detection)}",
+            )
+    if not (config.min_depth <= d <= config.max_depth):
+        return NoSurfacePoint(
+            NoDepthReason.OUT_OF_RANGE,
+            f"depth {d:.3f} m outside [{config.min_depth}, {config.max_depth}] m",
+        )
+    size = (x1 - x0) * d / intrinsics.fx
+    if not (config.min_size <= size <= config.max_size):
+        return NoSurfacePoint(
+            NoDepthReason.IMPLAUSIBLE_SIZE,
+            f"box {x1 - x0:.0f} px wide at {d:.3f} m is {size * 1e3:.0f} mm: not a fruit",
+        )
+    p_cam = g.deproject(intrinsics, np.array([u, v]), d)
+    T = np.asarray(T_base_cam, dtype=np.float64)
+    cloud = _cloud(depth, intrinsics, (bx0, by0, bx1, by1), detection, d, config)
+    return SurfacePoint(
+        uv=(float(u), float(v)),
+        depth=float(d),
+        p_cam=p_cam,
+        p_base=g.transform_points(T, p_cam),
+        ray_base=g.rotate_vectors(T, g.pixel_ray(intrinsics, np.array([u, v]))),
+        cloud_base=g.transform_points(T, cloud) if len(cloud) else np.zeros((0, 3)),
+        depth_pixels=n,
+    )
+
+
+def frame_surface_point(
+    detection: Detection, frame: RGBDFrame, config: SurfaceConfig = SurfaceConfig()
+) -> SurfacePoint | NoSurfacePoint:
+    """:func:`surface_point` from a whole frame (its depth, intrinsics and calibrated pose)."""
+    return surface_point(detection, frame.depth, frame.intrinsics, frame.T_base_cam, config)
+
+
+def _robust_depth(depth, u, v, half, min_pixels) -> tuple[float | None, int]:
+    h, w = depth.shape
+    r = max(half, 1.5)
+    xa, xb = max(int(np.floor(u - r)), 0), min(int(np.ceil(u + r)) + 1, w)
+    ya, yb = max(int(np.floor(v - r)), 0), min(int(np.ceil(v + r)) + 1, h)
+    patch = depth[ya:yb, xa:xb]
+    valid = patch[(patch > 0) & np.isfinite(patch)]
+    if valid.size < min_pixels or valid.size == 0:
+        return None, int(valid.size)
+    return float(np.median(valid)), int(valid.size)
+
+
+def _cloud(depth, intrinsics, box, det: Detection, d_surface: float, config) -> np.ndarray:
+    bx0, by0, bx1, by1 = box
+    patch = depth[by0:by1, bx0:bx1]
+    vs, us = np.mgrid[by0:by1, bx0:bx1]
+    x0, y0, x1, y1 = det.bbox_xyxy
+    cu, cv = (x0 + x1) / 2, (y0 + y1) / 2
+    ax, ay = max((x1 - x0) / 2, 1.0), max((y1 - y0) / 2, 1.0)
+    inside = ((us + 0.5 - cu) / ax) ** 2 + ((vs + 0.5 - cv) / ay) ** 2 <= 1.0
+    keep = (
+        inside
+        & (patch > d_surface - config.front_margin)
+        & (patch < d_surface + 2 * config.max_radius)
+    )
+    if not keep.any():
+        return np.zeros((0, 3))
+    uv = np.column_stack([us[keep], vs[keep]]).astype(np.float64)
+    return g.deproject(intrinsics, uv, patch[keep].astype(np.float64))
+
+
+def _box(det: Detection) -> str:
+    return "(" + ", ".join(f"{x:.0f}" for x in det.bbox_xyxy) + ")"

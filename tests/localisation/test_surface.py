@@ -1,0 +1,88 @@
+import numpy as np
+import pytest
+
+from localisation import geometry as g
+from localisation.surface import NoDepthReason, NoSurfacePoint, SurfacePoint, surface_point
+from localisation.types import Detection, Intrinsics
+
+K = Intrinsics(640, 480, 615.0, 615.0, 319.5, 239.5)
+
+
+def sphere_depth(centre_cam, r, background=2.5):
+    """Exact depth image of a sphere in front of a wall, and its silhouette's box."""
+    v, u = np.mgrid[0:480, 0:640].astype(np.float64)
+    rays = np.stack([(u - K.cx) / K.fx, (v - K.cy) / K.fy, np.ones_like(u)], -1)
+    rays /= np.linalg.norm(rays, axis=-1, keepdims=True)
+    b = rays @ centre_cam
+    disc = b * b - (centre_cam @ centre_cam - r * r)
+    hit = disc > 0
+    t = np.where(hit, b - np.sqrt(np.where(hit, disc, 0)), np.inf)
+    depth = np.where(hit, t * rays[..., 2], background).astype(np.float32)
+    ys, xs = np.nonzero(hit)
+    box = (float(xs.min()), float(ys.min()), float(xs.max() + 1), float(ys.max() + 1))
+    return depth, Detection(box, 0.9, 0, "orange")
+
+
+def nearest_surface(centre_cam, r):
+    return centre_cam - r * centre_cam / np.linalg.norm(centre_cam)
+
+
+@pytest.mark.parametrize("c", [[0.0, 0.0, 0.6], [0.12, -0.05, 0.9], [-0.2, 0.1, 1.4]])
+def test_surface_point_of_a_sphere_is_its_nearest_point(c):
+    c = np.array(c)
+    depth, det = sphere_depth(c, 0.035)
+    T = g.make_transform(g.rot_y(-np.pi / 3), [0.1, 0.2, 1.0])
+    sp = surface_point(det, depth, K, T)
+    assert isinstance(sp, SurfacePoint)
+    err = np.linalg.norm(sp.p_cam - nearest_surface(c, 0.035))
+    assert err < 0.002, f"{err * 1e3:.2f} mm"
+    np.testing.assert_allclose(sp.p_base, g.transform_points(T, sp.p_cam))
+    np.testing.assert_allclose(np.linalg.norm(sp.ray_base), 1.0)
+    # the cloud is the visible cap: every point on the sphere, none from the wall
+    cloud_cam = g.transform_points(g.invert(T), sp.cloud_base)
+    dist = np.linalg.norm(cloud_cam - c, axis=1)
+    assert len(cloud_cam) > 100 and np.abs(dist - 0.035).max() < 1e-3
+
+
+def test_holes_and_an_occluder_in_front_do_not_bias_the_depth():
+    c = np.array([0.0, 0.0, 0.8])
+    depth, det = sphere_depth(c, 0.035)
+    rng = np.random.default_rng(0)
+    holes = rng.random(depth.shape) < 0.3
+    depth[holes] = 0.0
+    x0, y0, x1, y1 = (int(v) for v in det.bbox_xyxy)
+    depth[y0 : y0 + (y1 - y0) // 3, x0:x1] = 0.55  # a leaf over the top third
+    sp = surface_point(det, depth, K, np.eye(4))
+    assert isinstance(sp, SurfacePoint)
+    assert abs(sp.depth - (0.8 - 0.035)) < 0.002
+    assert (sp.cloud_base[:, 2] > 0.7).all(), "the leaf must not enter the cloud"
+
+
+@pytest.mark.parametrize(
+    ("edit", "reason"),
+    [
+        (lambda d: d * 0, NoDepthReason.NO_DEPTH),
+        (lambda d: d * 0 + 4.0, NoDepthReason.OUT_OF_RANGE),
+        (lambda d: d * 0 + 0.05, NoDepthReason.OUT_OF_RANGE),
+    ],
+)
+def test_missing_or_implausible_depth_is_a_typed_result(edit, reason):
+    depth, det = sphere_depth(np.array([0.0, 0.0, 0.8]), 0.035)
+    res = surface_point(det, edit(depth).astype(np.float32), K, np.eye(4))
+    assert isinstance(res, NoSurfacePoint) and not res
+    assert res.reason is reason and res.detail
+
+
+def test_a_box_too_big_for_a_fruit_is_implausible():
+    depth = np.full((480, 640), 2.0, np.float32)
+    res = surface_point(Detection((0, 0, 400, 400), 0.9, 0, "orange"), depth, K, np.eye(4))
+    assert isinstance(res, NoSurfacePoint) and res.reason is NoDepthReason.IMPLAUSIBLE_SIZE
+    res = surface_point(Detection((700, 10, 720, 30), 0.9, 0, "orange"), depth, K, np.eye(4))
+    assert isinstance(res, NoSurfacePoint) and res.reason is NoDepthReason.BAD_BOX
+
+
+def test_depth_of_the_wrong_size_is_refused():
+    with pytest.raises(ValueError, match="intrinsics"):
+        surface_point(
+            Detection((0, 0, 9, 9), 1, 0, "o"), np.ones((10, 10), np.float32), K, np.eye(4)
+        )
