@@ -1,0 +1,169 @@
+"""Localisers: an :class:`Observation` of a fruit → its picking point G (the geometric centre).
+
+Every method — the paper's, the learned ones (localisation/learners.py) and ours — is a
+:class:`Localiser`, so the service, the benchmark and the harvest loop treat them alike.
+``locate`` never raises for bad input: it returns :class:`Located` or :class:`NotLocated` with
+the reason.
+
+Methods here (names as used in every output):
+
+- ``eye_in_hand``: the paper's single-camera baseline (Sec. III-A-1, after Hu et al.):
+  C_eih plus the radius along the base z axis, in the direction the camera looks (so the
+  offset goes into the fruit whether the camera looks down or up at it).
+- ``eye_in_hand_ray``: C_eih plus the radius along the viewing ray.
+- ``analytical``: the paper's Eq. 3, G = M + r (dir_fix + dir_eih) / 2 with M the midpoint of
+  C_fix and C_eih. The paper says dir_* are "rotation vectors obtained from R_fix, R_eih using
+  Rodrigues' formula"; a Rodrigues axis-angle vector is not a direction one can step along by a
+  radius, so we read dir_* as each camera's optical axis (the rotation's third column) — the
+  direction from the surface point into the fruit.
+- ``analytical_ray``: Eq. 3 with the rays through the box centres instead of the optical axes.
+- ``sphere_fit`` / ``sphere_fit_free``: a robust (soft-L1) least-squares sphere fit to the fused
+  point clouds of both cameras, radius fixed at the nominal one or free; started from
+  ``analytical_ray``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import ClassVar, Protocol, runtime_checkable
+
+import numpy as np
+
+from .observation import CAMERAS, Observation, check_observation
+
+
+@dataclass(frozen=True)
+class Located:
+    g: np.ndarray  # (3,) metres, base frame
+    method: str
+
+    def __bool__(self) -> bool:
+        return True
+
+
+@dataclass(frozen=True)
+class NotLocated:
+    reason: str
+    method: str
+
+    def __bool__(self) -> bool:
+        return False
+
+
+Result = Located | NotLocated
+
+
+@runtime_checkable
+class Localiser(Protocol):
+    name: str
+
+    def locate(self, obs: Observation) -> Result: ...
+
+
+class GeometricLocaliser:
+    """Base of the methods that need no training: validation, then :meth:`_estimate`."""
+
+    name: ClassVar[str]
+    cameras: ClassVar[tuple[str, ...]] = CAMERAS
+
+    def locate(self, obs: Observation) -> Result:
+        why = check_observation(obs, self.cameras)
+        if why is not None:
+            return NotLocated(why, self.name)
+        g = self._estimate(obs)
+        if isinstance(g, str):
+            return NotLocated(g, self.name)
+        if not np.all(np.isfinite(g)):
+            return NotLocated("the estimate is not finite", self.name)
+        return Located(np.asarray(g, dtype=np.float64), self.name)
+
+    def _estimate(self, obs: Observation) -> np.ndarray | str:
+        raise NotImplementedError
+
+
+class EyeInHand(GeometricLocaliser):
+    name = "eye_in_hand"
+    cameras = ("eih",)
+
+    def _estimate(self, obs):
+        look_z = obs.optical_axis("eih")[2]
+        return np.asarray(obs.c_eih) + obs.radius * np.array(
+            [0.0, 0.0, 1.0 if look_z >= 0 else -1.0]
+        )
+
+
+class EyeInHandRay(GeometricLocaliser):
+    name = "eye_in_hand_ray"
+    cameras = ("eih",)
+
+    def _estimate(self, obs):
+        return np.asarray(obs.c_eih) + obs.radius * obs.ray("eih")
+
+
+class Analytical(GeometricLocaliser):
+    name = "analytical"
+
+    def _directions(self, obs) -> tuple[np.ndarray, np.ndarray]:
+        return obs.optical_axis("fix"), obs.optical_axis("eih")
+
+    def _estimate(self, obs):
+        d_fix, d_eih = self._directions(obs)
+        m = (np.asarray(obs.c_fix) + np.asarray(obs.c_eih)) / 2
+        return m + obs.radius * (d_fix + d_eih) / 2
+
+
+class AnalyticalRay(Analytical):
+    name = "analytical_ray"
+
+    def _directions(self, obs):
+        return obs.ray("fix"), obs.ray("eih")
+
+
+class SphereFit(GeometricLocaliser):
+    """Robust sphere fit to both clouds (either alone when the other is empty)."""
+
+    name = "sphere_fit"
+    free_radius = False
+    min_points = 30
+
+    def _estimate(self, obs):
+        from scipy.optimize import least_squares
+
+        pts = np.vstack([obs.cloud(c) for c in CAMERAS])
+        if len(pts) < self.min_points:
+            return f"only {len(pts)} cloud points; a sphere fit needs {self.min_points}"
+        start = AnalyticalRay()._estimate(obs)
+        r0 = obs.radius
+        scale = 0.002  # m: residuals beyond ~2 mm count linearly (soft L1)
+
+        if self.free_radius:
+
+            def residuals(x):
+                return np.linalg.norm(pts - x[:3], axis=1) - x[3]
+
+            x0 = np.append(start, r0)
+            bounds = ([-np.inf] * 3 + [0.3 * r0], [np.inf] * 3 + [3.0 * r0])
+        else:
+
+            def residuals(x):
+                return np.linalg.norm(pts - x, axis=1) - r0
+
+            x0, bounds = start, (-np.inf, np.inf)
+        fit = least_squares(residuals, x0, loss="soft_l1", f_scale=scale, bounds=bounds)
+        if not fit.success:
+            return f"sphere fit did not converge: {fit.message}"
+        g = fit.x[:3]
+        if np.linalg.norm(g - start) > 3 * r0:
+            return "sphere fit moved more than three radii from the analytical estimate"
+        return g
+
+
+class SphereFitFree(SphereFit):
+    name = "sphere_fit_free"
+    free_radius = True
+
+
+GEOMETRIC: dict[str, type[GeometricLocaliser]] = {
+    cls.name: cls
+    for cls in (EyeInHand, EyeInHandRay, Analytical, AnalyticalRay, SphereFit, SphereFitFree)
+}

@@ -1,0 +1,100 @@
+import numpy as np
+import pytest
+
+from localisation import geometry as g
+from localisation.localisers import GEOMETRIC, Located, NotLocated
+from localisation.observation import Observation
+
+G = np.array([0.55, 0.05, 0.5])
+R = 0.035
+EYE_FIX = np.array([-0.15, 0.0, 1.15])
+EYE_EIH = np.array([0.25, 0.02, 0.75])
+
+
+def cap(T_base_cam, centre, r, n, rng, noise=0.0):
+    """Points on the part of the sphere that the camera sees."""
+    eye = T_base_cam[:3, 3]
+    d = rng.normal(size=(n * 4, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    pts = centre + r * d
+    visible = ((pts - centre) * (eye - centre)).sum(1) > 0.3 * r * np.linalg.norm(eye - centre)
+    pts = pts[visible][:n]
+    return pts + rng.normal(0, noise, pts.shape)
+
+
+def make_obs(rng=None, noise=0.0, **over):
+    rng = rng or np.random.default_rng(0)
+    T_fix, T_eih = g.look_at(EYE_FIX, G), g.look_at(EYE_EIH, G)
+    fields = dict(
+        c_fix=G - R * T_fix[:3, 2],
+        c_eih=G - R * T_eih[:3, 2],
+        T_base_fix=T_fix,
+        T_base_eih=T_eih,
+        ray_fix=T_fix[:3, 2],
+        ray_eih=T_eih[:3, 2],
+        cloud_fix=cap(T_fix, G, R, 400, rng, noise),
+        cloud_eih=cap(T_eih, G, R, 800, rng, noise),
+        radius=R,
+    )
+    fields.update(over)
+    return Observation(**fields)
+
+
+@pytest.mark.parametrize(
+    "name", ["eye_in_hand_ray", "analytical", "analytical_ray", "sphere_fit", "sphere_fit_free"]
+)
+def test_exact_geometry_gives_the_centre(name):
+    res = GEOMETRIC[name]().locate(make_obs())
+    assert isinstance(res, Located) and res.method == name
+    np.testing.assert_allclose(res.g, G, atol=2e-4)
+
+
+def test_eye_in_hand_steps_the_radius_along_z_into_the_fruit():
+    obs = make_obs()
+    res = GEOMETRIC["eye_in_hand"]().locate(obs)
+    # the eye-in-hand camera looks down at the fruit, so the offset goes down
+    np.testing.assert_allclose(res.g, obs.c_eih + [0, 0, -R])
+
+
+def test_sphere_fit_is_robust_to_noise_and_outliers():
+    rng = np.random.default_rng(3)
+    obs = make_obs(rng, noise=0.002)
+    outliers = G + rng.uniform(-0.1, 0.1, (60, 3))
+    obs = make_obs(rng, noise=0.002, cloud_eih=np.vstack([obs.cloud_eih, outliers]))
+    # a free radius trades off against the centre on partial caps, so it is looser
+    for name, tol in (("sphere_fit", 0.0015), ("sphere_fit_free", 0.005)):
+        res = GEOMETRIC[name]().locate(obs)
+        assert np.linalg.norm(res.g - G) < tol, (name, np.linalg.norm(res.g - G))
+
+
+def test_the_paper_reading_of_eq3_with_optical_axes():
+    # With the box-centre rays off the optical axes, only analytical_ray stays exact.
+    T_fix = g.look_at(EYE_FIX, G + [0.0, 0.12, 0.05])  # fruit off-centre in the image
+    ray = (G - EYE_FIX) / np.linalg.norm(G - EYE_FIX)
+    obs = make_obs(T_base_fix=T_fix, c_fix=G - R * ray, ray_fix=ray)
+    a = GEOMETRIC["analytical"]().locate(obs).g
+    b = GEOMETRIC["analytical_ray"]().locate(obs).g
+    assert np.linalg.norm(b - G) < 1e-9 < np.linalg.norm(a - G)
+
+
+FIXED_ONLY = ("missing fixed camera", "not a rigid pose")  # single-camera methods do not care
+BAD = {
+    "missing fixed camera": (dict(c_fix=None), "no surface point from the fixed camera"),
+    "missing eih camera": (dict(c_eih=None, T_base_eih=None), "eye-in-hand"),
+    "NaN coordinates": (dict(c_eih=np.array([np.nan, 0.0, 0.5])), "finite"),
+    "point behind a camera": (dict(c_eih=EYE_EIH + (EYE_EIH - G)), "behind the eye-in-hand"),
+    "not a rigid pose": (dict(T_base_fix=np.full((4, 4), 2.0)), "rigid"),
+    "absurd radius": (dict(radius=-1.0), "radius"),
+}
+
+
+@pytest.mark.parametrize("case", list(BAD))
+@pytest.mark.parametrize("name", list(GEOMETRIC))
+def test_every_localiser_refuses_bad_input(name, case):
+    fields, message = BAD[case]
+    res = GEOMETRIC[name]().locate(make_obs(**fields))
+    if case in FIXED_ONLY and name.startswith("eye_in_hand"):
+        assert isinstance(res, Located)
+        return
+    assert isinstance(res, NotLocated), res
+    assert message in res.reason
