@@ -1,0 +1,52 @@
+import numpy as np
+import pytest
+
+from localisation.learners import LEARNERS, LearnedLocaliser
+from localisation.localisers import Located, NotLocated
+from tests.localisation.test_localisers import make_obs
+
+
+def dataset(n, seed):
+    """Observations whose surface points are the centre minus the radius along each axis,
+    with noise: the learners must learn the offset."""
+    rng = np.random.default_rng(seed)
+    obs, gs = [], []
+    base = make_obs()
+    for _ in range(n):
+        g = np.array([0.55, 0.0, 0.5]) + rng.uniform(-0.1, 0.1, 3)
+        d_fix, d_eih = base.T_base_fix[:3, 2], base.T_base_eih[:3, 2]
+        obs.append(
+            make_obs(
+                c_fix=g - 0.035 * d_fix + rng.normal(0, 0.001, 3),
+                c_eih=g - 0.035 * d_eih + rng.normal(0, 0.001, 3),
+            )
+        )
+        gs.append(g)
+    return obs, np.array(gs)
+
+
+@pytest.mark.parametrize("name", LEARNERS)
+def test_learners_fit_and_locate(name):
+    train, g_train = dataset(80, 0)
+    test, g_test = dataset(20, 1)
+    model = LearnedLocaliser(name).fit(train, g_train)
+    errs = []
+    for o, g in zip(test, g_test, strict=True):
+        res = model.locate(o)
+        assert isinstance(res, Located) and res.method == name
+        errs.append(np.linalg.norm(res.g - g))
+    # linear learners recover the offset almost exactly; trees and the MLP are coarser
+    limit = 0.004 if name in {"lr", "svr", "adaboost", "bagging_lr", "learned_full"} else 0.05
+    assert np.median(errs) < limit, f"{name}: {np.median(errs) * 1e3:.1f} mm"
+
+
+def test_an_untrained_learner_refuses_and_bad_input_is_refused():
+    assert isinstance(LearnedLocaliser("lr").locate(make_obs()), NotLocated)
+    train, g = dataset(20, 0)
+    model = LearnedLocaliser("lr").fit(train, g)
+    res = model.locate(make_obs(c_fix=None))
+    assert isinstance(res, NotLocated) and "fixed camera" in res.reason
+    with pytest.raises(ValueError, match="unknown learner"):
+        LearnedLocaliser("xgboost")
+    with pytest.raises(ValueError, match="training observation 0 is unusable"):
+        LearnedLocaliser("lr").fit([make_obs(c_eih=None)], np.zeros((1, 3)))
