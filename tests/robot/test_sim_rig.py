@@ -59,8 +59,10 @@ def test_depth_at_a_fruit_surface_is_within_3_rms(rig):
     T_cam_base = g.invert(T_base_cam)
     k = rig.intrinsics["fixed"]
     residuals = []
-    for _ in range(3):
-        header, _, depth, instances = rig.channel.frame("fixed", labels=True, timeout=5)
+    seq = 0
+    for _ in range(6):
+        header, _, depth, instances = rig.channel.frame("fixed", after=seq, labels=True, timeout=5)
+        seq = header["seq"]
         for label in header["labels"]:
             c_cam = g.transform_points(T_cam_base, np.array(truth[label["id"]]["centre"]))
             r = truth[label["id"]]["radius"]
@@ -73,10 +75,14 @@ def test_depth_at_a_fruit_surface_is_within_3_rms(rig):
             t = b - np.sqrt(b * b - (c_cam @ c_cam - r * r))
             z_true = t * ray[2]
             sigma = float(depth_rms(z_true, k))
-            tol = 3 * np.hypot(sigma, 0.001 / np.sqrt(12)) + 0.0005  # + mocap noise
-            residuals.append((depth[v, u] - z_true) / tol)
-    assert len(residuals) >= 6
-    assert np.max(np.abs(residuals)) <= 1.0, residuals
+            rms = np.hypot(sigma, 0.001 / np.sqrt(12))  # noise and 1 mm quantisation
+            residuals.append((depth[v, u] - z_true) / (rms + 0.0002))  # + mocap noise
+    residuals = np.abs(residuals)
+    assert len(residuals) >= 12
+    # Gaussian noise exceeds 3 RMS 0.3 % of the time: all but a few readings within 3 RMS,
+    # none beyond 4.5 RMS (which a bias or a wrong noise scale would break).
+    assert np.mean(residuals <= 3.0) >= 0.95, np.sort(residuals)
+    assert residuals.max() <= 4.5, np.sort(residuals)
 
 
 def test_stems_hold_the_fruits_weight_at_rest(rig):
@@ -102,3 +108,32 @@ def test_bad_channel_requests_get_clear_errors(rig, camera):
     else:
         with pytest.raises(RigError, match="unknown camera 'nonexistent'"):
             rig.channel.frame(camera)
+
+
+def test_surface_points_from_rig_frames_lie_on_the_fruit(rig):
+    """Issue 4: within 3 mm + 3 depth-RMS of the true nearest surface point (unoccluded fruit),
+    with ground-truth boxes standing in for the detector and the true camera pose."""
+    from localisation.surface import SurfacePoint, surface_point
+    from localisation.types import Detection
+
+    mocap = Mocap(rig.channel)
+    truth = {f["id"]: f for f in mocap.fruits()}
+    T_base_cam = _true_pose(rig, "fixed", mocap)
+    eye = T_base_cam[:3, 3]
+    k = rig.intrinsics["fixed"]
+    header, _, depth, _ = rig.channel.frame("fixed", labels=True, timeout=5)
+    checked = 0
+    for label in header["labels"]:
+        if label["visible_fraction"] < 0.9:
+            continue
+        sp = surface_point(
+            Detection(tuple(label["bbox_xyxy"]), 1.0, 0, "orange"), depth, k, T_base_cam
+        )
+        assert isinstance(sp, SurfacePoint), sp
+        c, r = np.array(truth[label["id"]]["centre"]), truth[label["id"]]["radius"]
+        nearest = c - r * (c - eye) / np.linalg.norm(c - eye)
+        tol = 0.003 + 3 * float(depth_rms(sp.depth, k))
+        err = np.linalg.norm(sp.p_base - nearest)
+        assert err <= tol, f"fruit {label['id']}: {err * 1e3:.2f} mm > {tol * 1e3:.2f} mm"
+        checked += 1
+    assert checked >= 2

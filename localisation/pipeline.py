@@ -1,0 +1,101 @@
+"""One perception cycle: two frames → detections → surface points → association → G per method.
+
+Pure: it takes frames that already carry their calibrated poses, and returns what it saw; the
+service's loop, data collection and the harvest controller all call :func:`perceive`.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+from .association import associate, observation
+from .detection import Detector
+from .localisers import Localiser, Result
+from .observation import DEFAULT_RADIUS, Observation
+from .surface import NoSurfacePoint, SurfaceConfig, SurfacePoint, frame_surface_point
+from .types import Detection, RGBDFrame
+
+
+@dataclass
+class CameraSight:
+    """One camera's view of one fruit."""
+
+    detection: Detection
+    surface: SurfacePoint | NoSurfacePoint
+
+
+@dataclass
+class FruitEstimate:
+    """A fruit seen in this cycle: what each camera saw, the observation and G per method."""
+
+    fix: CameraSight | None
+    eih: CameraSight | None
+    observation: Observation
+    estimates: dict[str, Result] = field(default_factory=dict)
+
+
+@dataclass
+class Perception:
+    fruits: list[FruitEstimate]
+    detections: dict[str, list[Detection]]
+    rejected: dict[str, list[CameraSight]]  # detections without a surface point
+    timings_ms: dict[str, float]
+
+
+def perceive(
+    frames: Mapping[str, RGBDFrame | None],
+    detector: Detector,
+    localisers: Sequence[Localiser] = (),
+    *,
+    radius: float = DEFAULT_RADIUS,
+    gate: float = 0.04,
+    surface_config: SurfaceConfig | None = None,
+) -> Perception:
+    """Run one cycle on ``frames`` (keys ``"fix"`` and ``"eih"``; either may be None)."""
+    surface_config = surface_config or SurfaceConfig()
+    timings: dict[str, float] = {}
+    detections: dict[str, list[Detection]] = {}
+    sights: dict[str, list[CameraSight]] = {}
+    rejected: dict[str, list[CameraSight]] = {}
+    for cam in ("fix", "eih"):
+        frame = frames.get(cam)
+        t0 = time.perf_counter()
+        detections[cam] = detector.detect(frame.color) if frame is not None else []
+        t1 = time.perf_counter()
+        good, bad = [], []
+        for det in detections[cam]:
+            s = CameraSight(det, frame_surface_point(det, frame, surface_config))
+            (good if isinstance(s.surface, SurfacePoint) else bad).append(s)
+        sights[cam], rejected[cam] = good, bad
+        timings[f"detect_{cam}"] = (t1 - t0) * 1e3
+        timings[f"surface_{cam}"] = (time.perf_counter() - t1) * 1e3
+    t0 = time.perf_counter()
+    matches = associate(
+        [s.surface for s in sights["fix"]],
+        [s.surface for s in sights["eih"]],
+        radius=radius,
+        gate=gate,
+    )
+    timings["associate"] = (time.perf_counter() - t0) * 1e3
+    fruits = []
+    T_fix = frames["fix"].T_base_cam if frames.get("fix") is not None else None
+    T_eih = frames["eih"].T_base_cam if frames.get("eih") is not None else None
+    t0 = time.perf_counter()
+    for k, m in enumerate(matches):
+        fix = sights["fix"][m.fix] if m.fix is not None else None
+        eih = sights["eih"][m.eih] if m.eih is not None else None
+        obs = observation(
+            fix.surface if fix else None,
+            eih.surface if eih else None,
+            T_fix,
+            T_eih,
+            radius=radius,
+            fruit_id=k,
+        )
+        fruits.append(
+            FruitEstimate(fix, eih, obs, {loc.name: loc.locate(obs) for loc in localisers})
+        )
+    timings["localise"] = (time.perf_counter() - t0) * 1e3
+    return Perception(fruits, detections, rejected, timings)
