@@ -12,9 +12,9 @@ import sys
 from collections.abc import Sequence
 
 from . import __version__
-from .commands import bench, detect, sim
+from .commands import bench, collect, datasets, detect, sim
 
-COMMANDS = (sim, bench, detect)
+COMMANDS = (sim, collect, detect, datasets, bench)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -56,6 +56,18 @@ class SimRig:
             return False
 
 
+def rig_answers(host: str = "127.0.0.1", port: int = 1340) -> bool:
+    """Whether a rig is already running at the channel address."""
+    channel = RigChannel(host, port, timeout=2.0)
+    try:
+        channel.hello()
+        return True
+    except RigUnavailable:
+        return False
+    finally:
+        channel.close()
+
+
 @contextlib.contextmanager
 def sim_rig(
     scenario: str | Path | None = None,

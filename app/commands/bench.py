@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import os
 import platform
 import statistics
@@ -14,6 +15,8 @@ import time
 from collections.abc import Callable
 
 import numpy as np
+
+log = logging.getLogger(__name__)
 
 BENCHMARKS: dict[str, Callable[[argparse.Namespace], dict]] = {}
 
@@ -111,6 +114,64 @@ def bench_cameras(args: argparse.Namespace) -> dict:
         "rig_physics_hz": status["physics_hz"],
         "rig_overruns": status["overruns"],
         "read_ms_median": {c: statistics.median(v) * 1e3 for c, v in latency.items() if v},
+    }
+
+
+@benchmark("rig-stress")
+def bench_rig_stress(args: argparse.Namespace) -> dict:
+    """``-n`` consecutive arm motions through franky while both cameras are read at full rate;
+    counts the motions that failed (communication errors, reflexes)."""
+    import threading
+
+    from robot.arm import ArmError, FrankyArm
+    from robot.cameras import FixedMount
+    from robot.cameras.sim import SimCamera
+    from robot.kinematics import Q_HOME
+    from robot.rig import sim_rig
+
+    rng = np.random.default_rng(args.seed)
+    with sim_rig(args.scenario) as rig, FrankyArm(rig.robot_host) as arm:
+        stop = threading.Event()
+        frames = {"fixed": 0, "eih": 0}
+
+        def reader(name: str) -> None:
+            cam = SimCamera(
+                name, mount=FixedMount(np.eye(4)), host=rig.channel.host, port=rig.channel.port
+            )
+            with cam:
+                while not stop.is_set():
+                    cam.read(timeout=5)
+                    frames[name] += 1
+
+        threads = [threading.Thread(target=reader, args=(c,), daemon=True) for c in frames]
+        for t in threads:
+            t.start()
+        errors: list[str] = []
+        durations = []
+        t_start = time.perf_counter()
+        for i in range(args.n):
+            q = Q_HOME + rng.uniform(-0.35, 0.35, 7)  # a varied set around home, within limits
+            t0 = time.perf_counter()
+            try:
+                arm.move_joints(q)
+            except ArmError as e:
+                errors.append(f"motion {i}: {e}")
+                arm.recover()
+            durations.append(time.perf_counter() - t0)
+            if (i + 1) % 20 == 0:
+                log.info("%d/%d motions, %d errors", i + 1, args.n, len(errors))
+        elapsed = time.perf_counter() - t_start
+        stop.set()
+        status = rig.channel.status()
+    return {
+        "benchmark": "rig-stress",
+        "machine": machine(),
+        "motions": args.n,
+        "failed_motions": len(errors),
+        "errors": errors[:10],
+        "motion_s_median": statistics.median(durations),
+        "camera_fps_during": {c: n / elapsed for c, n in frames.items()},
+        "rig_physics_hz": status["physics_hz"],
     }
 
 

@@ -1,0 +1,96 @@
+"""The cell as the software drives it: arm, hand, both cameras on their calibrated mounts.
+
+The same object serves the simulated rig and a real cell; only the backends differ. Cameras
+are stamped from the calibration (the fixed camera's extrinsics, FK + hand-eye for the
+eye-in-hand camera), never from simulator truth.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+
+from localisation.types import RGBDFrame
+from robot.arm import FrankyArm
+from robot.cameras import Camera, EyeInHandMount, FixedMount
+from robot.gripper import FrankyGripper
+from robot.kinematics import FR3Kinematics
+
+log = logging.getLogger(__name__)
+
+CAMERA_KEYS = {"fix": "fixed", "eih": "eih"}  # localisation's names → the rig's camera names
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """What perception believes about the cameras' mounting."""
+
+    T_base_fix: np.ndarray
+    T_flange_eih: np.ndarray
+    source: str  # e.g. "scenario nominal (uncalibrated)" or a calibration file
+
+
+class Cell:
+    """Arm, gripper and cameras, connected together (a context manager)."""
+
+    def __init__(
+        self,
+        arm: FrankyArm,
+        gripper: FrankyGripper,
+        cameras: dict[str, Camera],
+        calibration: Calibration,
+    ):
+        self.arm, self.gripper, self.cameras, self.calibration = arm, gripper, cameras, calibration
+        self.kinematics = arm.kinematics
+
+    @classmethod
+    def simulated(cls, rig, calibration: Calibration | None = None) -> Cell:
+        """A cell on a running :class:`robot.rig.SimRig`."""
+        from robot.cameras.sim import SimCamera
+
+        if calibration is None:
+            T_fix, T_eih = rig.nominal_extrinsics
+            calibration = Calibration(T_fix, T_eih, "scenario nominal (uncalibrated)")
+        arm = FrankyArm(rig.robot_host)
+        gripper = FrankyGripper(rig.robot_host)
+        host, port = rig.channel.host, rig.channel.port
+        eih_mount = EyeInHandMount(lambda: arm.state().q, FR3Kinematics(), calibration.T_flange_eih)
+        cameras = {
+            "fix": SimCamera(
+                "fixed", mount=FixedMount(calibration.T_base_fix), host=host, port=port
+            ),
+            "eih": SimCamera("eih", mount=eih_mount, host=host, port=port),
+        }
+        return cls(arm, gripper, cameras, calibration)
+
+    def connect(self) -> None:
+        self.arm.connect()
+        self.gripper.connect()
+        for cam in self.cameras.values():
+            cam.connect()
+        log.info("cell connected; calibration: %s", self.calibration.source)
+
+    def disconnect(self) -> None:
+        for cam in self.cameras.values():
+            cam.disconnect()
+        self.gripper.disconnect()
+        self.arm.disconnect()
+
+    def __enter__(self) -> Cell:
+        self.connect()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.disconnect()
+
+    def capture(self, *, fresh: bool = True, timeout: float = 5.0) -> dict[str, RGBDFrame]:
+        """A frame from each camera (keys ``"fix"``, ``"eih"``). With ``fresh``, the frame is
+        one whose rendering started after this call (the arm should be at rest)."""
+        frames = {}
+        for key, cam in self.cameras.items():
+            if fresh:
+                cam.read(timeout=timeout)  # may have been exposed before the call
+            frames[key] = cam.read(timeout=timeout)
+        return frames

@@ -1,0 +1,201 @@
+"""Data collection as in the paper (Sec. IV-A): fruit poses, both cameras, and the mocap centre.
+
+For each world (the scenario at seed, seed+1, … when this command starts the rig; the running
+world when a rig is already up) the fixed camera finds the fruit; for each fruit the arm takes
+the eye-in-hand camera to an observation pose planned from the fixed camera's estimate, both
+cameras capture at rest, the perception cycle yields C_fix and C_eih, and the motion-capture
+feed labels the sample with the fruit's true centre. Perception never reads the truth: the
+viewpoint and the surface points come from the cameras and the calibration; truth only picks
+the label.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import datetime as dt
+import logging
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from localisation.dataset import DatasetWriter, Sample
+from localisation.detection import DEFAULT_MODEL, ColourDetector, Detector, OnnxDetector
+from localisation.localisers import AnalyticalRay, Located
+from localisation.observation import DEFAULT_RADIUS
+from localisation.pipeline import FruitEstimate, perceive
+from robot.arm import ArmError
+from robot.rig import rig_answers, sim_rig
+from robot.sim.client import Mocap
+from robot.sim.scenario import load_scenario
+from robot.viewpoints import NoViewpoint, plan_viewpoint
+
+from .cell import Cell
+
+log = logging.getLogger(__name__)
+
+TARGET_GATE = 0.06  # m: the eih observation must be this close to the fruit it was aimed at
+TRUTH_GATE = 0.04  # m: the mocap centre must be this close to the estimate to label it
+
+
+def default_detector() -> Detector:
+    if DEFAULT_MODEL.is_file():
+        return OnnxDetector(DEFAULT_MODEL, classes=["orange"], threads=1)
+    log.warning("shipped detector %s not found: using the colour baseline", DEFAULT_MODEL)
+    return ColourDetector()
+
+
+def collect(
+    out_dir: Path,
+    *,
+    poses: int,
+    scenario: str | None = None,
+    seed: int | None = None,
+    host: str | None = None,
+    port: int | None = None,
+    detector: Detector | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> Path:
+    """Collect ``poses`` samples into ``out_dir`` (see localisation/dataset.py for the format)."""
+    detector = detector or default_detector()
+    writer: DatasetWriter | None = None
+    world = 0
+    skipped: dict[str, int] = {}
+    base_seed = load_scenario(scenario, seed=seed).seed
+    sc = load_scenario(scenario)
+    running = rig_answers(host or sc.robot.host, port or sc.robot.rig_port)
+    while writer is None or writer.count < poses:
+        world_seed = base_seed + world
+        rig_seed = None if running else world_seed  # a running rig keeps its own world
+        with sim_rig(scenario if not running else None, seed=rig_seed, host=host, port=port) as rig:
+            world_seed = rig.scenario.seed
+            if writer is None:
+                writer = DatasetWriter(out_dir, _metadata(rig, base_seed, detector))
+            if running and world > 0:
+                log.info("a running rig has only one world: revisiting its fruit")
+            with Cell.simulated(rig) as cell:
+                _collect_world(
+                    cell,
+                    Mocap(rig.channel),
+                    detector,
+                    writer,
+                    poses,
+                    world_seed,
+                    skipped,
+                    progress,
+                    revisit=world,
+                )
+        world += 1
+        if world > 4 * poses:
+            raise RuntimeError(f"gave up after {world} worlds with {writer.count} samples")
+    writer.metadata["skipped"] = skipped
+    writer.metadata["worlds"] = world
+    writer.close()
+    log.info(
+        "collected %d samples in %d worlds into %s (skipped: %s)",
+        writer.count,
+        world,
+        out_dir,
+        skipped,
+    )
+    return Path(out_dir)
+
+
+def _collect_world(cell, mocap, detector, writer, poses, world_seed, skipped, progress, revisit):
+    arm = cell.arm
+    radius = DEFAULT_RADIUS
+    frames = cell.capture()
+    seen = perceive(frames, detector, radius=radius)
+    targets = [f.fix.surface.p_base + radius * f.fix.surface.ray_base for f in seen.fruits if f.fix]
+    log.info("world %d: the fixed camera sees %d fruit", world_seed, len(targets))
+    elevations = np.roll([40.0, 30.0, 50.0, 20.0, 60.0], -revisit)
+    for target in targets:
+        if writer.count >= poses:
+            return
+        try:
+            vp = plan_viewpoint(
+                cell.kinematics,
+                target,
+                cell.calibration.T_flange_eih,
+                arm.state().q,
+                elevations=elevations,
+            )
+            arm.move_joints(vp.q)
+            arm.wait_settled()
+        except NoViewpoint as e:
+            _skip(skipped, "no_viewpoint", e)
+            continue
+        except ArmError as e:
+            _skip(skipped, "motion_failed", e)
+            arm.recover()
+            continue
+        seen = perceive(cell.capture(), detector, [AnalyticalRay()], radius=radius)
+        fruit = _nearest_pair(seen.fruits, target)
+        if fruit is None:
+            _skip(skipped, "not_seen_by_both", f"no pair within {TARGET_GATE} m of the target")
+            continue
+        estimate = fruit.estimates["analytical_ray"]
+        truth = _label(mocap, estimate)
+        if truth is None:
+            _skip(skipped, "no_truth", "no mocap fruit near the estimate")
+            continue
+        obs = dataclasses.replace(fruit.observation, fruit_id=int(truth["id"]))
+        sample = Sample(
+            observation=obs,
+            g_true=np.array(truth["centre"]),
+            world_seed=world_seed,
+            scores=(fruit.fix.detection.score, fruit.eih.detection.score),
+            depths=(fruit.fix.surface.depth, fruit.eih.surface.depth),
+            true_radius=float(truth["radius"]),
+        )
+        i = writer.add(sample)
+        err = np.linalg.norm(estimate.g - sample.g_true) * 1e3
+        log.info(
+            "sample %d/%d: world %d fruit %d, analytical_ray error %.1f mm",
+            i + 1,
+            poses,
+            world_seed,
+            truth["id"],
+            err,
+        )
+        if progress:
+            progress(writer.count, poses)
+
+
+def _nearest_pair(fruits: list[FruitEstimate], target: np.ndarray) -> FruitEstimate | None:
+    best, best_d = None, TARGET_GATE
+    for f in fruits:
+        est = f.estimates.get("analytical_ray")
+        if f.fix is None or f.eih is None or not isinstance(est, Located):
+            continue
+        d = float(np.linalg.norm(est.g - target))
+        if d < best_d:
+            best, best_d = f, d
+    return best
+
+
+def _label(mocap: Mocap, estimate: Located) -> dict | None:
+    fruits = mocap.fruits()
+    d = [np.linalg.norm(np.array(f["centre"]) - estimate.g) for f in fruits]
+    i = int(np.argmin(d))
+    return fruits[i] if d[i] < TRUTH_GATE else None
+
+
+def _skip(skipped: dict[str, int], kind: str, why) -> None:
+    skipped[kind] = skipped.get(kind, 0) + 1
+    log.info("skipped a pose (%s): %s", kind, why)
+
+
+def _metadata(rig, seed: int, detector) -> dict:
+    T_fix, T_eih = rig.nominal_extrinsics
+    return {
+        "format": "pickpoint localisation data set v1 (see localisation/dataset.py)",
+        "units": "metres, base frame",
+        "created": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
+        "scenario": rig.scenario.name,
+        "first_seed": seed,
+        "calibration": "scenario nominal (uncalibrated)",
+        "T_base_fix_calibration": T_fix.tolist(),
+        "T_flange_eih_calibration": T_eih.tolist(),
+        "detector": type(detector).__name__,
+    }

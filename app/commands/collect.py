@@ -1,0 +1,67 @@
+"""``pickpoint collect``: the paper's data collection on the (simulated) cell."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+from pathlib import Path
+
+from .sim import add_scenario_args
+
+log = logging.getLogger(__name__)
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "collect",
+        help="collect fruit poses: both cameras' surface points and the mocap centre",
+        description="For each pose: a fruit placement, an eye-in-hand observation pose, both "
+        "captures, detection, surface points, point clouds, camera poses and the mocap G. Uses "
+        "a running rig or starts one (and a new world per seed) itself.",
+    )
+    add_scenario_args(p)
+    p.add_argument("--poses", type=int, default=48, help="samples to collect (paper: 48)")
+    p.add_argument("--out", type=Path, required=True, help="new folder for the data set")
+    p.add_argument(
+        "--detector",
+        choices=["onnx", "colour"],
+        default="onnx",
+        help="the shipped ONNX model (default) or the HSV colour baseline",
+    )
+    p.add_argument("--host", help="rig address (default: the scenario's)")
+    p.add_argument("--port", type=int, help="rig channel port (default: the scenario's)")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from app.collect import collect, default_detector
+    from localisation.detection import ColourDetector
+    from robot.sim.scenario import ScenarioError
+
+    if args.poses < 1:
+        print("pickpoint collect: --poses must be at least 1")
+        return 2
+    if (args.out / "samples.csv").exists():
+        print(f"pickpoint collect: {args.out} already holds a data set; choose a new --out")
+        return 2
+    detector = ColourDetector() if args.detector == "colour" else default_detector()
+
+    def progress(done: int, total: int) -> None:
+        print(f"collect: {done}/{total} samples", flush=True)
+
+    try:
+        out = collect(
+            args.out,
+            poses=args.poses,
+            scenario=args.scenario,
+            seed=args.seed,
+            host=args.host,
+            port=args.port,
+            detector=detector,
+            progress=progress,
+        )
+    except ScenarioError as e:
+        print(f"pickpoint collect: {e}")
+        return 2
+    print(f"collect: data set written to {out}")
+    return 0

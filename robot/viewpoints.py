@@ -1,0 +1,103 @@
+"""Where to put the arm so that the eye-in-hand camera sees a fruit: observation poses.
+
+Given a rough fruit position (from the fixed camera), candidate camera poses look at it from
+``distance`` in front of the tree (from −x) at a set of elevations, azimuths and rolls about
+the optical axis; each is turned into a TCP pose through the *calibrated* hand-eye transform,
+checked against the workspace and solved with IK. The solution nearest the current
+configuration wins. Nothing here moves the arm.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+import numpy as np
+
+from localisation import geometry as g
+
+from . import limits
+from .kinematics import FR3Kinematics
+
+
+@dataclass(frozen=True)
+class Viewpoint:
+    """An observation pose: joint target, TCP pose and the camera pose it should give."""
+
+    q: np.ndarray
+    T_base_tcp: np.ndarray
+    T_base_cam: np.ndarray
+    elevation_deg: float
+    azimuth_deg: float
+    roll_deg: float
+
+
+class NoViewpoint(RuntimeError):
+    """No candidate observation pose is reachable within the limits."""
+
+
+def camera_pose_looking_at(
+    target: np.ndarray, distance: float, elevation_deg: float, azimuth_deg: float, roll_deg: float
+) -> np.ndarray:
+    """``T_base_cam`` of a camera ``distance`` from ``target``, on the −x side, looking at it
+    ``elevation_deg`` downwards, turned ``azimuth_deg`` about z, rolled about its axis."""
+    el, az = np.radians(elevation_deg), np.radians(azimuth_deg)
+    view = np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), -np.sin(el)])
+    eye = np.asarray(target, dtype=np.float64) - distance * view
+    T = g.look_at(eye, target)
+    return T @ g.make_transform(g.rot_z(np.radians(roll_deg)))
+
+
+def plan_viewpoint(
+    kin: FR3Kinematics,
+    target: np.ndarray,
+    T_flange_cam: np.ndarray,
+    q_now: np.ndarray,
+    *,
+    distance: float = 0.35,
+    elevations: Iterable[float] = (40.0, 30.0, 50.0, 20.0, 60.0),
+    azimuths: Iterable[float] = (0.0, -20.0, 20.0, -40.0, 40.0),
+    rolls: Iterable[float] = (0.0, 90.0, -90.0, 180.0),
+    workspace: limits.Workspace | None = None,
+    obstacles: Iterable[tuple[np.ndarray, float]] = (),
+) -> Viewpoint:
+    """The reachable observation pose closest (in joint space) to ``q_now``.
+
+    Args:
+        target: rough fruit centre, metres, base frame.
+        T_flange_cam: the calibrated hand-eye transform.
+        obstacles: ``(point, radius)`` spheres the camera must stay outside (e.g. the trunk).
+    Raises:
+        NoViewpoint: when no candidate passes the workspace check and IK.
+    """
+    workspace = workspace or limits.Workspace()
+    T_cam_flange = g.invert(np.asarray(T_flange_cam, dtype=np.float64))
+    best: tuple[float, Viewpoint] | None = None
+    tried = 0
+    for el in elevations:
+        for az in azimuths:
+            for roll in rolls:
+                tried += 1
+                T_cam = camera_pose_looking_at(target, distance, el, az, roll)
+                eye = T_cam[:3, 3]
+                if any(np.linalg.norm(eye - np.asarray(p)) < r for p, r in obstacles):
+                    continue
+                T_tcp = T_cam @ T_cam_flange @ kin.T_flange_tcp
+                try:
+                    workspace.check(T_tcp, kin.T_flange_tcp)
+                except limits.LimitError:
+                    continue
+                ik = kin.ik(T_tcp, q_now, max_restarts=2)
+                if not ik.success:
+                    continue
+                cost = float(np.abs(ik.q - q_now).max())
+                if best is None or cost < best[0]:
+                    best = (cost, Viewpoint(ik.q, T_tcp, T_cam, el, az, roll))
+            if best is not None and best[0] < 1.0:
+                return best[1]  # good enough; avoid solving every candidate
+    if best is None:
+        raise NoViewpoint(
+            f"no observation pose reaches fruit at {np.round(target, 3).tolist()} m "
+            f"({tried} candidates at {distance:.2f} m)"
+        )
+    return best[1]
