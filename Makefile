@@ -15,7 +15,7 @@ $(STAMP): pyproject.toml requirements.lock scripts/system-deps.sh
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	@$(BIN)/python -c 'import sys; assert sys.version_info[:2] == (3, 11), "pickpoint needs Python 3.11, got %s" % sys.version.split()[0]'
 	$(BIN)/python -m pip install --quiet --disable-pip-version-check uv==$(UV_VERSION)
-	$(BIN)/uv pip sync --quiet --python $(BIN)/python requirements.lock
+	$(BIN)/uv pip install --quiet --python $(BIN)/python -r requirements.lock
 	$(BIN)/uv pip install --quiet --python $(BIN)/python --no-deps -e .
 	@touch $@
 
@@ -38,7 +38,8 @@ lock: $(STAMP)
 	$(BIN)/uv pip compile pyproject.toml --extra dev --python-version 3.11 \
 		--python-platform x86_64-unknown-linux-gnu -o requirements.lock
 
-# torch's CPU build comes from pip (uv would fetch a multi-GB CUDA build).
+# torch's CPU build comes from pip (uv would fetch a multi-GB CUDA build). The pinned install
+# above uses `uv pip install -r`, not `sync`, so it leaves torch in place.
 train-install: $(STAMP)
 	$(BIN)/python -m pip install --quiet torch==2.13.0
 

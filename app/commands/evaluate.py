@@ -1,0 +1,74 @@
+"""``pickpoint evaluate``: the paper's Table I regenerated from a collected data set."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import tempfile
+from pathlib import Path
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "evaluate",
+        help="score every localiser on a data set (repeated 80/20 splits), as Table I",
+    )
+    p.add_argument("--data", type=Path, required=True, help="a folder written by pickpoint collect")
+    p.add_argument("--json", type=Path, required=True, metavar="OUT", help="results (JSON)")
+    p.add_argument("--report", type=Path, metavar="OUT.md", help="also a Markdown table")
+    p.add_argument(
+        "--plot",
+        type=Path,
+        metavar="OUT.png",
+        help="the error plot (default: next to --json with .png)",
+    )
+    p.add_argument("--splits", type=int, default=20, help="seeded 80/20 splits (default 20)")
+    p.add_argument("--methods", help="comma-separated subset of methods (default: all)")
+    p.add_argument("--seed", type=int, default=0)
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from localisation.dataset import load_dataset
+    from localisation.evaluation import METHODS, evaluate, plot, report_markdown
+
+    try:
+        obs, g, meta = load_dataset(args.data)
+    except (FileNotFoundError, ValueError) as e:
+        print(f"pickpoint evaluate: {e}")
+        return 2
+    methods = args.methods.split(",") if args.methods else list(METHODS)
+
+    def progress(k: int, n: int) -> None:
+        print(f"evaluate: split {k}/{n}", flush=True)
+
+    try:
+        result = evaluate(
+            obs, g, methods=methods, splits=args.splits, seed=args.seed, progress=progress
+        )
+    except ValueError as e:
+        print(f"pickpoint evaluate: {e}")
+        return 2
+    result["data"] = {
+        "path": str(args.data),
+        **{k: meta.get(k) for k in ("scenario", "calibration")},
+    }
+    _write(args.json, json.dumps(result, indent=2))
+    png = args.plot or args.json.with_suffix(".png")
+    plot(result, png)
+    title = f"Localisation error — {meta.get('scenario', '?')} ({meta.get('calibration', '?')})"
+    table = report_markdown(result, title)
+    if args.report:
+        _write(args.report, table + f"\n![MED per method]({png.name})\n")
+    print(table)
+    print(f"evaluate: results in {args.json}, plot in {png}")
+    return 0
+
+
+def _write(path: Path, text: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".")
+    with os.fdopen(fd, "w") as f:
+        f.write(text)
+    os.replace(tmp, path)
