@@ -1,0 +1,133 @@
+"""Trained learners on disk and at prediction time: skops for the model, ONNX for speed.
+
+A saved learner is a folder ``<dir>/<name>/`` holding ``model.skops`` (the fitted scikit-learn
+estimators, saved without pickle), ``axis{0,1,2}.onnx`` (or ``full.onnx`` for
+``learned_full``; converted with skl2onnx) and ``meta.json`` (method, training metadata, date,
+feature layout). :class:`OnnxLearner` predicts with onnxruntime — a few microseconds a sample,
+where scikit-learn's own ``predict`` takes 0.1–2 ms — and behaves like any other localiser.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import json
+from pathlib import Path
+
+import numpy as np
+
+from .learners import MM, LearnedLocaliser, axis_features, full_features
+from .localisers import Located, NotLocated, Result
+from .observation import Observation, check_observation
+
+TRUSTED_PREFIXES = ("sklearn.",)
+
+
+def save_learner(learner: LearnedLocaliser, directory: Path, extra: dict | None = None) -> Path:
+    """Write ``learner`` (fitted) to ``directory/<name>/``; returns that folder."""
+    import skops.io as sio
+    from skl2onnx import to_onnx
+
+    if not learner.fitted:
+        raise ValueError(f"learner {learner.name!r} is not fitted")
+    out = Path(directory) / learner.name
+    out.mkdir(parents=True, exist_ok=True)
+    sio.dump(learner.models, out / "model.skops")
+    n_features = 12 if learner.name == "learned_full" else 2
+    files = []
+    for i, model in enumerate(learner.models):
+        onx = to_onnx(
+            _exportable(model), np.zeros((1, n_features), dtype=np.float32), target_opset=17
+        )
+        name = "full.onnx" if learner.name == "learned_full" else f"axis{i}.onnx"
+        (out / name).write_bytes(onx.SerializeToString())
+        files.append(name)
+    meta = {
+        "method": learner.name,
+        "seed": learner.seed,
+        "training": learner.training,
+        "onnx": files,
+        "features": "learned_full: c_fix, c_eih (mm), ray_fix, ray_eih (×35)"
+        if learner.name == "learned_full"
+        else "per axis a: (a_fix, a_eih) in mm → a_G in mm",
+        "saved": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
+        **(extra or {}),
+    }
+    (out / "meta.json").write_text(json.dumps(meta, indent=2))
+    return out
+
+
+def _exportable(model):
+    """The model as ONNX should compute it. A linear-kernel SVR is exported as the linear
+    function it is (``coef_ · x + intercept_``): ONNX's SVMRegressor sums kernel products with
+    the support vectors in float32, which on millimetre coordinates (~500) loses up to 10 mm."""
+    from sklearn.linear_model import LinearRegression
+    from sklearn.svm import SVR
+
+    if isinstance(model, SVR) and model.kernel == "linear":
+        lin = LinearRegression()
+        lin.coef_ = np.asarray(model.coef_, dtype=np.float64).ravel()
+        lin.intercept_ = float(np.ravel(model.intercept_)[0])
+        lin.n_features_in_ = model.n_features_in_
+        return lin
+    return model
+
+
+def load_learner(folder: Path) -> LearnedLocaliser:
+    """The scikit-learn learner from ``model.skops`` (only scikit-learn types are trusted)."""
+    import skops.io as sio
+
+    folder = Path(folder)
+    meta = json.loads((folder / "meta.json").read_text())
+    path = folder / "model.skops"
+    untrusted = sio.get_untrusted_types(file=path)
+    bad = [t for t in untrusted if not t.startswith(TRUSTED_PREFIXES)]
+    if bad:
+        raise ValueError(f"{path} contains types that are not scikit-learn's: {bad[:3]}")
+    learner = LearnedLocaliser(meta["method"], seed=meta.get("seed", 0))
+    learner.models = sio.load(path, trusted=untrusted)
+    learner.training = meta.get("training", {})
+    return learner
+
+
+class OnnxLearner:
+    """A saved learner predicting with onnxruntime (one thread)."""
+
+    def __init__(self, folder: Path):
+        import onnxruntime as ort
+
+        folder = Path(folder)
+        self.meta = json.loads((folder / "meta.json").read_text())
+        self.name = self.meta["method"]
+        opts = ort.SessionOptions()
+        opts.intra_op_num_threads = 1
+        opts.inter_op_num_threads = 1
+        self.sessions = [
+            ort.InferenceSession(str(folder / f), opts, providers=["CPUExecutionProvider"])
+            for f in self.meta["onnx"]
+        ]
+        self._inputs = [s.get_inputs()[0].name for s in self.sessions]
+
+    def predict(self, observations: list[Observation]) -> np.ndarray:
+        """(N, 3) metres."""
+        if self.name == "learned_full":
+            X = full_features(observations).astype(np.float32)
+            y = self.sessions[0].run(None, {self._inputs[0]: X})[0]
+            return np.asarray(y, dtype=np.float64).reshape(-1, 3) / MM
+        c_fix = np.array([o.c_fix for o in observations], dtype=np.float64)
+        c_eih = np.array([o.c_eih for o in observations], dtype=np.float64)
+        cols = [
+            np.asarray(s.run(None, {name: X.astype(np.float32)})[0], dtype=np.float64).ravel()
+            for s, name, X in zip(
+                self.sessions, self._inputs, axis_features(c_fix, c_eih), strict=True
+            )
+        ]
+        return np.column_stack(cols) / MM
+
+    def locate(self, obs: Observation) -> Result:
+        why = check_observation(obs)
+        if why is not None:
+            return NotLocated(why, self.name)
+        g = self.predict([obs])[0]
+        if not np.all(np.isfinite(g)):
+            return NotLocated("the prediction is not finite", self.name)
+        return Located(g, self.name)
