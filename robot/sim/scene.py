@@ -132,8 +132,10 @@ def build_model(world: World) -> mujoco.MjModel:
     """The compiled scene without a libfranka server (for the camera process and tests)."""
     from franky_sim.mujoco_simulator import MujocoSimulator
 
+    from .franky_fixes import STABLE_KV
+
     sim = MujocoSimulator()
-    sim.add_robot(initial_q=world.scenario.robot.initial_q, initial_hand_width=0.08)
+    sim.add_robot(initial_q=world.scenario.robot.initial_q, initial_hand_width=0.08, kv=STABLE_KV)
     build_scene(sim, world)
     sim.init()
     sim.start()

@@ -1,0 +1,506 @@
+"""The arm: an :class:`Arm` protocol, implemented once on franky-control (:class:`FrankyArm`).
+
+The same class drives the simulated FR3 (franky-sim speaks the libfranka protocol) and a real
+FR3; only ``host`` differs. Poses are 4×4 float64 transforms in the robot's ``base`` frame;
+``T_base_tcp`` is the Franka Hand TCP (flange, −π/4 about z, 0.1034 m along z): the frame
+:class:`~robot.kinematics.FR3Kinematics` calls ``"tcp"`` and franky calls the end effector.
+Joint positions are radians (7,), velocities rad/s, times seconds.
+
+Every motion is checked before anything moves: joint goals with
+:func:`limits.check_joint_target`, Cartesian goals with :meth:`limits.Workspace.check` and IK
+within the joint limits (for :meth:`FrankyArm.move_linear` also at poses along the line).
+A refused target raises :class:`MotionRefused`, a :class:`limits.LimitError`.
+
+Errors from franky become :class:`ArmError` subclasses. After a reflex (franky's
+``ControlException``: a collision, a limit violation, …) ``recover_from_errors()`` is called
+once automatically, so the arm takes the next command, and :class:`ReflexError` is still raised
+so the caller knows the motion failed; its ``recovered`` says whether the recovery worked.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, Protocol, Self, TypeVar, runtime_checkable
+
+import numpy as np
+
+from . import limits
+
+if TYPE_CHECKING:
+    from .kinematics import FR3Kinematics
+
+log = logging.getLogger(__name__)
+
+LINEAR_PATH_SAMPLES = 10  # poses checked along a move_linear path, the goal included
+LINEAR_MAX_JOINT_STEP = 0.5  # rad between neighbouring samples; more: the IK had to jump
+SETTLE_TIME_CONSTANT_S = 0.3  # s; |dq| × this bounds the joint error still to settle
+# (franky-sim: error/|dq| is 0.1 s early on, up to 0.3 s in the friction-slowed tail)
+SETTLE_POLL_S = 0.02  # s between samples in wait_settled
+STOP_HOLD_MS = 50  # ms of zero joint velocity commanded after robot.stop()
+CONNECT_TIMEOUT_S = 10.0  # s; libfranka waits for ever while another client holds the robot
+
+T = TypeVar("T")
+
+
+class ArmError(RuntimeError):
+    """Something went wrong with the arm; the message says what and where."""
+
+
+class ArmConnectionError(ArmError):
+    """The FR3 cannot be reached or the connection was lost; the message names the host."""
+
+
+class ReflexError(ArmError):
+    """The robot aborted a motion; recovery was tried once (``recovered`` says if it worked)."""
+
+    def __init__(self, message: str, *, recovered: bool):
+        super().__init__(message)
+        self.recovered = recovered
+
+
+class MotionStopped(ArmError):
+    """The motion was cut short by :meth:`FrankyArm.stop`."""
+
+
+class MotionRefused(limits.LimitError, ArmError):
+    """A motion target violates the joint limits or the workspace; nothing moved."""
+
+
+@dataclass(frozen=True)
+class ArmState:
+    """A snapshot of the arm.
+
+    Attributes:
+        q: joint positions (7,), rad. dq: joint velocities (7,), rad/s.
+        T_base_flange, T_base_tcp: 4×4, base frame, from our FR3Kinematics at ``q``.
+        time_s: the controller's timestamp, s (monotonic; its zero is not wall time).
+    """
+
+    q: np.ndarray
+    dq: np.ndarray
+    T_base_flange: np.ndarray
+    T_base_tcp: np.ndarray
+    time_s: float
+
+
+@runtime_checkable
+class Arm(Protocol):
+    """A 7-joint arm; poses are ``T_base_tcp`` (4×4, metres, base frame), joints radians."""
+
+    @property
+    def is_connected(self) -> bool: ...
+    def connect(self) -> None: ...
+    def disconnect(self) -> None: ...
+    def __enter__(self) -> Self: ...
+    def __exit__(self, *exc: object) -> None: ...
+    def state(self) -> ArmState: ...
+    def move_joints(
+        self, q: np.ndarray, *, dynamics_factor: float | None = None, asynchronous: bool = False
+    ) -> np.ndarray: ...
+    def move_to_pose(
+        self,
+        T_base_tcp: np.ndarray,
+        *,
+        q_hint: np.ndarray | None = None,
+        dynamics_factor: float | None = None,
+        asynchronous: bool = False,
+    ) -> np.ndarray: ...
+    def move_linear(
+        self,
+        T_base_tcp: np.ndarray,
+        *,
+        dynamics_factor: float | None = None,
+        asynchronous: bool = False,
+    ) -> np.ndarray: ...
+    def wait(self, timeout: float | None = None) -> bool: ...
+    def wait_settled(self, tolerance_rad: float = 1e-3, timeout: float = 3.0) -> bool: ...
+    def stop(self) -> None: ...
+    def recover(self) -> bool: ...
+
+
+class FrankyArm:
+    """The FR3 driven with franky-control, simulated (franky-sim) or real alike.
+
+    Args:
+        host: address of the robot or the franky-sim server.
+        dynamics_factor: franky's relative dynamics factor for motions, in (0, 1].
+        kinematics: the FR3 model for IK, checks and ``ArmState`` poses.
+        workspace: where the TCP may go.
+        enforce_realtime: demand a realtime kernel (``RealtimeConfig.Enforce``), as a real cell
+            should; franky-sim on an ordinary kernel needs False.
+        connect_timeout: seconds to wait for the robot to accept the connection.
+    """
+
+    def __init__(
+        self,
+        host: str,
+        *,
+        dynamics_factor: float = limits.DEFAULT_DYNAMICS_FACTOR,
+        kinematics: FR3Kinematics | None = None,
+        workspace: limits.Workspace | None = None,
+        enforce_realtime: bool = False,
+        connect_timeout: float = CONNECT_TIMEOUT_S,
+    ):
+        if kinematics is None:
+            from .kinematics import FR3Kinematics
+
+            kinematics = FR3Kinematics()
+        self.host = host
+        self.dynamics_factor = _checked_factor(dynamics_factor)
+        self.kinematics = kinematics
+        self.workspace = workspace or limits.Workspace()
+        self.enforce_realtime = enforce_realtime
+        self.connect_timeout = connect_timeout
+        self._franky: Any = None
+        self._robot: Any = None
+        self._stop_epoch = 0  # bumped by stop(): a motion started before a bump was stopped
+        self._motion_epoch = 0
+        self._motion_action = "the last motion"
+
+    @property
+    def is_connected(self) -> bool:
+        return self._robot is not None
+
+    @property
+    def robot(self) -> Any:
+        """The underlying ``franky.Robot``, for diagnostics."""
+        return self._require()
+
+    def connect(self) -> None:
+        """Connect to the FR3 at ``host``; raises :class:`ArmConnectionError` if it cannot."""
+        if self._robot is not None:
+            return
+        try:
+            import franky
+        except ImportError as e:
+            raise ArmError("franky-control is not installed (pip install franky-control)") from e
+        rt = franky.RealtimeConfig
+        config = rt.Enforce if self.enforce_realtime else rt.Ignore
+        try:
+            robot = call_with_timeout(
+                lambda: franky.Robot(self.host, realtime_config=config), self.connect_timeout
+            )
+        except TimeoutError:
+            raise ArmConnectionError(
+                f"the FR3 at {self.host} did not answer within {self.connect_timeout:.0f} s "
+                "(is another client connected to it?)"
+            ) from None
+        except franky_errors(franky) as e:
+            raise ArmConnectionError(f"cannot connect to the FR3 at {self.host}: {e}") from e
+        robot.relative_dynamics_factor = 1.0  # each motion carries the absolute factor
+        self._franky, self._robot = franky, robot
+        if robot.has_errors:
+            log.warning("the FR3 at %s has errors on connect; recovering", self.host)
+            self.recover()
+        log.info("connected to the FR3 at %s", self.host)
+
+    def disconnect(self) -> None:
+        """Stop any motion and drop the connection."""
+        if self._robot is None:
+            return
+        try:
+            if self._robot.is_in_control:
+                self.stop()
+        finally:
+            self._robot = None
+            log.info("disconnected from the FR3 at %s", self.host)
+
+    def __enter__(self) -> Self:
+        self.connect()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.disconnect()
+
+    def state(self) -> ArmState:
+        """The joint state, with flange and TCP poses from our kinematics at the measured q."""
+        robot = self._require()
+        with self._translate("reading the state"):
+            s = robot.state
+        q = np.array(s.q, dtype=np.float64)
+        T_base_flange = self.kinematics.fk(q, "flange")
+        return ArmState(
+            q=q,
+            dq=np.array(s.dq, dtype=np.float64),
+            T_base_flange=T_base_flange,
+            T_base_tcp=T_base_flange @ self.kinematics.T_flange_tcp,
+            time_s=float(s.time.to_sec()),
+        )
+
+    def move_joints(
+        self, q: np.ndarray, *, dynamics_factor: float | None = None, asynchronous: bool = False
+    ) -> np.ndarray:
+        """Joint motion to ``q`` (7,), rad; returns the target commanded.
+
+        Unless ``asynchronous``, returns when franky reports the motion done, with up to
+        ~0.02 rad still to settle (see :meth:`wait_settled`).
+        """
+        robot = self._require()
+        try:
+            target = limits.check_joint_target(q)
+        except limits.LimitError as e:
+            raise MotionRefused(f"joint target refused: {e}") from e
+        motion = self._franky.JointMotion(
+            target, relative_dynamics_factor=self._factor(dynamics_factor)
+        )
+        self._start(
+            robot, motion, f"joint motion to {np.round(target, 4).tolist()} rad", asynchronous
+        )
+        return target
+
+    def move_to_pose(
+        self,
+        T_base_tcp: np.ndarray,
+        *,
+        q_hint: np.ndarray | None = None,
+        dynamics_factor: float | None = None,
+        asynchronous: bool = False,
+    ) -> np.ndarray:
+        """Joint motion to an IK solution for ``T_base_tcp`` (seeded with ``q_hint``, else the
+        current q); returns the joint target (7,), rad."""
+        T = self._check_pose(T_base_tcp)
+        seed = self.state().q if q_hint is None else np.asarray(q_hint, dtype=np.float64)
+        result = self.kinematics.ik(T, seed)
+        if not result.success:
+            raise MotionRefused(f"TCP target at {_mm(T)} refused: {result.message}")
+        return self.move_joints(
+            result.q, dynamics_factor=dynamics_factor, asynchronous=asynchronous
+        )
+
+    def move_linear(
+        self,
+        T_base_tcp: np.ndarray,
+        *,
+        dynamics_factor: float | None = None,
+        asynchronous: bool = False,
+    ) -> np.ndarray:
+        """Cartesian motion of the TCP along the line to ``T_base_tcp``; returns the pose sent.
+
+        Checked first at :data:`LINEAR_PATH_SAMPLES` poses along the line (position linear,
+        rotation slerp): workspace, IK within the joint limits seeded with the previous sample,
+        and no joint jumping more than :data:`LINEAR_MAX_JOINT_STEP` between samples. The robot
+        solves its own IK while it moves; this is our model's prediction of it. franky's
+        Cartesian trajectory is near, not on, the line (seen: up to 2 % of the path length).
+        """
+        T = self._check_pose(T_base_tcp)
+        q_prev = self.state().q
+        for s, T_s in _interpolate(self.kinematics.fk(q_prev), T, LINEAR_PATH_SAMPLES):
+            where = f"linear path refused at {s:.0%} along the line to {_mm(T)}"
+            try:
+                self.workspace.check(T_s, self.kinematics.T_flange_tcp)
+            except limits.LimitError as e:
+                raise MotionRefused(f"{where}: {e}") from e
+            result = self.kinematics.ik(T_s, q_prev)
+            if not result.success:
+                raise MotionRefused(f"{where}: {result.message}")
+            step = np.abs(result.q - q_prev)
+            if step.max() > LINEAR_MAX_JOINT_STEP:
+                raise MotionRefused(
+                    f"{where}: no continuous path within the joint limits; joint "
+                    f"{step.argmax() + 1} would jump {step.max():.2f} rad between samples "
+                    f"(allowed {LINEAR_MAX_JOINT_STEP} rad)"
+                )
+            q_prev = limits.check_joint_target(result.q)  # ik stays in limits; the invariant
+        robot, f = self._require(), self._franky
+        motion = f.CartesianMotion(
+            f.Affine(T),
+            f.ReferenceType.Absolute,
+            relative_dynamics_factor=self._factor(dynamics_factor),
+        )
+        self._start(robot, motion, f"linear motion to {_mm(T)}", asynchronous)
+        return T
+
+    def wait(self, timeout: float | None = None) -> bool:
+        """Wait for the motion to finish; False if ``timeout`` (s) passed first.
+
+        Raises the motion's failure: :class:`ReflexError`, :class:`MotionStopped`, ….
+        """
+        robot, epoch = self._require(), self._motion_epoch
+        try:
+            with self._translate(self._motion_action, epoch):
+                done = bool(robot.join_motion(timeout))
+            if epoch != self._stop_epoch:
+                raise MotionStopped(f"{self._motion_action} was stopped by stop()")
+        except MotionStopped:
+            self._motion_epoch = self._stop_epoch  # report a stop once
+            raise
+        return done
+
+    def wait_settled(self, tolerance_rad: float = 1e-3, timeout: float = 3.0) -> bool:
+        """Wait for the motion to end and the joints to rest; False on timeout.
+
+        At rest every |dq| < ``tolerance_rad / SETTLE_TIME_CONSTANT_S`` and q moved less than
+        that over :data:`SETTLE_POLL_S`, so less than about ``tolerance_rad`` is still to go.
+        """
+        deadline = time.monotonic() + timeout
+        if not self.wait(timeout):
+            return False
+        v_max = tolerance_rad / SETTLE_TIME_CONSTANT_S
+        q_prev = None
+        while True:
+            s = self.state()
+            if (
+                q_prev is not None
+                and np.max(np.abs(s.dq)) < v_max
+                and np.max(np.abs(s.q - q_prev)) < v_max * SETTLE_POLL_S
+            ):
+                return True
+            if time.monotonic() > deadline:
+                log.warning("not settled in %.1f s: |dq| %.4f rad/s", timeout, np.abs(s.dq).max())
+                return False
+            q_prev = s.q
+            time.sleep(SETTLE_POLL_S)
+
+    def stop(self) -> None:
+        """Emergency stop: halt at once and hold where the arm is. Safe from any thread.
+
+        ``robot.stop()`` preempts the motion; then zero joint velocity is commanded for
+        :data:`STOP_HOLD_MS` at full dynamics so the arm holds where it is. (After
+        ``robot.stop()`` alone franky-sim servos on to the last commanded position, taking
+        ~0.4 s to rest.) A motion being waited on raises :class:`MotionStopped`.
+        """
+        robot, f = self._require(), self._franky
+        self._stop_epoch += 1
+        with self._translate("stopping"):
+            robot.stop()
+        deadline = time.monotonic() + STOP_HOLD_MS / 1e3
+        while robot.is_in_control and time.monotonic() < deadline:
+            time.sleep(0.0005)
+        for attempt in range(2):  # the first move() may deliver the preempted motion's error
+            hold = f.JointVelocityMotion(
+                np.zeros(limits.N_JOINTS), duration=f.Duration(STOP_HOLD_MS)
+            )
+            try:
+                robot.move(hold, asynchronous=True)
+                robot.join_motion(1.0)
+                break
+            except franky_errors(f) as e:
+                if attempt:
+                    log.warning("the zero-velocity hold after stop() failed: %s", e)
+        log.info("arm stopped")
+
+    def recover(self) -> bool:
+        """Run the robot's automatic error recovery; True if it succeeded."""
+        robot = self._require()
+        with self._translate("recovering from errors"):
+            ok = bool(robot.recover_from_errors())
+        log.info("error recovery %s", "succeeded" if ok else "failed")
+        return ok
+
+    def _require(self) -> Any:
+        if self._robot is None:
+            raise ArmError(f"the arm at {self.host} is not connected; call connect() first")
+        return self._robot
+
+    def _factor(self, override: float | None) -> float:
+        return _checked_factor(self.dynamics_factor if override is None else override)
+
+    def _check_pose(self, T_base_tcp: np.ndarray) -> np.ndarray:
+        T = np.asarray(T_base_tcp, dtype=np.float64)
+        try:
+            self.workspace.check(T, self.kinematics.T_flange_tcp)
+        except limits.LimitError as e:
+            raise MotionRefused(f"TCP target refused: {e}") from e
+        R = T[:3, :3]
+        if not (np.allclose(R.T @ R, np.eye(3), atol=1e-6) and np.linalg.det(R) > 0):
+            raise MotionRefused("TCP target refused: its rotation is not a rotation matrix")
+        if not np.allclose(T[3], [0.0, 0.0, 0.0, 1.0]):
+            raise MotionRefused("TCP target refused: its last row is not [0, 0, 0, 1]")
+        return T
+
+    def _start(self, robot: Any, motion: Any, action: str, asynchronous: bool) -> None:
+        epoch = self._stop_epoch
+        log.info("%s", action)
+        with self._translate(action, epoch):
+            robot.move(motion, asynchronous=True)
+        self._motion_epoch, self._motion_action = epoch, action
+        if not asynchronous:
+            self.wait()
+
+    @contextmanager
+    def _translate(self, action: str, epoch: int | None = None) -> Iterator[None]:
+        f = self._franky
+        try:
+            yield
+        except f.NetworkException as e:
+            raise ArmConnectionError(f"lost the FR3 at {self.host} while {action}: {e}") from e
+        except f.ControlException as e:
+            if epoch is not None and epoch != self._stop_epoch:
+                raise MotionStopped(f"{action} was stopped by stop()") from e
+            raise self._reflex(action, e) from e
+        except franky_errors(f) as e:
+            raise ArmError(f"{action} failed on the FR3 at {self.host}: {e}") from e
+
+    def _reflex(self, action: str, e: BaseException) -> ReflexError:
+        try:
+            errors = str(self._robot.state.last_motion_errors)
+        except Exception:  # the state itself may be what failed
+            errors = "unknown"
+        try:
+            recovered = bool(self._robot.recover_from_errors())
+        except Exception as rec:
+            log.error("automatic error recovery failed: %s", rec)
+            recovered = False
+        message = (
+            f"{action} aborted by the robot: {e} (errors: {errors}); automatic recovery "
+            f"{'succeeded' if recovered else 'failed'}"
+        )
+        log.error("%s", message)
+        return ReflexError(message, recovered=recovered)
+
+
+def _checked_factor(factor: float) -> float:
+    try:
+        return limits.check_dynamics_factor(factor)
+    except limits.LimitError as e:
+        raise MotionRefused(str(e)) from e
+
+
+def franky_errors(f: Any) -> tuple[type[BaseException], ...]:
+    """Every exception class franky raises (several do not derive from ``franky.Exception``)."""
+    names = "Exception InvalidMotionTypeException MotionReuseException ReactionRecursionException"
+    names += " TorqueSignalTimeoutException GripperException"
+    return tuple(getattr(f, n) for n in names.split() if hasattr(f, n))
+
+
+def call_with_timeout(fn: Callable[[], T], timeout: float) -> T:
+    """``fn()`` in a daemon thread; TimeoutError if it takes longer than ``timeout`` s (the
+    thread is then abandoned: libfranka's connect cannot be cancelled)."""
+    box: dict[str, Any] = {}
+
+    def run() -> None:
+        try:
+            box["value"] = fn()
+        except BaseException as e:
+            box["error"] = e
+
+    thread = threading.Thread(target=run, daemon=True, name="franky-connect")
+    thread.start()
+    thread.join(timeout)
+    if thread.is_alive():
+        raise TimeoutError
+    if "error" in box:
+        raise box["error"]
+    return box["value"]
+
+
+def _interpolate(T0: np.ndarray, T1: np.ndarray, n: int) -> Iterator[tuple[float, np.ndarray]]:
+    """``n`` poses after ``T0`` up to ``T1``: linear in position, slerp in rotation."""
+    from scipy.spatial.transform import Rotation, Slerp
+
+    slerp = Slerp([0.0, 1.0], Rotation.from_matrix(np.stack([T0[:3, :3], T1[:3, :3]])))
+    for s in np.linspace(0.0, 1.0, n + 1)[1:]:
+        T = np.eye(4)
+        T[:3, :3] = slerp([s]).as_matrix()[0]
+        T[:3, 3] = (1.0 - s) * T0[:3, 3] + s * T1[:3, 3]
+        yield float(s), T
+
+
+def _mm(T: np.ndarray) -> str:
+    x, y, z = np.asarray(T)[:3, 3] * 1e3
+    return f"({x:.1f}, {y:.1f}, {z:.1f}) mm"

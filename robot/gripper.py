@@ -1,0 +1,273 @@
+"""The Franka Hand: a :class:`Gripper` protocol, implemented once on franky-control.
+
+:class:`FrankyGripper` drives franky-sim's simulated hand and a real Franka Hand alike; only
+``host`` differs. Widths are the distance between the fingers in metres
+(0 … :data:`limits.HAND_MAX_WIDTH`), forces newtons, speeds m/s, times seconds. Commands return
+what was applied: a width or force outside the hand's range is clipped (and logged), and the
+result carries the clipped value.
+
+How to grasp, on franky-sim and a real FR3 alike: command a width well *below* the object
+(default 0) with a large ``epsilon_outer``, then judge "holding something" from the final
+width. franky-sim's fingers are a PD controller on the goal width with the force as its cap, so
+commanding the object's own width leaves no error to squeeze with; a real hand closes on the
+object at the set force either way. libfranka's own success test (final width within
+[width − ε_inner, width + ε_outer]) is then true for an empty hand too, so it is not used:
+``GraspResult.grasped`` is ``final width > HOLDING_MIN_WIDTH``.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass
+from typing import Any, Protocol, Self, runtime_checkable
+
+from . import limits
+from .arm import CONNECT_TIMEOUT_S, call_with_timeout, franky_errors
+
+log = logging.getLogger(__name__)
+
+HOLDING_MIN_WIDTH = 0.005  # m; fingers closed on nothing end below this (franky-sim: 1.6 mm)
+COMMAND_MARGIN_S = 3.0  # s allowed beyond travel / speed before a command is given up on
+POLL_S = 0.02  # s between checks of a running command (for stop() and the timeout)
+
+
+class GripperError(RuntimeError):
+    """The hand failed, refused, timed out or cannot be reached; the message says which."""
+
+
+class GripperStopped(GripperError):
+    """The command was cut short by :meth:`FrankyGripper.stop`."""
+
+
+@dataclass(frozen=True)
+class GripperState:
+    """The hand's state: ``width_m`` and ``max_width_m`` (m), ``is_grasped`` as the hand
+    reports it (see the module docstring for why grasps are judged by width),
+    ``temperature_c`` (°C), ``time_s`` (controller time, s)."""
+
+    width_m: float
+    max_width_m: float
+    is_grasped: bool
+    temperature_c: float
+    time_s: float
+
+
+@dataclass(frozen=True)
+class GraspResult:
+    """What a grasp did.
+
+    Attributes:
+        width_m: finger distance after the grasp, m.
+        grasped: something is held (``width_m > HOLDING_MIN_WIDTH``).
+        force_n: the force applied, N, after clipping into the hand's range.
+        commanded_width_m: the width commanded, m, after clipping.
+        speed_mps: the closing speed applied, m/s.
+    """
+
+    width_m: float
+    grasped: bool
+    force_n: float
+    commanded_width_m: float
+    speed_mps: float
+
+
+@runtime_checkable
+class Gripper(Protocol):
+    """A parallel gripper; widths in metres, forces in newtons, speeds in m/s."""
+
+    @property
+    def is_connected(self) -> bool: ...
+    def connect(self) -> None: ...
+    def disconnect(self) -> None: ...
+    def __enter__(self) -> Self: ...
+    def __exit__(self, *exc: object) -> None: ...
+    def state(self) -> GripperState: ...
+    def width(self) -> float: ...
+    def move(self, width: float, speed: float = limits.HAND_MAX_SPEED) -> float: ...
+    def open(self, speed: float = limits.HAND_MAX_SPEED) -> float: ...
+    def grasp(
+        self,
+        *,
+        width: float = 0.0,
+        force: float = 40.0,
+        speed: float = limits.HAND_MAX_SPEED,
+        epsilon_inner: float = 0.005,
+        epsilon_outer: float = 0.08,
+    ) -> GraspResult: ...
+    def stop(self) -> None: ...
+
+
+class FrankyGripper:
+    """The Franka Hand through franky-control.
+
+    Args:
+        host: address of the robot or the franky-sim server.
+        connect_timeout: seconds to wait for the hand to accept the connection.
+    """
+
+    def __init__(self, host: str, *, connect_timeout: float = CONNECT_TIMEOUT_S):
+        self.host = host
+        self.connect_timeout = connect_timeout
+        self._franky: Any = None
+        self._gripper: Any = None
+        self._stop_epoch = 0
+
+    @property
+    def is_connected(self) -> bool:
+        return self._gripper is not None
+
+    def connect(self) -> None:
+        """Connect to the hand at ``host``; raises :class:`GripperError` if it cannot."""
+        if self._gripper is not None:
+            return
+        try:
+            import franky
+        except ImportError as e:
+            raise GripperError(
+                "franky-control is not installed (pip install franky-control)"
+            ) from e
+        try:
+            self._gripper = call_with_timeout(
+                lambda: franky.Gripper(self.host), self.connect_timeout
+            )
+        except TimeoutError:
+            raise GripperError(
+                f"the Franka Hand at {self.host} did not answer within {self.connect_timeout:.0f} s"
+            ) from None
+        except franky_errors(franky) as e:
+            raise GripperError(f"cannot connect to the Franka Hand at {self.host}: {e}") from e
+        self._franky = franky
+        log.info("connected to the Franka Hand at %s", self.host)
+
+    def disconnect(self) -> None:
+        self._gripper = None
+
+    def __enter__(self) -> Self:
+        self.connect()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.disconnect()
+
+    def state(self) -> GripperState:
+        s = self._call("reading the state", lambda g: g.state)
+        return GripperState(
+            width_m=float(s.width),
+            max_width_m=float(s.max_width),
+            is_grasped=bool(s.is_grasped),
+            temperature_c=float(s.temperature),
+            time_s=float(s.time.to_sec()),
+        )
+
+    def width(self) -> float:
+        """The finger distance now, m."""
+        return float(self._call("reading the width", lambda g: g.width))
+
+    def move(self, width: float, speed: float = limits.HAND_MAX_SPEED) -> float:
+        """Move the fingers to ``width`` (m, clipped into the hand's range) at ``speed`` (m/s);
+        returns the width reached, m."""
+        width, speed = _clip_width(width), _clip_speed(speed)
+        self._run(f"moving to {width * 1e3:.1f} mm", lambda g: g.move_async(width, speed), speed)
+        return self.width()
+
+    def open(self, speed: float = limits.HAND_MAX_SPEED) -> float:
+        """Open fully; returns the width reached, m."""
+        speed = _clip_speed(speed)
+        self._run("opening", lambda g: g.open_async(speed), speed)
+        return self.width()
+
+    def grasp(
+        self,
+        *,
+        width: float = 0.0,
+        force: float = 40.0,
+        speed: float = limits.HAND_MAX_SPEED,
+        epsilon_inner: float = 0.005,
+        epsilon_outer: float = 0.08,
+    ) -> GraspResult:
+        """Close on an object at ``force`` (N); see the module docstring for the call to make.
+
+        ``width`` (m) and ``force`` are clipped into the hand's range, ``speed`` (m/s) into
+        (0, HAND_MAX_SPEED]; epsilons (m) must be ≥ 0. Returns what was applied and held.
+        """
+        if not (epsilon_inner >= 0.0 and epsilon_outer >= 0.0):
+            raise ValueError(f"epsilons must be ≥ 0 m, got {epsilon_inner}, {epsilon_outer}")
+        width, speed = _clip_width(width), _clip_speed(speed)
+        force_applied = _clip("force", force, limits.HAND_MIN_FORCE, limits.HAND_MAX_FORCE, "N")
+        self._run(
+            f"grasping at {width * 1e3:.1f} mm with {force_applied:.0f} N",
+            lambda g: g.grasp_async(
+                width,
+                speed,
+                force_applied,
+                epsilon_inner=epsilon_inner,
+                epsilon_outer=epsilon_outer,
+            ),
+            speed,
+        )
+        final = self.width()
+        result = GraspResult(final, final > HOLDING_MIN_WIDTH, force_applied, width, speed)
+        log.info(
+            "grasp: fingers at %.1f mm, %s", final * 1e3, "holding" if result.grasped else "empty"
+        )
+        return result
+
+    def stop(self) -> None:
+        """Stop a running move or grasp at once; the command waited on raises GripperStopped."""
+        self._stop_epoch += 1
+        self._call("stopping", lambda g: g.stop())
+        log.info("gripper stopped")
+
+    def _call(self, action: str, fn: Any) -> Any:
+        if self._gripper is None:
+            raise GripperError(f"the Franka Hand at {self.host} is not connected; call connect()")
+        try:
+            return fn(self._gripper)
+        except franky_errors(self._franky) as e:
+            raise GripperError(f"{action} failed on the Franka Hand at {self.host}: {e}") from e
+
+    def _run(self, action: str, start: Any, speed: float) -> None:
+        """Start an asynchronous command and wait for it, watching for stop() and a timeout.
+
+        (franky-sim 1.0.4 never answers a command that stop() cut short; then this raises
+        GripperStopped, but franky's gripper takes no further command: see the tests' fixture.)
+        """
+        epoch = self._stop_epoch
+        log.info("gripper: %s", action)
+        future = self._call(action, start)
+        timeout = limits.HAND_MAX_WIDTH / speed + COMMAND_MARGIN_S
+        deadline = time.monotonic() + timeout
+        while True:
+            done = self._call(action, lambda g: future.wait(POLL_S))
+            if epoch != self._stop_epoch:
+                raise GripperStopped(f"{action} was stopped by stop()")
+            if done:
+                break
+            if time.monotonic() > deadline:
+                raise GripperError(f"{action} did not finish within {timeout:.1f} s")
+        ok = self._call(action, lambda g: future.get())
+        if not ok:
+            log.warning(
+                "gripper: %s reported failure; fingers at %.1f mm", action, self.width() * 1e3
+            )
+
+
+def _clip(name: str, value: float, lo: float, hi: float, unit: str) -> float:
+    if not math.isfinite(value):
+        raise ValueError(f"gripper {name} must be a finite number of {unit}, got {value}")
+    clipped = min(max(float(value), lo), hi)
+    if clipped != value:
+        log.warning("gripper %s %.4g %s clipped to %.4g %s", name, value, unit, clipped, unit)
+    return clipped
+
+
+def _clip_width(width: float) -> float:
+    return _clip("width", width, 0.0, limits.HAND_MAX_WIDTH, "m")
+
+
+def _clip_speed(speed: float) -> float:
+    if not speed > 0.0:
+        raise ValueError(f"gripper speed must be > 0 m/s, got {speed}")
+    return _clip("speed", speed, 0.0, limits.HAND_MAX_SPEED, "m/s")

@@ -1,0 +1,336 @@
+"""FrankyArm against a real franky-sim server (MuJoCo FR3 speaking the libfranka protocol).
+
+The server runs in a subprocess on its own loopback address, started once for the module.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+import select
+import socket
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Iterator
+
+import numpy as np
+import pytest
+
+from robot import limits
+from robot.arm import (
+    Arm,
+    ArmConnectionError,
+    ArmError,
+    FrankyArm,
+    MotionRefused,
+    MotionStopped,
+    ReflexError,
+)
+from robot.kinematics import Q_HOME, FR3Kinematics
+
+log = logging.getLogger(__name__)
+
+HOST = "127.0.0.57"
+
+# The server carries the project's franky-sim fixes (robot/sim/franky_fixes.py), as the rig does.
+SIM_SCRIPT = """
+import sys
+import xml.etree.ElementTree as ET
+import franky_sim
+from franky_sim.mujoco_simulator import MujocoSimulator
+from robot.sim.franky_fixes import STABLE_KV, patch_gripper_stop
+patch_gripper_stop()
+sim = MujocoSimulator()
+sim.add_robot(kv=STABLE_KV)
+if len(sys.argv) > 2:  # a fixed 20 x 30 x 20 mm block (30 mm along base y) at argv[2]
+    ET.SubElement(sim.worldbody, "geom", type="box", size="0.01 0.015 0.01", pos=sys.argv[2])
+with sim, franky_sim.SimulationServer(sim, hostname_candidates=[sys.argv[1]]) as server:
+    print("ready", flush=True)
+    server.run_forever()
+"""
+
+
+@contextlib.contextmanager
+def franky_sim_server(
+    host: str, *, block_at: tuple[float, float, float] | None = None, timeout: float = 20.0
+) -> Iterator[subprocess.Popen]:
+    """A franky-sim server on ``host``, serving once this returns.
+
+    ``block_at``: base-frame position (m) of a fixed 30 mm block, e.g. between the fingers.
+    """
+    with socket.socket() as probe:  # refuse to run the tests against someone else's server
+        if probe.connect_ex((host, 1337)) == 0:
+            raise RuntimeError(f"something already serves the libfranka port on {host}")
+    args = [sys.executable, "-c", SIM_SCRIPT, host]
+    if block_at is not None:
+        args.append(" ".join(map(str, block_at)))
+    env = dict(os.environ, MUJOCO_GL="egl")
+    proc = subprocess.Popen(args, env=env, stdout=subprocess.PIPE, text=True)
+    try:
+        # Readiness from the server itself: a franky client made and dropped here would leave
+        # franky's Gripper.stop() in this process blocking until the running command ends.
+        deadline = time.monotonic() + timeout
+        line = None
+        while line != "ready":
+            remaining = deadline - time.monotonic()
+            if remaining <= 0 or not select.select([proc.stdout], [], [], remaining)[0]:
+                raise RuntimeError(f"franky-sim did not start on {host} within {timeout} s")
+            line = proc.stdout.readline()
+            if not line:
+                raise RuntimeError(f"franky-sim exited with code {proc.wait()} on {host}")
+            line = line.strip()
+        yield proc
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(5)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
+@pytest.fixture(scope="module")
+def kin() -> FR3Kinematics:
+    return FR3Kinematics()
+
+
+@pytest.fixture(scope="module")
+def arm(kin) -> Iterator[FrankyArm]:
+    with franky_sim_server(HOST), FrankyArm(HOST, kinematics=kin) as arm:
+        yield arm
+
+
+@pytest.fixture
+def home(arm) -> FrankyArm:
+    """The arm at rest in the home configuration."""
+    arm.move_joints(Q_HOME)
+    assert arm.wait_settled()
+    return arm
+
+
+def rot_z(a: float) -> np.ndarray:
+    T = np.eye(4)
+    T[:2, :2] = [[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]]
+    return T
+
+
+def rotation_error(R_a: np.ndarray, R_b: np.ndarray) -> float:
+    return float(np.arccos(np.clip((np.trace(R_a.T @ R_b) - 1) / 2, -1.0, 1.0)))
+
+
+def test_frankyarm_is_an_arm(arm):
+    assert isinstance(arm, Arm) and arm.is_connected
+
+
+def test_franky_end_effector_is_our_tcp_frame(home, kin):
+    """franky's end effector (F_T_EE, O_T_EE) is kinematics' "tcp" frame.
+
+    franky-sim reports O_T_EE at the desired joints q_d, not the measured q (its kinematics()
+    returns a view into pinocchio data that the q_d pose then overwrites), so the exact
+    comparison is with fk(q_d); at rest fk(q) differs by the tracking error only.
+    """
+    from scipy.spatial.transform import Rotation
+
+    s = home.robot.state  # one snapshot
+    np.testing.assert_allclose(s.F_T_EE.matrix, kin.T_flange_tcp, atol=1e-6)
+    for T_ee in (s.O_T_EE.matrix, home.robot.current_cartesian_state.pose.end_effector_pose.matrix):
+        T_ours = kin.fk(np.array(s.q_d))
+        assert np.linalg.norm(T_ee[:3, 3] - T_ours[:3, 3]) <= 1e-6
+        assert rotation_error(T_ee[:3, :3], T_ours[:3, :3]) <= 1e-6
+        assert np.linalg.norm(T_ee[:3, 3] - kin.fk(np.array(s.q))[:3, 3]) <= 1e-4
+    # franky quaternions are (x, y, z, w), as scipy's
+    ee = home.robot.current_cartesian_state.pose.end_effector_pose
+    R_q = Rotation.from_quat(np.array(ee.quaternion)).as_matrix()
+    assert rotation_error(R_q, np.array(ee.matrix)[:3, :3]) <= 1e-6
+
+
+def test_joint_move_reaches_target(home):
+    target = Q_HOME + np.array([0.25, -0.2, 0.15, 0.3, -0.2, 0.25, -0.3])
+    commanded = home.move_joints(target)
+    np.testing.assert_array_equal(commanded, target)
+    assert home.wait_settled(tolerance_rad=1e-3)
+    err = float(np.max(np.abs(home.state().q - target)))
+    log.info("joint move: max joint error after wait_settled %.2e rad", err)
+    assert err < 1e-3
+
+
+def test_move_to_pose_within_1mm(home, kin):
+    T = kin.fk(Q_HOME) @ rot_z(0.3)
+    T[:3, 3] += [0.05, -0.1, -0.12]
+    q = home.move_to_pose(T)
+    np.testing.assert_allclose(kin.fk(q), T, atol=1e-5)
+    assert home.wait_settled(tolerance_rad=1e-4)
+    T_reached = kin.fk(home.state().q)
+    err = np.linalg.norm(T_reached[:3, 3] - T[:3, 3])
+    log.info("move_to_pose: TCP error %.3f mm", err * 1e3)
+    assert err < 1e-3
+    assert rotation_error(T_reached[:3, :3], T[:3, :3]) < np.radians(0.1)
+
+
+def test_move_linear_within_1mm_and_straight(home, kin):
+    T0 = home.state().T_base_tcp
+    T = T0 @ rot_z(-0.4)
+    T[:3, 3] += [-0.1, 0.15, -0.15]
+    home.move_linear(T, asynchronous=True)
+    path = []
+    while home.robot.is_in_control:
+        path.append(home.state().T_base_tcp[:3, 3])
+        time.sleep(0.01)
+    assert home.wait_settled(tolerance_rad=1e-4)
+    T_reached = kin.fk(home.state().q)
+    err = np.linalg.norm(T_reached[:3, 3] - T[:3, 3])
+    d = (T[:3, 3] - T0[:3, 3]) / np.linalg.norm(T[:3, 3] - T0[:3, 3])
+    off = [np.linalg.norm((p - T0[:3, 3]) - np.dot(p - T0[:3, 3], d) * d) for p in path]
+    log.info(
+        "move_linear: TCP error %.3f mm; %d samples, max %.2f mm off the line",
+        err * 1e3,
+        len(path),
+        max(off) * 1e3,
+    )
+    assert err < 1e-3
+    assert rotation_error(T_reached[:3, :3], T[:3, :3]) < np.radians(0.1)
+    assert len(path) > 10 and max(off) < 5e-3
+
+
+def assert_refused(arm: FrankyArm, call, match: str) -> None:
+    """``call`` raises MotionRefused naming the limit, and nothing was commanded or moved."""
+    assert arm.wait_settled(tolerance_rad=1e-4)
+    q_before, q_d_before = arm.state().q, np.array(arm.robot.state.q_d)
+    with pytest.raises(MotionRefused, match=match) as info:
+        call()
+    assert isinstance(info.value, limits.LimitError)
+    time.sleep(0.3)
+    assert not arm.robot.is_in_control
+    np.testing.assert_allclose(arm.robot.state.q_d, q_d_before, atol=1e-9)  # nothing commanded
+    moved = float(np.max(np.abs(arm.state().q - q_before)))
+    assert moved < 1e-4, f"the arm moved {moved:.2e} rad after a refused target"
+
+
+def test_joint_target_above_joint_4_limit_is_refused(home):
+    q = Q_HOME.copy()
+    q[3] = -0.05
+    assert_refused(home, lambda: home.move_joints(q), r"joint 4 .* upper limit -0\.1169")
+
+
+@pytest.mark.parametrize(
+    ("xyz", "match"),
+    [((1.5, 0.0, 0.4), "workspace's upper bound"), ((0.85, 0.85, 1.0), "out of reach")],
+)
+def test_far_pose_is_refused(home, kin, xyz, match):
+    T = kin.fk(Q_HOME)
+    T[:3, 3] = xyz
+    assert_refused(home, lambda: home.move_to_pose(T), match)
+    assert_refused(home, lambda: home.move_linear(T), match)
+
+
+def test_linear_path_through_the_base_is_refused(home, kin):
+    start, goal = kin.fk(Q_HOME), kin.fk(Q_HOME)
+    start[:3, 3] = [0.35, 0.35, 0.3]
+    goal[:3, 3] = [-0.35, -0.35, 0.3]
+    home.workspace.check(goal, kin.T_flange_tcp)  # the goal itself is fine …
+    assert kin.ik(goal, Q_HOME).success
+    home.move_to_pose(start)
+    assert home.wait_settled()
+    # … the line to it passes through the base
+    assert_refused(home, lambda: home.move_linear(goal), "along the line.*too close to the base")
+
+
+def test_linear_path_past_joint_7_limit_is_refused(arm, kin):
+    q = Q_HOME.copy()
+    q[6] = 3.0  # 0.05 rad short of joint 7's limit
+    arm.move_joints(q)
+    assert arm.wait_settled()
+    goal = kin.fk(q) @ rot_z(0.6)  # turning the hand on would take joint 7 past its limit
+    assert kin.ik(goal, q).success  # (the pose itself is reachable with joint 7 unwound)
+    assert_refused(arm, lambda: arm.move_linear(goal), "no continuous path.*joint 7")
+
+
+def test_stop_halts_a_long_motion_at_once(home):
+    far = Q_HOME + np.array([-1.2, 0.5, 0.0, -0.5, 0.0, 0.0, -1.2])
+    home.move_joints(far, asynchronous=True)
+    time.sleep(0.8)
+    speed = float(np.max(np.abs(home.state().dq)))
+    assert speed > 0.3, "the arm should be moving fast before the stop"
+    # stop() from another thread, as an operator's e-stop would come; this one watches
+    # Timed on the robot's own clock: the simulated FR3 runs slower than real time when the
+    # machine is loaded, and what must stay under 100 ms is the robot's stopping time.
+    stopper = threading.Thread(target=home.stop)
+    t0_robot = home.state().time_s
+    t0 = time.perf_counter()
+    stopper.start()
+    while np.max(np.abs((s := home.state()).dq)) >= 0.01:
+        assert time.perf_counter() - t0 < 2.0, "the arm did not stop"
+        time.sleep(0.001)  # a busy loop here slows franky's own threads on a small machine
+    t_still_wall = time.perf_counter() - t0
+    t_still = s.time_s - t0_robot
+    stopper.join()
+    t_call = time.perf_counter() - t0
+    log.info(
+        "stop(): from %.2f rad/s to |dq| < 0.01 rad/s in %.1f ms robot time, %.1f ms wall "
+        "(stop() returned after %.1f ms wall)",
+        speed,
+        t_still * 1e3,
+        t_still_wall * 1e3,
+        t_call * 1e3,
+    )
+    assert t_still < 0.1
+    q_stopped = home.state().q
+    assert np.max(np.abs(q_stopped - far)) > 0.3  # it stopped well short of the goal
+    with pytest.raises(MotionStopped):
+        home.wait()
+    time.sleep(0.3)
+    assert np.max(np.abs(home.state().q - q_stopped)) < 1e-3  # and it holds there
+    home.move_joints(Q_HOME)  # and it moves again
+    assert home.wait_settled()
+
+
+def test_connection_error_names_the_host():
+    with pytest.raises(ArmConnectionError, match=r"127\.0\.0\.59"):
+        FrankyArm("127.0.0.59").connect()
+
+
+def test_bad_dynamics_factor_is_refused(home):
+    with pytest.raises(limits.LimitError, match="dynamics factor"):
+        FrankyArm(HOST, dynamics_factor=1.5)
+    assert_refused(home, lambda: home.move_joints(Q_HOME, dynamics_factor=0.0), "dynamics factor")
+
+
+def test_commands_need_a_connection(kin):
+    with pytest.raises(ArmError, match="not connected"):
+        FrankyArm(HOST, kinematics=kin).move_joints(Q_HOME)
+
+
+class _ReflexRobot:
+    """Stands in for franky.Robot: every motion ends in a reflex (franky-sim has none)."""
+
+    def __init__(self, franky):
+        self.franky, self.recoveries, self.has_errors = franky, 0, False
+
+    def move(self, motion, asynchronous=False):
+        self.has_errors = True
+        raise self.franky.ControlException(
+            'libfranka: Move command aborted: motion aborted by reflex! ["cartesian_reflex"]'
+        )
+
+    def recover_from_errors(self):
+        self.recoveries += 1
+        self.has_errors = False
+        return True
+
+    @property
+    def state(self):
+        raise self.franky.NetworkException("no state in this stand-in")
+
+
+def test_reflex_is_raised_after_one_automatic_recovery(kin):
+    import franky
+
+    arm = FrankyArm("stand-in", kinematics=kin)
+    fake = _ReflexRobot(franky)
+    arm._franky, arm._robot = franky, fake  # as connect() would have set them
+    with pytest.raises(ReflexError, match="cartesian_reflex") as info:
+        arm.move_joints(Q_HOME)
+    assert info.value.recovered and fake.recoveries == 1 and not fake.has_errors
