@@ -30,14 +30,14 @@ from typing import TYPE_CHECKING, Any, Protocol, Self, TypeVar, runtime_checkabl
 import numpy as np
 
 from . import limits
+from .motion_checks import check_linear_path, check_tcp_target
+from .motion_checks import mm as _mm
 
 if TYPE_CHECKING:
     from .kinematics import FR3Kinematics
 
 log = logging.getLogger(__name__)
 
-LINEAR_PATH_SAMPLES = 10  # poses checked along a move_linear path, the goal included
-LINEAR_MAX_JOINT_STEP = 0.5  # rad between neighbouring samples; more: the IK had to jump
 SETTLE_TIME_CONSTANT_S = 0.3  # s; |dq| × this bounds the joint error still to settle
 # (franky-sim: error/|dq| is 0.1 s early on, up to 0.3 s in the friction-slowed tail)
 SETTLE_POLL_S = 0.02  # s between samples in wait_settled
@@ -281,31 +281,16 @@ class FrankyArm:
     ) -> np.ndarray:
         """Cartesian motion of the TCP along the line to ``T_base_tcp``; returns the pose sent.
 
-        Checked first at :data:`LINEAR_PATH_SAMPLES` poses along the line (position linear,
-        rotation slerp): workspace, IK within the joint limits seeded with the previous sample,
-        and no joint jumping more than :data:`LINEAR_MAX_JOINT_STEP` between samples. The robot
+        Checked first along the line (:func:`robot.motion_checks.check_linear_path`): workspace,
+        IK within the joint limits, no joint jumping between samples. The robot
         solves its own IK while it moves; this is our model's prediction of it. franky's
         Cartesian trajectory is near, not on, the line (seen: up to 2 % of the path length).
         """
         T = self._check_pose(T_base_tcp)
-        q_prev = self.state().q
-        for s, T_s in _interpolate(self.kinematics.fk(q_prev), T, LINEAR_PATH_SAMPLES):
-            where = f"linear path refused at {s:.0%} along the line to {_mm(T)}"
-            try:
-                self.workspace.check(T_s, self.kinematics.T_flange_tcp)
-            except limits.LimitError as e:
-                raise MotionRefused(f"{where}: {e}") from e
-            result = self.kinematics.ik(T_s, q_prev)
-            if not result.success:
-                raise MotionRefused(f"{where}: {result.message}")
-            step = np.abs(result.q - q_prev)
-            if step.max() > LINEAR_MAX_JOINT_STEP:
-                raise MotionRefused(
-                    f"{where}: no continuous path within the joint limits; joint "
-                    f"{step.argmax() + 1} would jump {step.max():.2f} rad between samples "
-                    f"(allowed {LINEAR_MAX_JOINT_STEP} rad)"
-                )
-            q_prev = limits.check_joint_target(result.q)  # ik stays in limits; the invariant
+        try:
+            check_linear_path(self.kinematics, self.workspace, self.state().q, T)
+        except limits.LimitError as e:
+            raise MotionRefused(str(e)) from e
         robot, f = self._require(), self._franky
         motion = f.CartesianMotion(
             f.Affine(T),
@@ -401,17 +386,10 @@ class FrankyArm:
         return _checked_factor(self.dynamics_factor if override is None else override)
 
     def _check_pose(self, T_base_tcp: np.ndarray) -> np.ndarray:
-        T = np.asarray(T_base_tcp, dtype=np.float64)
         try:
-            self.workspace.check(T, self.kinematics.T_flange_tcp)
+            return check_tcp_target(self.workspace, self.kinematics.T_flange_tcp, T_base_tcp)
         except limits.LimitError as e:
-            raise MotionRefused(f"TCP target refused: {e}") from e
-        R = T[:3, :3]
-        if not (np.allclose(R.T @ R, np.eye(3), atol=1e-6) and np.linalg.det(R) > 0):
-            raise MotionRefused("TCP target refused: its rotation is not a rotation matrix")
-        if not np.allclose(T[3], [0.0, 0.0, 0.0, 1.0]):
-            raise MotionRefused("TCP target refused: its last row is not [0, 0, 0, 1]")
-        return T
+            raise MotionRefused(str(e)) from e
 
     def _start(self, robot: Any, motion: Any, action: str, asynchronous: bool) -> None:
         epoch = self._stop_epoch
@@ -487,20 +465,3 @@ def call_with_timeout(fn: Callable[[], T], timeout: float) -> T:
     if "error" in box:
         raise box["error"]
     return box["value"]
-
-
-def _interpolate(T0: np.ndarray, T1: np.ndarray, n: int) -> Iterator[tuple[float, np.ndarray]]:
-    """``n`` poses after ``T0`` up to ``T1``: linear in position, slerp in rotation."""
-    from scipy.spatial.transform import Rotation, Slerp
-
-    slerp = Slerp([0.0, 1.0], Rotation.from_matrix(np.stack([T0[:3, :3], T1[:3, :3]])))
-    for s in np.linspace(0.0, 1.0, n + 1)[1:]:
-        T = np.eye(4)
-        T[:3, :3] = slerp([s]).as_matrix()[0]
-        T[:3, 3] = (1.0 - s) * T0[:3, 3] + s * T1[:3, 3]
-        yield float(s), T
-
-
-def _mm(T: np.ndarray) -> str:
-    x, y, z = np.asarray(T)[:3, 3] * 1e3
-    return f"({x:.1f}, {y:.1f}, {z:.1f}) mm"

@@ -1,0 +1,77 @@
+"""The checks every Cartesian motion passes before anything moves.
+
+:func:`check_tcp_target` refuses a TCP goal outside the workspace or that is not a rigid
+transform; :func:`check_linear_path` follows a straight-line motion at
+:data:`LINEAR_PATH_SAMPLES` poses (position linear, rotation slerp) with IK within the joint
+limits, and refuses a path on which a joint would have to jump — every pose reachable on its
+own, but no continuous path between them. Both raise :class:`limits.LimitError` naming what
+was violated.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+
+import numpy as np
+
+from . import limits
+
+LINEAR_PATH_SAMPLES = 10  # poses checked along a move_linear path, the goal included
+LINEAR_MAX_JOINT_STEP = 0.5  # rad between neighbouring samples; more: the IK had to jump
+
+
+def check_tcp_target(
+    workspace: limits.Workspace, T_flange_tcp: np.ndarray, T_base_tcp: np.ndarray
+) -> np.ndarray:
+    """``T_base_tcp`` as float64 if it is a rigid transform inside the workspace."""
+    T = np.asarray(T_base_tcp, dtype=np.float64)
+    try:
+        workspace.check(T, T_flange_tcp)
+    except limits.LimitError as e:
+        raise limits.LimitError(f"TCP target refused: {e}") from e
+    R = T[:3, :3]
+    if not (np.allclose(R.T @ R, np.eye(3), atol=1e-6) and np.linalg.det(R) > 0):
+        raise limits.LimitError("TCP target refused: its rotation is not a rotation matrix")
+    if not np.allclose(T[3], [0.0, 0.0, 0.0, 1.0]):
+        raise limits.LimitError("TCP target refused: its last row is not [0, 0, 0, 1]")
+    return T
+
+
+def check_linear_path(kinematics, workspace: limits.Workspace, q_start: np.ndarray, T: np.ndarray):
+    """Refuse a straight TCP path from FK(``q_start``) to ``T`` that leaves the workspace or
+    the joint limits, or that no continuous joint motion follows."""
+    q_prev = np.asarray(q_start, dtype=np.float64)
+    for s, T_s in interpolate(kinematics.fk(q_prev), T, LINEAR_PATH_SAMPLES):
+        where = f"linear path refused at {s:.0%} along the line to {mm(T)}"
+        try:
+            workspace.check(T_s, kinematics.T_flange_tcp)
+        except limits.LimitError as e:
+            raise limits.LimitError(f"{where}: {e}") from e
+        result = kinematics.ik(T_s, q_prev)
+        if not result.success:
+            raise limits.LimitError(f"{where}: {result.message}")
+        step = np.abs(result.q - q_prev)
+        if step.max() > LINEAR_MAX_JOINT_STEP:
+            raise limits.LimitError(
+                f"{where}: no continuous path within the joint limits; joint "
+                f"{step.argmax() + 1} would jump {step.max():.2f} rad between samples "
+                f"(allowed {LINEAR_MAX_JOINT_STEP} rad)"
+            )
+        q_prev = limits.check_joint_target(result.q)  # ik stays in limits; the invariant
+
+
+def interpolate(T0: np.ndarray, T1: np.ndarray, n: int) -> Iterator[tuple[float, np.ndarray]]:
+    """``n`` poses after ``T0`` up to ``T1``: linear in position, slerp in rotation."""
+    from scipy.spatial.transform import Rotation, Slerp
+
+    slerp = Slerp([0.0, 1.0], Rotation.from_matrix(np.stack([T0[:3, :3], T1[:3, :3]])))
+    for s in np.linspace(0.0, 1.0, n + 1)[1:]:
+        T = np.eye(4)
+        T[:3, :3] = slerp([s]).as_matrix()[0]
+        T[:3, 3] = (1.0 - s) * T0[:3, 3] + s * T1[:3, 3]
+        yield float(s), T
+
+
+def mm(T: np.ndarray) -> str:
+    x, y, z = np.asarray(T)[:3, 3] * 1e3
+    return f"({x:.1f}, {y:.1f}, {z:.1f}) mm"
