@@ -13,6 +13,7 @@ import platform
 import statistics
 import time
 from collections.abc import Callable
+from pathlib import Path
 
 import numpy as np
 
@@ -173,6 +174,50 @@ def bench_rig_stress(args: argparse.Namespace) -> dict:
         "camera_fps_during": {c: n / elapsed for c, n in frames.items()},
         "rig_physics_hz": status["physics_hz"],
     }
+
+
+@benchmark("learners")
+def bench_learners(args: argparse.Namespace) -> dict:
+    """One-sample prediction: onnxruntime (how the service predicts) against scikit-learn."""
+    import tempfile
+
+    from localisation.learners import LEARNERS, LearnedLocaliser
+    from localisation.observation import Observation
+    from localisation.serving import OnnxLearner, save_learner
+
+    rng = np.random.default_rng(args.seed)
+    T = np.eye(4)
+    T[2, 3] = -1.0  # a camera below the points, looking up: every point is in front of it
+
+    def obs(g):
+        return Observation(g + rng.normal(0, 0.01, 3), g + rng.normal(0, 0.01, 3), T, T)
+
+    g = rng.uniform([0.4, -0.2, 0.3], [0.7, 0.2, 0.7], size=(60, 3))
+    train = [obs(x) for x in g]
+    sample = [obs(np.array([0.55, 0.0, 0.5]))]
+    out = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for name in LEARNERS:
+            learner = LearnedLocaliser(name, seed=args.seed).fit(train, g)
+            onnx = OnnxLearner(save_learner(learner, Path(tmp)))
+            out[name] = {
+                "onnx_us": _median_us(lambda o=onnx: o.predict(sample), args.n),
+                "sklearn_us": _median_us(
+                    lambda m=learner: m.predict(sample), max(args.n // 10, 20)
+                ),
+            }
+            out[name]["speedup"] = round(out[name]["sklearn_us"] / out[name]["onnx_us"], 1)
+    return {"benchmark": "learners", "machine": machine(), "repeats": args.n, "methods": out}
+
+
+def _median_us(fn, n: int) -> float:
+    fn()
+    times = []
+    for _ in range(n):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return round(statistics.median(times) * 1e6, 1)
 
 
 def _median_fk_us(kin, rng) -> float:
