@@ -8,7 +8,10 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.pickpoint-installed
 UV_VERSION := 0.13.14
 
-.PHONY: run test lint format install lock train-install clean
+.PHONY: run test lint format install lock train-install clean data table
+
+SCENARIO ?= default
+DATA ?= data/$(SCENARIO)
 
 $(STAMP): pyproject.toml requirements.lock scripts/system-deps.sh
 	@bash scripts/system-deps.sh
@@ -28,6 +31,14 @@ test: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 	MUJOCO_GL=egl $(BIN)/python -m pytest -q
+
+# The paper's experiment: collect 48 fruit poses on the simulated cell, then Table I.
+data: $(STAMP)
+	MUJOCO_GL=egl $(BIN)/pickpoint collect --scenario $(SCENARIO) --poses 48 --out $(DATA)
+
+table: $(STAMP)
+	$(BIN)/pickpoint evaluate --data $(DATA) --json results/$(SCENARIO).json \
+		--report results/$(SCENARIO).md
 
 lint: $(STAMP)
 	$(BIN)/ruff check --fix .

@@ -53,8 +53,10 @@ def evaluate(
     splits: int = 20,
     seed: int = 0,
     progress: Callable[[int, int], None] | None = None,
+    n_jobs: int = -1,
 ) -> dict:
-    """Scores of every method over ``splits`` seeded 80/20 splits (see the module docstring)."""
+    """Scores of every method over ``splits`` seeded 80/20 splits (see the module docstring);
+    the splits run in ``n_jobs`` processes (all cores by default)."""
     n = len(observations)
     if n < 10:
         raise ValueError(f"need at least 10 samples for an 80/20 split, got {n}")
@@ -62,32 +64,15 @@ def evaluate(
     if unknown:
         raise ValueError(f"unknown methods {unknown}; methods: {', '.join(METHODS)}")
     g_true = np.asarray(g_true, dtype=np.float64)
+    from joblib import Parallel, delayed
+
+    jobs = Parallel(n_jobs=n_jobs, return_as="generator")(
+        delayed(_score_split)(observations, g_true, methods, seed + k) for k in range(splits)
+    )
     per_split: dict[str, list[dict]] = {m: [] for m in methods}
-    for k in range(splits):
-        train, test = split_indices(n, seed + k)
+    for k, rows in enumerate(jobs):
         for m in methods:
-            if m in GEOMETRIC:
-                loc = GEOMETRIC[m]()
-            else:
-                loc = LearnedLocaliser(m, seed=seed + k).fit(
-                    [observations[i] for i in train], g_true[train]
-                )
-            errs, failures = [], 0
-            for i in test:
-                res = loc.locate(observations[i])
-                if isinstance(res, Located):
-                    errs.append(res.g - g_true[i])
-                else:
-                    failures += 1
-            e = np.abs(np.array(errs)) * 1e3 if errs else np.full((1, 3), np.nan)
-            per_split[m].append(
-                {
-                    "mae_mm": e.mean(axis=0),
-                    "med_mm": float(np.linalg.norm(e, axis=1).mean()),
-                    "failures": failures,
-                    "errors_mm": np.linalg.norm(e, axis=1),
-                }
-            )
+            per_split[m].append(rows[m])
         if progress:
             progress(k + 1, splits)
     out = {"n_samples": n, "splits": splits, "test_fraction": 0.2, "methods": {}}
@@ -102,6 +87,33 @@ def evaluate(
             "test_errors_mm": np.concatenate([r["errors_mm"] for r in rows]).round(3).tolist(),
         }
     return out
+
+
+def _score_split(observations, g_true, methods, split_seed) -> dict[str, dict]:
+    train, test = split_indices(len(observations), split_seed)
+    rows = {}
+    for m in methods:
+        if m in GEOMETRIC:
+            loc = GEOMETRIC[m]()
+        else:
+            loc = LearnedLocaliser(m, seed=split_seed).fit(
+                [observations[i] for i in train], g_true[train]
+            )
+        errs, failures = [], 0
+        for i in test:
+            res = loc.locate(observations[i])
+            if isinstance(res, Located):
+                errs.append(res.g - g_true[i])
+            else:
+                failures += 1
+        e = np.abs(np.array(errs)) * 1e3 if errs else np.full((1, 3), np.nan)
+        rows[m] = {
+            "mae_mm": e.mean(axis=0),
+            "med_mm": float(np.linalg.norm(e, axis=1).mean()),
+            "failures": failures,
+            "errors_mm": np.linalg.norm(e, axis=1),
+        }
+    return rows
 
 
 def report_markdown(result: dict, title: str = "Localisation error") -> str:

@@ -42,6 +42,7 @@ SETTLE_TIME_CONSTANT_S = 0.3  # s; |dq| × this bounds the joint error still to 
 # (franky-sim: error/|dq| is 0.1 s early on, up to 0.3 s in the friction-slowed tail)
 SETTLE_POLL_S = 0.02  # s between samples in wait_settled
 STOP_HOLD_MS = 50  # ms of zero joint velocity commanded after robot.stop()
+MOTION_TIMEOUT_S = 60.0  # s of wall time a blocking motion may take before it is stopped
 CONNECT_TIMEOUT_S = 10.0  # s; libfranka waits for ever while another client holds the robot
 
 T = TypeVar("T")
@@ -65,6 +66,11 @@ class ReflexError(ArmError):
 
 class MotionStopped(ArmError):
     """The motion was cut short by :meth:`FrankyArm.stop`."""
+
+
+class MotionTimeout(ArmError):
+    """A blocking motion did not finish in time (e.g. pushing against an obstacle that a
+    simulator without collision reflexes lets it push against); the arm was stopped."""
 
 
 class MotionRefused(limits.LimitError, ArmError):
@@ -134,6 +140,8 @@ class FrankyArm:
         enforce_realtime: demand a realtime kernel (``RealtimeConfig.Enforce``), as a real cell
             should; franky-sim on an ordinary kernel needs False.
         connect_timeout: seconds to wait for the robot to accept the connection.
+        motion_timeout: seconds a blocking motion may take before it is stopped and
+            :class:`MotionTimeout` raised.
     """
 
     def __init__(
@@ -145,6 +153,7 @@ class FrankyArm:
         workspace: limits.Workspace | None = None,
         enforce_realtime: bool = False,
         connect_timeout: float = CONNECT_TIMEOUT_S,
+        motion_timeout: float = MOTION_TIMEOUT_S,
     ):
         if kinematics is None:
             from .kinematics import FR3Kinematics
@@ -156,6 +165,7 @@ class FrankyArm:
         self.workspace = workspace or limits.Workspace()
         self.enforce_realtime = enforce_realtime
         self.connect_timeout = connect_timeout
+        self.motion_timeout = motion_timeout
         self._franky: Any = None
         self._robot: Any = None
         self._stop_epoch = 0  # bumped by stop(): a motion started before a bump was stopped
@@ -397,8 +407,11 @@ class FrankyArm:
         with self._translate(action, epoch):
             robot.move(motion, asynchronous=True)
         self._motion_epoch, self._motion_action = epoch, action
-        if not asynchronous:
-            self.wait()
+        if not asynchronous and not self.wait(self.motion_timeout):
+            self.stop()
+            raise MotionTimeout(
+                f"{action} did not finish within {self.motion_timeout:.0f} s (blocked?); stopped"
+            )
 
     @contextmanager
     def _translate(self, action: str, epoch: int | None = None) -> Iterator[None]:

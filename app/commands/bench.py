@@ -150,8 +150,13 @@ def bench_rig_stress(args: argparse.Namespace) -> dict:
         errors: list[str] = []
         durations = []
         t_start = time.perf_counter()
+        kin = arm.kinematics
         for i in range(args.n):
-            q = Q_HOME + rng.uniform(-0.35, 0.35, 7)  # a varied set around home, within limits
+            while True:  # varied targets around home that keep the hand out of the tree
+                q = Q_HOME + rng.uniform(-0.35, 0.35, 7)
+                tcp = kin.fk(q)[:3, 3]
+                if tcp[0] < 0.40 and tcp[2] > 0.25:
+                    break
             t0 = time.perf_counter()
             try:
                 arm.move_joints(q)

@@ -28,6 +28,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         default="onnx",
         help="the shipped ONNX model (default) or the HSV colour baseline",
     )
+    p.add_argument("--model", type=Path, help="ONNX detector (default: the shipped one)")
     p.add_argument("--host", help="rig address (default: the scenario's)")
     p.add_argument("--port", type=int, help="rig channel port (default: the scenario's)")
     p.set_defaults(func=run)
@@ -35,7 +36,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from app.collect import collect, default_detector
-    from localisation.detection import ColourDetector
+    from localisation.detection import ColourDetector, DetectionError, OnnxDetector
     from robot.sim.scenario import ScenarioError
 
     if args.poses < 1:
@@ -44,7 +45,16 @@ def run(args: argparse.Namespace) -> int:
     if (args.out / "samples.csv").exists():
         print(f"pickpoint collect: {args.out} already holds a data set; choose a new --out")
         return 2
-    detector = ColourDetector() if args.detector == "colour" else default_detector()
+    try:
+        if args.detector == "colour":
+            detector = ColourDetector()
+        elif args.model:
+            detector = OnnxDetector(args.model, classes=["orange"])
+        else:
+            detector = default_detector()
+    except DetectionError as e:
+        print(f"pickpoint collect: {e}")
+        return 2
 
     def progress(done: int, total: int) -> None:
         print(f"collect: {done}/{total} samples", flush=True)
