@@ -215,6 +215,29 @@ def bench_learners(args: argparse.Namespace) -> dict:
     return {"benchmark": "learners", "machine": machine(), "repeats": args.n, "methods": out}
 
 
+@benchmark("detector")
+def bench_detector(args: argparse.Namespace) -> dict:
+    """The shipped detector against the colour baseline on held-out rig images (``--data``,
+    rendered with ``pickpoint render-dataset`` at a seed the model was not trained on)."""
+    from localisation.detection import DEFAULT_MODEL, ColourDetector, OnnxDetector
+    from localisation.detector_eval import evaluate_detector
+
+    if not args.data:
+        raise SystemExit("pickpoint bench detector: --data DIR (a rendered held-out set) needed")
+    model = OnnxDetector(args.model or DEFAULT_MODEL, score_threshold=0.001, threads=1)
+    onnx = evaluate_detector(model, args.data, progress=True)
+    colour = evaluate_detector(ColourDetector(), args.data, progress=True)
+    keep = ("images", "boxes", "ap50", "recall_visible", "per_scenario", "median_inference_ms")
+    return {
+        "benchmark": "detector",
+        "machine": machine(),
+        "model": str(args.model or DEFAULT_MODEL),
+        "threads": 1,
+        "shipped_model": {k: onnx.get(k) for k in keep},
+        "colour_baseline": {k: colour.get(k) for k in keep},
+    }
+
+
 def _median_us(fn, n: int) -> float:
     fn()
     times = []
@@ -244,6 +267,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--seconds", type=float, default=20.0, help="duration of timed benchmarks")
     p.add_argument("--scenario", metavar="FILE", help="scenario for benchmarks that need the rig")
+    p.add_argument("--data", metavar="DIR", help="data set for benchmarks that read one")
+    p.add_argument("--model", metavar="PATH", help="ONNX detector (default: the shipped one)")
     p.add_argument("--json", metavar="OUT", help="also write the figures to this file")
     p.set_defaults(func=_run)
 

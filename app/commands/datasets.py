@@ -1,0 +1,188 @@
+"""``pickpoint render-dataset`` and ``pickpoint train-detector``: the orange detector's data.
+
+``render-dataset`` writes labelled images from the simulated rig (``robot.sim.images``).
+``train-detector`` renders (or reuses) a training set and a held-out set, trains the tiny
+detector (``localisation.detector_model``, needs the ``train`` extra), exports it to
+``localisation/models/orange_detector.onnx``, scores it on the held-out images
+(``localisation.detector_eval``) and writes ``orange_detector.json`` beside it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as dt
+import json
+import logging
+import os
+import platform
+import time
+from pathlib import Path
+
+log = logging.getLogger(__name__)
+
+DEFAULT_DATA = Path("/tmp/pickpoint-data")
+MODELS = Path(__file__).resolve().parents[2] / "localisation" / "models"
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "render-dataset",
+        help="render labelled detector images from the simulated rig",
+        description="Render RGB images of every shipped scenario from both cameras, with YOLO "
+        "labels and JSON sidecars (visible fraction, distance), into DIR.",
+    )
+    p.add_argument("--out", metavar="DIR", required=True, help="output folder")
+    p.add_argument("--images", type=int, default=100, help="images per scenario (default 100)")
+    p.add_argument("--seed", type=int, default=1, help="world seeds are SEED·1000 + k")
+    p.add_argument(
+        "--scenario", action="append", metavar="NAME", help="only this scenario (repeatable)"
+    )
+    p.set_defaults(func=run_render)
+
+    t = sub.add_parser(
+        "train-detector",
+        help="render data, train, export and evaluate the orange detector (train extra)",
+        description="Render (or reuse) a training and a held-out set under --data, train the "
+        "tiny detector on the CPU, export it as YOLOv8-layout ONNX and score it on the "
+        "held-out set.",
+    )
+    t.add_argument(
+        "--data",
+        metavar="DIR",
+        type=Path,
+        default=DEFAULT_DATA,
+        help=f"where the rendered sets go: DIR/train, DIR/heldout (default {DEFAULT_DATA})",
+    )
+    t.add_argument("--train-images", type=int, default=500, help="per scenario (default 500)")
+    t.add_argument("--heldout-images", type=int, default=60, help="per scenario (default 60)")
+    t.add_argument("--train-seed", type=int, default=1, help="training worlds (default 1)")
+    t.add_argument("--heldout-seed", type=int, default=2, help="held-out worlds (default 2)")
+    t.add_argument("--epochs", type=int, default=30, help="default 30")
+    t.add_argument("--seed", type=int, default=0, help="training seed")
+    t.add_argument(
+        "--out",
+        type=Path,
+        default=MODELS / "orange_detector.onnx",
+        help="the ONNX file; its metadata JSON goes beside it (default: the shipped model)",
+    )
+    t.add_argument("--rerender", action="store_true", help="render even if the data exist")
+    t.set_defaults(func=run_train)
+
+
+def run_render(args: argparse.Namespace) -> int:
+    from robot.sim.images import render_dataset
+
+    meta = render_dataset(
+        args.out, images_per_scenario=args.images, seed=args.seed, scenarios=args.scenario
+    )
+    print(
+        f"pickpoint render-dataset: {meta['images']} images, {meta['boxes']} boxes in "
+        f"{args.out} ({meta['render_seconds']:.0f} s)"
+    )
+    return 0
+
+
+def ensure_dataset(path: Path, *, images: int, seed: int, rerender: bool = False) -> dict:
+    """The dataset at ``path``, rendered unless one with the same seed and size is there."""
+    from robot.sim.images import render_dataset
+    from robot.sim.scenario import shipped_scenarios
+
+    meta_file = path / "dataset.json"
+    if meta_file.is_file() and not rerender:
+        meta = json.loads(meta_file.read_text())
+        if (
+            meta.get("seed") == seed
+            and meta.get("images_per_scenario") == images
+            and sorted(meta.get("scenarios", {})) == shipped_scenarios()
+        ):
+            log.info("reusing %s (%d images)", path, meta["images"])
+            return meta
+    log.info("rendering %d images per scenario, seed %d, into %s", images, seed, path)
+    return render_dataset(path, images_per_scenario=images, seed=seed)
+
+
+def run_train(args: argparse.Namespace) -> int:
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    try:
+        import torch
+    except ImportError:
+        print("pickpoint train-detector: needs torch (the train extra: make train-install)")
+        return 2
+    from localisation import detector_model as dm
+    from localisation.detector_eval import evaluate_detector
+
+    t0 = time.perf_counter()
+    train_dir, heldout_dir = args.data / "train", args.data / "heldout"
+    train_meta = ensure_dataset(
+        train_dir, images=args.train_images, seed=args.train_seed, rerender=args.rerender
+    )
+    heldout_meta = ensure_dataset(
+        heldout_dir, images=args.heldout_images, seed=args.heldout_seed, rerender=args.rerender
+    )
+    # Validation during training: the last world of each scenario, held out of training.
+    val_worlds = {max(c["worlds"]) for c in train_meta["scenarios"].values()}
+    samples = dm.load_samples(train_dir)
+    world_of = {s.name: int(s.name.split("_s")[-1].split("_")[0]) for s in samples}
+    train = [s for s in samples if world_of[s.name] not in val_worlds]
+    val = [s for s in samples if world_of[s.name] in val_worlds]
+    config = dm.TrainConfig(epochs=args.epochs, seed=args.seed)
+    metrics_path = args.data / "train_metrics.json"
+    model, history = dm.train(train, val, config, metrics_path=metrics_path)
+    out = dm.export_onnx(
+        model,
+        args.out,
+        metadata={"date": dt.date.today().isoformat(), "train_seed": args.train_seed},
+    )
+    detector = _onnx_detector(out)
+    log.info("evaluating on the held-out set %s", heldout_dir)
+    result = evaluate_detector(detector, heldout_dir)
+    summary = {
+        "model": out.name,
+        "date": dt.datetime.now().isoformat(timespec="seconds"),
+        "command": "pickpoint train-detector "
+        f"--train-images {args.train_images} --heldout-images {args.heldout_images} "
+        f"--train-seed {args.train_seed} --heldout-seed {args.heldout_seed} "
+        f"--epochs {args.epochs} --seed {args.seed}",
+        "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
+        "torch": torch.__version__,
+        "parameters": history["parameters"],
+        "onnx_bytes": out.stat().st_size,
+        "input": [1, 3, dm.IMGSZ, dm.IMGSZ],
+        "train_data": {
+            "seed": args.train_seed,
+            "images": len(train),
+            "val_images": len(val),
+            "val_worlds": sorted(val_worlds),
+            "per_scenario": args.train_images,
+            "boxes": train_meta["boxes"],
+        },
+        "heldout_data": {
+            "seed": args.heldout_seed,
+            "images": heldout_meta["images"],
+            "per_scenario": args.heldout_images,
+            "boxes": heldout_meta["boxes"],
+        },
+        "epochs": args.epochs,
+        "train_seconds": history["train_seconds"],
+        "total_seconds": round(time.perf_counter() - t0, 1),
+        "final_epoch": history["epochs"][-1],
+        "config": history["config"],
+        "heldout": result,
+    }
+    json_path = out.with_suffix(".json")
+    json_path.write_text(json.dumps(summary, indent=2, default=float) + "\n")
+    print(
+        f"pickpoint train-detector: {out} ({out.stat().st_size / 1e6:.2f} MB), held-out AP50 "
+        f"{result['ap50']:.4f}, recall (≥ half visible) {result['recall_visible']:.4f}, "
+        f"{result['median_inference_ms']:.1f} ms/frame; metadata in {json_path}"
+    )
+    for name, r in result["per_scenario"].items():
+        print(f"  {name:12s} AP50 {r['ap50']:.4f}  recall {r['recall_visible']:.4f}")
+    return 0
+
+
+def _onnx_detector(path: Path):
+    """The project's OnnxDetector as deployed (NMS IoU 0.45) at a low score threshold (for AP)."""
+    from localisation.detection import OnnxDetector
+
+    return OnnxDetector(path, score_threshold=0.001, threads=1)
