@@ -87,15 +87,16 @@ def test_depth_at_a_fruit_surface_is_within_3_rms(rig):
 
 def test_stems_hold_the_fruits_weight_at_rest(rig):
     mocap = Mocap(rig.channel)
-    before = {f["id"]: np.array(f["centre"]) for f in mocap.fruits()}
+    # (the session's rig is shared: another test may already have picked a fruit)
+    before = {f["id"]: np.array(f["centre"]) for f in mocap.fruits() if f["attached"]}
+    assert len(before) >= 3
     time.sleep(1.5)
-    after = mocap.fruits()
+    after = [f for f in mocap.fruits() if f["id"] in before]
     assert all(f["attached"] for f in after)
     for f in after:
         drop = before[f["id"]][2] - f["centre"][2]
         assert abs(drop) < 0.002, f"fruit {f['id']} moved {drop * 1e3:.2f} mm"
-    status = rig.channel.status()
-    assert status["stems_attached"] == len(after)
+    assert rig.channel.status()["stems_attached"] >= len(after)
 
 
 @pytest.mark.parametrize("camera", ["fixed", "nonexistent"])
