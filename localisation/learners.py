@@ -191,10 +191,15 @@ class LearnedLocaliser:
     def locate(self, obs: Observation) -> Result:
         if not self.fitted:
             return NotLocated(f"learner {self.name!r} has not been trained", self.name)
-        why = check_observation(obs)
-        if why is not None:
-            return NotLocated(why, self.name)
-        g = self.predict([obs])[0]
-        if not np.all(np.isfinite(g)):
-            return NotLocated("the prediction is not finite", self.name)
-        return Located(g, self.name)
+        return locate_with(self.name, self.predict, obs)
+
+
+def locate_with(name: str, predict, obs: Observation) -> Result:
+    """Validate ``obs``, then ``predict([obs])`` → :class:`Located`, or why not."""
+    why = check_observation(obs)
+    if why is not None:
+        return NotLocated(why, name)
+    g = predict([obs])[0]
+    if not np.all(np.isfinite(g)):
+        return NotLocated("the prediction is not finite", name)
+    return Located(g, name)

@@ -15,9 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .learners import MM, LearnedLocaliser, axis_features, full_features
-from .localisers import Located, NotLocated, Result
-from .observation import Observation, check_observation
+from .learners import MM, LearnedLocaliser, axis_features, full_features, locate_with
+from .localisers import Result
+from .observation import Observation
 
 TRUSTED_PREFIXES = ("sklearn.",)
 
@@ -124,10 +124,4 @@ class OnnxLearner:
         return np.column_stack(cols) / MM
 
     def locate(self, obs: Observation) -> Result:
-        why = check_observation(obs)
-        if why is not None:
-            return NotLocated(why, self.name)
-        g = self.predict([obs])[0]
-        if not np.all(np.isfinite(g)):
-            return NotLocated("the prediction is not finite", self.name)
-        return Located(g, self.name)
+        return locate_with(self.name, self.predict, obs)

@@ -132,9 +132,8 @@ def _render_world(out: Path, scenario, kin, n_views: int, *, masks: bool = False
     """Render ``n_views`` images of one world; yields a small stats dict per image."""
     import cv2
 
-    from ..cameras.noise import D415Noise, NoiseBank
     from .render import SceneRenderer
-    from .render_worker import camera_intrinsics
+    from .render_worker import camera_intrinsics, scenario_noise
     from .scene import SceneIndex, build_model
     from .truth import instance_labels
     from .world import generate_world, nominal_extrinsics, rng_for
@@ -144,13 +143,7 @@ def _render_world(out: Path, scenario, kin, n_views: int, *, masks: bool = False
     index = SceneIndex.resolve(model, world)
     intrinsics = camera_intrinsics(scenario)
     cfg = scenario.noise
-    noise = D415Noise(
-        subpixel=cfg.subpixel,
-        bias_fraction=cfg.bias_fraction,
-        silhouette_holes=cfg.holes,
-        color_sigma=cfg.colour_sigma,
-    )
-    bank = NoiseBank(np.random.default_rng([scenario.seed, 0xD415]))
+    noise, bank = scenario_noise(scenario)
     rng = rng_for(scenario, "views")
     _, T_flange_eih = nominal_extrinsics(scenario)
     arm_adr = [_qpos_adr(model, j) for j in ARM_JOINTS]

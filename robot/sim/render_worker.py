@@ -109,7 +109,6 @@ def worker_main(scenario_json: str, state_name: str, frames_name: str, conn) -> 
         level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s"
     )
     os.environ.setdefault("MUJOCO_GL", "egl")
-    from ..cameras.noise import D415Noise, NoiseBank
     from .render import SceneRenderer
     from .scenario import Scenario
     from .scene import CAMERAS, SceneIndex, build_model
@@ -126,13 +125,7 @@ def worker_main(scenario_json: str, state_name: str, frames_name: str, conn) -> 
     state = StateBuffer(state_shm, model.nq)
     slots = FrameSlots(frames_shm, intrinsics)
     cfg = scenario.noise
-    noise = D415Noise(
-        subpixel=cfg.subpixel,
-        bias_fraction=cfg.bias_fraction,
-        silhouette_holes=cfg.holes,
-        color_sigma=cfg.colour_sigma,
-    )
-    bank = NoiseBank(np.random.default_rng([scenario.seed, 0xD415]))
+    noise, bank = scenario_noise(scenario)
     renderer = SceneRenderer(model, intrinsics)
     labels_wanted = dict.fromkeys(CAMERAS, False)
     period = 1.0 / scenario.cameras.rate_hz
@@ -181,6 +174,20 @@ def worker_main(scenario_json: str, state_name: str, frames_name: str, conn) -> 
         renderer.close()
         state_shm.close()
         frames_shm.close()
+
+
+def scenario_noise(scenario):
+    """The scenario's D415 noise model and the noise bank a rendering loop draws from."""
+    from ..cameras.noise import D415Noise, NoiseBank
+
+    cfg = scenario.noise
+    noise = D415Noise(
+        subpixel=cfg.subpixel,
+        bias_fraction=cfg.bias_fraction,
+        silhouette_holes=cfg.holes,
+        color_sigma=cfg.colour_sigma,
+    )
+    return noise, NoiseBank(np.random.default_rng([scenario.seed, 0xD415]))
 
 
 def camera_intrinsics(scenario) -> dict[str, Intrinsics]:
