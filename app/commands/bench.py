@@ -131,7 +131,10 @@ def bench_rig_stress(args: argparse.Namespace) -> dict:
     from robot.rig import sim_rig
 
     rng = np.random.default_rng(args.seed)
-    with sim_rig(args.scenario) as rig, FrankyArm(rig.robot_host) as arm:
+    with (
+        sim_rig(args.scenario, host=args.host, port=args.port) as rig,
+        FrankyArm(rig.robot_host) as arm,
+    ):
         stop = threading.Event()
         frames = {"fixed": 0, "eih": 0}
 
@@ -152,10 +155,11 @@ def bench_rig_stress(args: argparse.Namespace) -> dict:
         t_start = time.perf_counter()
         kin = arm.kinematics
         for i in range(args.n):
-            while True:  # varied targets around home that keep the hand out of the tree
+            while True:  # varied targets around home that keep every link out of the tree
                 q = Q_HOME + rng.uniform(-0.35, 0.35, 7)
+                links = [T[:3, 3] for T in kin.link_poses(q).values()]
                 tcp = kin.fk(q)[:3, 3]
-                if tcp[0] < 0.40 and tcp[2] > 0.25:
+                if max(p[0] for p in [*links, tcp]) < 0.36 and tcp[2] > 0.25:
                     break
             t0 = time.perf_counter()
             try:
@@ -169,8 +173,10 @@ def bench_rig_stress(args: argparse.Namespace) -> dict:
         elapsed = time.perf_counter() - t_start
         stop.set()
         status = rig.channel.status()
+        contacts = rig.channel.request("contacts")[0]["contacts"]
     return {
         "benchmark": "rig-stress",
+        "robot_world_contacts_at_end": len(contacts),
         "machine": machine(),
         "motions": args.n,
         "failed_motions": len(errors),
@@ -268,6 +274,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seconds", type=float, default=20.0, help="duration of timed benchmarks")
     p.add_argument("--scenario", metavar="FILE", help="scenario for benchmarks that need the rig")
     p.add_argument("--data", metavar="DIR", help="data set for benchmarks that read one")
+    p.add_argument("--host", help="rig address for benchmarks that start one")
+    p.add_argument("--port", type=int, help="rig channel port for benchmarks that start one")
     p.add_argument("--model", metavar="PATH", help="ONNX detector (default: the shipped one)")
     p.add_argument("--json", metavar="OUT", help="also write the figures to this file")
     p.set_defaults(func=_run)

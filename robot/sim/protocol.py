@@ -17,6 +17,7 @@ JSON, ``{"ok": true, ...fields, "blobs": [{"name", "dtype", "shape"}, ...]}`` or
                    and with labels ``instances`` (int16 H×W fruit id, −1 = none)
 ``truth``          motion-capture truth: fruit centres (with the scenario's mocap noise),
                    attached / held / in-bin state. For collection and evaluation only.
+``contacts``       contacts between the robot and the world (names, normal force, N)
 ``true_extrinsics``  the cameras' true mounting. For evaluation only.
 ``shutdown``       stop the rig process
 =================  ====================================================================

@@ -34,7 +34,7 @@ from .protocol import MessageReader, send_message
 from .render_worker import FrameSlots, StateBuffer, camera_intrinsics, start_worker
 from .scenario import Scenario
 from .scene import CAMERAS, SceneIndex, build_scene
-from .truth import fruit_truth
+from .truth import fruit_truth, robot_contacts
 from .world import generate_world, true_extrinsics
 
 log = logging.getLogger(__name__)
@@ -329,6 +329,10 @@ class Rig:
             for f in fruits:
                 f["centre"] = (np.array(f["centre"]) + rng.normal(0, sigma, 3)).tolist()
             return {"sim_time": sim_time, "fruits": fruits}, {}
+        if cmd == "contacts":
+            with self.lock:
+                contacts = robot_contacts(self.model, self.data)
+            return {"sim_time": float(self.data.time), "contacts": contacts}, {}
         if cmd == "true_extrinsics":
             T_fix, T_eih = true_extrinsics(self.scenario)
             return {"T_base_fix": T_fix.tolist(), "T_flange_eih": T_eih.tolist()}, {}

@@ -36,6 +36,26 @@ def fruit_truth(data, index: SceneIndex, world: World) -> list[dict]:
     return out
 
 
+def robot_contacts(model, data, prefix: str = "robot0_") -> list[dict]:
+    """Contacts between the robot and anything else: geom and body names, normal force (N)."""
+    import mujoco
+
+    force = np.zeros(6)
+    out = []
+    for i in range(data.ncon):
+        c = data.contact[i]
+        b1, b2 = model.geom_bodyid[c.geom1], model.geom_bodyid[c.geom2]
+        n1 = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b1) or "world"
+        n2 = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b2) or "world"
+        if n1.startswith(prefix) == n2.startswith(prefix):
+            continue  # robot–robot (excluded anyway) or world–world
+        mujoco.mj_contactForce(model, data, i, force)
+        g1 = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, c.geom1) or f"geom{c.geom1}"
+        g2 = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, c.geom2) or f"geom{c.geom2}"
+        out.append({"bodies": [n1, n2], "geoms": [g1, g2], "normal_force_n": float(force[0])})
+    return out
+
+
 def _fingers_touching(data, index: SceneIndex) -> dict[int, set[str]]:
     left, right = set(index.left_finger_geoms.tolist()), set(index.right_finger_geoms.tolist())
     fruit = set(index.fruit_geom.tolist())
