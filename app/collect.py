@@ -35,7 +35,8 @@ from .cell import Cell
 log = logging.getLogger(__name__)
 
 TARGET_GATE = 0.06  # m: the eih observation must be this close to the fruit it was aimed at
-TRUTH_GATE = 0.04  # m: the mocap centre must be this close to the estimate to label it
+TRUTH_GATE = 0.02  # m: the mocap centre must be this close to the estimate to label it
+# (a looser gate once labelled a sample whose boxes held a neighbouring fruit)
 
 
 def default_detector() -> Detector:
