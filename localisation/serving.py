@@ -1,10 +1,11 @@
 """Trained learners on disk and at prediction time: skops for the model, ONNX for speed.
 
 A saved learner is a folder ``<dir>/<name>/`` holding ``model.skops`` (the fitted scikit-learn
-estimators, saved without pickle), ``axis{0,1,2}.onnx`` (or ``full.onnx`` for
-``learned_full``; converted with skl2onnx) and ``meta.json`` (method, training metadata, date,
-feature layout). :class:`OnnxLearner` predicts with onnxruntime — a few microseconds a sample,
-where scikit-learn's own ``predict`` takes 0.1–2 ms — and behaves like any other localiser.
+estimators, saved without pickle), ``model.onnx`` (the three per-axis models, or
+``learned_full``'s one, converted with skl2onnx and merged into one graph) and ``meta.json``
+(method, training metadata, date, feature layout). :class:`OnnxLearner` predicts with
+onnxruntime — tens of microseconds a sample, where scikit-learn's own ``predict`` takes
+0.2–100 ms — and behaves like any other localiser.
 """
 
 from __future__ import annotations
@@ -32,15 +33,21 @@ def save_learner(learner: LearnedLocaliser, directory: Path, extra: dict | None 
     out = Path(directory) / learner.name
     out.mkdir(parents=True, exist_ok=True)
     sio.dump(learner.models, out / "model.skops")
+    from onnx import compose
+
     n_features = 12 if learner.name == "learned_full" else 2
-    files = []
-    for i, model in enumerate(learner.models):
-        onx = to_onnx(
-            _exportable(model), np.zeros((1, n_features), dtype=np.float32), target_opset=17
+    graphs = [
+        compose.add_prefix(
+            to_onnx(_exportable(m), np.zeros((1, n_features), dtype=np.float32), target_opset=17),
+            f"axis{i}_",
         )
-        name = "full.onnx" if learner.name == "learned_full" else f"axis{i}.onnx"
-        (out / name).write_bytes(onx.SerializeToString())
-        files.append(name)
+        for i, m in enumerate(learner.models)
+    ]
+    merged = graphs[0]
+    for graph in graphs[1:]:  # one graph, one session run per prediction
+        merged = compose.merge_models(merged, graph, io_map=[])
+    (out / "model.onnx").write_bytes(merged.SerializeToString())
+    files = ["model.onnx"]
     meta = {
         "method": learner.name,
         "seed": learner.seed,
@@ -101,26 +108,24 @@ class OnnxLearner:
         opts = ort.SessionOptions()
         opts.intra_op_num_threads = 1
         opts.inter_op_num_threads = 1
-        self.sessions = [
-            ort.InferenceSession(str(folder / f), opts, providers=["CPUExecutionProvider"])
-            for f in self.meta["onnx"]
-        ]
-        self._inputs = [s.get_inputs()[0].name for s in self.sessions]
+        self.session = ort.InferenceSession(
+            str(folder / self.meta["onnx"][0]), opts, providers=["CPUExecutionProvider"]
+        )
+        self._inputs = [i.name for i in self.session.get_inputs()]  # one per axis model
 
     def predict(self, observations: list[Observation]) -> np.ndarray:
         """(N, 3) metres."""
         if self.name == "learned_full":
             X = full_features(observations).astype(np.float32)
-            y = self.sessions[0].run(None, {self._inputs[0]: X})[0]
+            y = self.session.run(None, {self._inputs[0]: X})[0]
             return np.asarray(y, dtype=np.float64).reshape(-1, 3) / MM
         c_fix = np.array([o.c_fix for o in observations], dtype=np.float64)
         c_eih = np.array([o.c_eih for o in observations], dtype=np.float64)
-        cols = [
-            np.asarray(s.run(None, {name: X.astype(np.float32)})[0], dtype=np.float64).ravel()
-            for s, name, X in zip(
-                self.sessions, self._inputs, axis_features(c_fix, c_eih), strict=True
-            )
-        ]
+        feed = {
+            name: X.astype(np.float32)
+            for name, X in zip(self._inputs, axis_features(c_fix, c_eih), strict=True)
+        }
+        cols = [np.asarray(y, dtype=np.float64).ravel() for y in self.session.run(None, feed)]
         return np.column_stack(cols) / MM
 
     def locate(self, obs: Observation) -> Result:
