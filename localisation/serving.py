@@ -64,18 +64,34 @@ def save_learner(learner: LearnedLocaliser, directory: Path, extra: dict | None 
 
 
 def _exportable(model):
-    """The model as ONNX should compute it. A linear-kernel SVR is exported as the linear
-    function it is (``coef_ · x + intercept_``): ONNX's SVMRegressor sums kernel products with
-    the support vectors in float32, which on millimetre coordinates (~500) loses up to 10 mm."""
+    """The model as ONNX should compute it, exactly but cheaper or more precisely. A
+    linear-kernel SVR is exported as the linear function it is (``coef_ · x + intercept_``):
+    ONNX's SVMRegressor sums kernel products with the support vectors in float32, which on
+    millimetre coordinates (~500) loses up to 10 mm."""
+    from sklearn.ensemble import BaggingRegressor
     from sklearn.linear_model import LinearRegression
     from sklearn.svm import SVR
 
-    if isinstance(model, SVR) and model.kernel == "linear":
+    def linear(coef, intercept, n) -> LinearRegression:
         lin = LinearRegression()
-        lin.coef_ = np.asarray(model.coef_, dtype=np.float64).ravel()
-        lin.intercept_ = float(np.ravel(model.intercept_)[0])
-        lin.n_features_in_ = model.n_features_in_
+        lin.coef_ = np.asarray(coef, dtype=np.float64).ravel()
+        lin.intercept_ = float(np.ravel(intercept)[0])
+        lin.n_features_in_ = n
         return lin
+
+    if isinstance(model, SVR) and model.kernel == "linear":
+        return linear(model.coef_, model.intercept_, model.n_features_in_)
+    # Bagging of linear models on every feature is the mean linear model, exactly: export that
+    # instead of 100 graphs (≈ 340 µs → 20 µs a prediction).
+    n = getattr(model, "n_features_in_", 0)
+    if (
+        isinstance(model, BaggingRegressor)
+        and all(isinstance(e, LinearRegression) for e in model.estimators_)
+        and all(list(f) == list(range(n)) for f in model.estimators_features_)
+    ):
+        coef = np.mean([e.coef_ for e in model.estimators_], axis=0)
+        intercept = np.mean([e.intercept_ for e in model.estimators_])
+        return linear(coef, intercept, n)
     return model
 
 
