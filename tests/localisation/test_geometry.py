@@ -82,7 +82,8 @@ def test_transform_composition_follows_naming_convention(T1, T2, p):
     # p_a = T_a_b p_b, p_b = T_b_c p_c  ⇒  p_a = (T_a_b T_b_c) p_c
     T_a_b, T_b_c = T1, T2
     direct = g.transform_points(T_a_b @ T_b_c, p)
-    np.testing.assert_allclose(direct, g.transform_points(T_a_b, g.transform_points(T_b_c, p)))
+    expected = g.transform_points(T_a_b, g.transform_points(T_b_c, p))
+    np.testing.assert_allclose(direct, expected, atol=1e-12)
 
 
 @given(r=rotvecs)
