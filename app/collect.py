@@ -62,8 +62,8 @@ def collect(
     writer: DatasetWriter | None = None
     world = 0
     skipped: dict[str, int] = {}
-    base_seed = load_scenario(scenario, seed=seed).seed
-    sc = load_scenario(scenario)
+    sc = load_scenario(scenario, seed=seed)
+    base_seed = sc.seed
     running = rig_answers(host or sc.robot.host, port or sc.robot.rig_port)
     while writer is None or writer.count < poses:
         world_seed = base_seed + world

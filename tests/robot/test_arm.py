@@ -19,6 +19,7 @@ from collections.abc import Iterator
 import numpy as np
 import pytest
 
+from localisation import geometry as g
 from robot import limits
 from robot.arm import (
     Arm,
@@ -112,13 +113,7 @@ def home(arm) -> FrankyArm:
 
 
 def rot_z(a: float) -> np.ndarray:
-    T = np.eye(4)
-    T[:2, :2] = [[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]]
-    return T
-
-
-def rotation_error(R_a: np.ndarray, R_b: np.ndarray) -> float:
-    return float(np.arccos(np.clip((np.trace(R_a.T @ R_b) - 1) / 2, -1.0, 1.0)))
+    return g.make_transform(g.rot_z(a))
 
 
 def test_frankyarm_is_an_arm(arm):
@@ -139,12 +134,12 @@ def test_franky_end_effector_is_our_tcp_frame(home, kin):
     for T_ee in (s.O_T_EE.matrix, home.robot.current_cartesian_state.pose.end_effector_pose.matrix):
         T_ours = kin.fk(np.array(s.q_d))
         assert np.linalg.norm(T_ee[:3, 3] - T_ours[:3, 3]) <= 1e-6
-        assert rotation_error(T_ee[:3, :3], T_ours[:3, :3]) <= 1e-6
+        assert g.rotation_error(T_ee[:3, :3], T_ours[:3, :3]) <= 1e-6
         assert np.linalg.norm(T_ee[:3, 3] - kin.fk(np.array(s.q))[:3, 3]) <= 1e-4
     # franky quaternions are (x, y, z, w), as scipy's
     ee = home.robot.current_cartesian_state.pose.end_effector_pose
     R_q = Rotation.from_quat(np.array(ee.quaternion)).as_matrix()
-    assert rotation_error(R_q, np.array(ee.matrix)[:3, :3]) <= 1e-6
+    assert g.rotation_error(R_q, np.array(ee.matrix)[:3, :3]) <= 1e-6
 
 
 def test_joint_move_reaches_target(home):
@@ -167,7 +162,7 @@ def test_move_to_pose_within_1mm(home, kin):
     err = np.linalg.norm(T_reached[:3, 3] - T[:3, 3])
     log.info("move_to_pose: TCP error %.3f mm", err * 1e3)
     assert err < 1e-3
-    assert rotation_error(T_reached[:3, :3], T[:3, :3]) < np.radians(0.1)
+    assert g.rotation_error(T_reached[:3, :3], T[:3, :3]) < np.radians(0.1)
 
 
 def test_move_linear_within_1mm_and_straight(home, kin):
@@ -191,7 +186,7 @@ def test_move_linear_within_1mm_and_straight(home, kin):
         max(off) * 1e3,
     )
     assert err < 1e-3
-    assert rotation_error(T_reached[:3, :3], T[:3, :3]) < np.radians(0.1)
+    assert g.rotation_error(T_reached[:3, :3], T[:3, :3]) < np.radians(0.1)
     assert len(path) > 10 and max(off) < 5e-3
 
 
