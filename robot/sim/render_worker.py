@@ -27,6 +27,8 @@ import numpy as np
 
 from localisation.types import Intrinsics
 
+from .scene import CAMERAS
+
 log = logging.getLogger(__name__)
 
 SLOTS = 3
@@ -111,7 +113,7 @@ def worker_main(scenario_json: str, state_name: str, frames_name: str, conn) -> 
     os.environ.setdefault("MUJOCO_GL", "egl")
     from .render import SceneRenderer
     from .scenario import Scenario
-    from .scene import CAMERAS, SceneIndex, build_model
+    from .scene import SceneIndex, build_model
     from .truth import instance_labels
     from .world import generate_world
 
@@ -194,7 +196,7 @@ def camera_intrinsics(scenario) -> dict[str, Intrinsics]:
     """The simulated cameras' intrinsics: square pixels, principal point at the image centre
     (as MuJoCo renders them)."""
     out = {}
-    for name in ("fixed", "eih"):
+    for name in CAMERAS:
         c = getattr(scenario.cameras, name)
         out[name] = Intrinsics(c.width, c.height, c.fy, c.fy, (c.width - 1) / 2, (c.height - 1) / 2)
     return out
