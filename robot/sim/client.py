@@ -67,6 +67,12 @@ class RigChannel:
         )
         return header, blobs["color"], blobs["depth"], blobs.get("instances")
 
+    def place_board(self, T_base_board: np.ndarray | None) -> None:
+        """Have the rig put the calibration board at ``T_base_board`` (``None``: stow it), as
+        an operator would place it on a real cell. Calibration must not use this pose."""
+        T = None if T_base_board is None else np.asarray(T_base_board, dtype=float).tolist()
+        self.request("place_board", T_base_board=T)
+
     def shutdown(self) -> None:
         with contextlib.suppress(RigUnavailable):
             self.request("shutdown")

@@ -25,6 +25,7 @@ import numpy as np
 
 from localisation import geometry as g
 
+from ..calibration.board import DEFAULT_BOARD, BoardSpec
 from .scenario import Scenario
 from .world import World, true_extrinsics
 
@@ -32,6 +33,8 @@ log = logging.getLogger(__name__)
 
 ROBOT_PREFIX = "robot0_"
 CAMERAS = ("fixed", "eih")
+BOARD = "calibration_board"
+BOARD_STOWED = np.array([0.0, 0.0, -1.0])  # under the ground, out of every camera's view
 FLANGE_IN_LINK7 = 0.107  # m, the flange is link7 translated along z
 R_CV_TO_MJ = g.rot_x(np.pi)  # OpenCV camera frame (z forward, y down) → MuJoCo's (−z forward)
 DECIMATE_RATIO = 0.08
@@ -54,12 +57,16 @@ def decimated_meshes(mesh_dir: Path, files: list[str]) -> dict[str, Path]:
         src = mesh_dir / name
         if name in KEEP_FULL or not src.is_file():
             continue
-        digest = hashlib.sha1(src.read_bytes() + str(DECIMATE_RATIO).encode()).hexdigest()[:16]
+        key = src.read_bytes() + f"{DECIMATE_RATIO} welded".encode()
+        digest = hashlib.sha1(key).hexdigest()[:16]
         dst = cache_dir() / "meshes" / f"{src.stem}-{digest}.stl"
         if not dst.is_file():
             mesh = trimesh.load(src, force="mesh", process=False)
             if len(mesh.faces) < DECIMATE_MIN_FACES:
                 continue
+            # OBJ faces come with their own copies of each vertex (per-face normals and UVs);
+            # unwelded, the simplifier sees a triangle soup and collapses most of the surface.
+            mesh.merge_vertices(merge_tex=True, merge_norm=True)
             v, f = fast_simplification.simplify(
                 mesh.vertices.astype(np.float32),
                 mesh.faces.astype(np.int32),
@@ -82,6 +89,8 @@ class SceneIndex:
     fruit_joint_qpos: np.ndarray  # (N,) qpos address of each fruit's free joint
     fruit_joint_dof: np.ndarray  # (N,) dof address
     stem_eq: np.ndarray  # (N,) equality id per fruit's stem
+    board_qpos: int  # qpos address of the calibration board's free joint
+    board_dof: int
     left_finger_geoms: np.ndarray
     right_finger_geoms: np.ndarray
     camera_id: dict[str, int]
@@ -114,12 +123,15 @@ class SceneIndex:
 
         s = world.scenario.bin
         (bx, by), (sx, sy, sz) = s.position, s.size
+        board = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, BOARD)
         return cls(
             fruit_body=fb,
             fruit_geom=fg,
             fruit_joint_qpos=np.array([model.jnt_qposadr[j] for j in joints]),
             fruit_joint_dof=np.array([model.jnt_dofadr[j] for j in joints]),
             stem_eq=np.array(eqs),
+            board_qpos=int(model.jnt_qposadr[board]),
+            board_dof=int(model.jnt_dofadr[board]),
             left_finger_geoms=geoms_of("left_finger"),
             right_finger_geoms=geoms_of("right_finger"),
             camera_id={c: mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, c) for c in CAMERAS},
@@ -159,6 +171,7 @@ def build_scene(sim, world: World) -> None:
     _add_tree(root, wb, world)
     _add_fruit(root, wb, world)
     _add_bin(wb, sc)
+    _add_board(root, wb)
 
 
 def _speed_up_rendering(root: ET.Element) -> None:
@@ -348,6 +361,47 @@ def _add_bin(wb: ET.Element, sc: Scenario) -> None:
         ET.SubElement(
             wb, "geom", name=f"bin_{name}", type="box", pos=_v(pos), size=_v(size), rgba=colour
         )
+
+
+def board_texture(spec: BoardSpec = DEFAULT_BOARD) -> Path:
+    """The board's image as a PNG in the cache (MuJoCo loads textures from files)."""
+    img = spec.image()
+    digest = hashlib.sha1(img.tobytes() + str(img.shape).encode()).hexdigest()[:16]
+    path = cache_dir() / "textures" / f"charuco-{digest}.png"
+    if not path.is_file():
+        import cv2
+
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(f".tmp{os.getpid()}.png")
+        cv2.imwrite(str(tmp), img)
+        tmp.replace(path)
+    return path
+
+
+def _add_board(root: ET.Element, wb: ET.Element, spec: BoardSpec = DEFAULT_BOARD) -> None:
+    """The ChArUco calibration board on a free joint with gravity compensation: it stays
+    wherever the rig places it (``place_board``) and touches nothing (it only occludes).
+    Its body frame is the board frame of :mod:`robot.calibration.board`; the printed face is
+    the z = 0 plane, seen from −z, with a 4 mm backing behind it."""
+    w, h = spec.size
+    d = 0.004
+    verts = [[0, 0, 0], [w, 0, 0], [w, h, 0], [0, h, 0], [0, 0, d], [w, 0, d], [w, h, d], [0, h, d]]
+    uv = [[0, 0], [1, 0], [1, 1], [0, 1]] * 2
+    faces = [
+        (0, 3, 2), (0, 2, 1),  # the printed face, normal −z
+        (4, 5, 6), (4, 6, 7),  # the back
+        (0, 1, 5), (0, 5, 4), (1, 2, 6), (1, 6, 5), (2, 3, 7), (2, 7, 6), (3, 0, 4), (3, 4, 7),
+    ]  # fmt: skip
+    asset = root.find("asset")
+    ET.SubElement(asset, "texture", name=BOARD, type="2d", file=str(board_texture(spec)))
+    ET.SubElement(asset, "material", name=BOARD, texture=BOARD, specular="0", shininess="0")
+    ET.SubElement(asset, "mesh", name=BOARD, vertex=_v(verts), texcoord=_v(uv), face=_v(faces))
+    body = ET.SubElement(wb, "body", name=BOARD, pos=_v(BOARD_STOWED), gravcomp="1")
+    ET.SubElement(body, "joint", name=BOARD, type="free", damping="5")
+    ET.SubElement(body, "inertial", pos=_v([w / 2, h / 2, d / 2]), mass="0.3",
+                  diaginertia="0.002 0.002 0.004")  # fmt: skip
+    ET.SubElement(body, "geom", name=BOARD, type="mesh", mesh=BOARD, material=BOARD,
+                  contype="0", conaffinity="0", mass="0")  # fmt: skip
 
 
 def _v(a) -> str:

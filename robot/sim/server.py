@@ -33,7 +33,7 @@ from .franky_fixes import STABLE_KV, patch_gripper_stop
 from .protocol import MessageReader, send_message
 from .render_worker import FrameSlots, StateBuffer, camera_intrinsics, start_worker
 from .scenario import Scenario
-from .scene import CAMERAS, SceneIndex, build_scene
+from .scene import BOARD_STOWED, CAMERAS, SceneIndex, build_scene
 from .truth import fruit_truth, robot_contacts
 from .world import generate_world, true_extrinsics
 
@@ -336,10 +336,35 @@ class Rig:
         if cmd == "true_extrinsics":
             T_fix, T_eih = true_extrinsics(self.scenario)
             return {"T_base_fix": T_fix.tolist(), "T_flange_eih": T_eih.tolist()}, {}
+        if cmd == "place_board":
+            return self.place_board(req.get("T_base_board")), {}
         if cmd == "shutdown":
             self.stop()
             return {}, {}
         raise ValueError(f"unknown command {cmd!r}")
+
+    def place_board(self, T_base_board: list | None) -> dict:
+        """Put the calibration board where an operator would (``None`` stows it away)."""
+        if T_base_board is None:
+            T = np.eye(4)
+            T[:3, 3] = BOARD_STOWED
+        else:
+            T = np.asarray(T_base_board, dtype=np.float64)
+            if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+                raise ValueError("T_base_board must be a finite 4×4 matrix")
+            R = T[:3, :3]
+            if np.abs(R.T @ R - np.eye(3)).max() > 1e-6 or np.linalg.det(R) < 0:
+                raise ValueError("T_base_board's rotation is not a rotation matrix")
+        quat = np.empty(4)
+        mujoco.mju_mat2Quat(quat, T[:3, :3].ravel())
+        a, v = self.index.board_qpos, self.index.board_dof
+        with self.lock:
+            self.data.qpos[a : a + 3] = T[:3, 3]
+            self.data.qpos[a + 3 : a + 7] = quat
+            self.data.qvel[v : v + 6] = 0
+            self._take_snapshot()
+        log.info("calibration board %s", "stowed" if T_base_board is None else "placed")
+        return {"T_base_board": T.tolist(), "sim_time": float(self.data.time)}
 
     def _start_channel(self) -> socketserver.ThreadingTCPServer:
         rig = self
