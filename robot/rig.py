@@ -23,6 +23,7 @@ import numpy as np
 
 from localisation.types import Intrinsics
 
+from .calibration.record import NOMINAL_SOURCE, Calibration
 from .sim.client import RigChannel, RigUnavailable
 from .sim.scenario import Scenario, load_scenario, resolve_scenario_path
 from .sim.world import nominal_extrinsics
@@ -46,6 +47,10 @@ class SimRig:
         """The cell's starting calibration ``(T_base_fix, T_flange_eih)`` — what perception uses
         until a calibration is run."""
         return nominal_extrinsics(self.scenario)
+
+    def nominal_calibration(self) -> Calibration:
+        T_fix, T_eih = self.nominal_extrinsics
+        return Calibration(T_fix, T_eih, NOMINAL_SOURCE)
 
     @property
     def alive(self) -> bool:

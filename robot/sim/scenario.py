@@ -153,7 +153,11 @@ class NoiseConfig(_Strict):
 
 class CalibrationErrorConfig(_Strict):
     """How far the cell's starting calibration is from the truth (a seeded random direction of
-    exactly this size). Perception uses the calibration; only evaluation sees the truth."""
+    exactly this size). Perception uses the calibration; only evaluation sees the truth.
+    The direction comes from ``mount_seed``, not the world's seed: the cameras are mounted once
+    per cell, and a new world (fruit, leaves) does not remount them."""
+
+    mount_seed: int = 0
 
     fixed_translation_mm: NonNegative = 4.0
     fixed_rotation_deg: NonNegative = 0.5

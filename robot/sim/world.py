@@ -64,8 +64,11 @@ class World:
 
 def rng_for(scenario: Scenario, purpose: str) -> np.random.Generator:
     """A generator for one purpose, so that e.g. adding leaves does not move the fruit."""
-    salt = int.from_bytes(purpose.encode()[:8].ljust(8, b"\0"), "little")
-    return np.random.default_rng([scenario.seed, salt])
+    return np.random.default_rng([scenario.seed, _salt(purpose)])
+
+
+def _salt(purpose: str) -> int:
+    return int.from_bytes(purpose.encode()[:8].ljust(8, b"\0"), "little")
 
 
 def nominal_extrinsics(scenario: Scenario) -> tuple[np.ndarray, np.ndarray]:
@@ -81,7 +84,7 @@ def true_extrinsics(scenario: Scenario) -> tuple[np.ndarray, np.ndarray]:
     """The mounting the rig renders from: nominal ⊕ the calibration error. Evaluation only."""
     T_base_fix, T_flange_eih = nominal_extrinsics(scenario)
     err = scenario.calibration_error
-    rng = rng_for(scenario, "calib")
+    rng = np.random.default_rng([err.mount_seed, _salt("calib")])
     return (
         T_base_fix @ _perturbation(rng, err.fixed_translation_mm, err.fixed_rotation_deg),
         T_flange_eih @ _perturbation(rng, err.eih_translation_mm, err.eih_rotation_deg),
