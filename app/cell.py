@@ -8,12 +8,10 @@ eye-in-hand camera), never from simulator truth.
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass
-
-import numpy as np
 
 from localisation.types import RGBDFrame
 from robot.arm import FrankyArm
+from robot.calibration.record import Calibration
 from robot.cameras import Camera, EyeInHandMount, FixedMount
 from robot.gripper import FrankyGripper
 from robot.kinematics import FR3Kinematics
@@ -23,13 +21,7 @@ log = logging.getLogger(__name__)
 CAMERA_KEYS = {"fix": "fixed", "eih": "eih"}  # localisation's names → the rig's camera names
 
 
-@dataclass(frozen=True)
-class Calibration:
-    """What perception believes about the cameras' mounting."""
-
-    T_base_fix: np.ndarray
-    T_flange_eih: np.ndarray
-    source: str  # e.g. "scenario nominal (uncalibrated)" or a calibration file
+__all__ = ["CAMERA_KEYS", "Calibration", "Cell"]
 
 
 class Cell:
@@ -50,9 +42,7 @@ class Cell:
         """A cell on a running :class:`robot.rig.SimRig`."""
         from robot.cameras.sim import SimCamera
 
-        if calibration is None:
-            T_fix, T_eih = rig.nominal_extrinsics
-            calibration = Calibration(T_fix, T_eih, "scenario nominal (uncalibrated)")
+        calibration = calibration or rig.nominal_calibration()
         arm = FrankyArm(rig.robot_host)
         gripper = FrankyGripper(rig.robot_host)
         host, port = rig.channel.host, rig.channel.port

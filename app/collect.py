@@ -25,12 +25,13 @@ from localisation.localisers import AnalyticalRay, Located
 from localisation.observation import DEFAULT_RADIUS
 from localisation.pipeline import FruitEstimate, perceive
 from robot.arm import ArmError
+from robot.calibration.record import load_calibration
 from robot.rig import rig_answers, sim_rig
 from robot.sim.client import Mocap
 from robot.sim.scenario import load_scenario
 from robot.viewpoints import NoViewpoint, plan_viewpoint
 
-from .cell import Cell
+from .cell import Calibration, Cell
 
 log = logging.getLogger(__name__)
 
@@ -56,8 +57,12 @@ def collect(
     port: int | None = None,
     detector: Detector | None = None,
     progress: Callable[[int, int], None] | None = None,
+    calibration_dir: Path | None = None,
 ) -> Path:
-    """Collect ``poses`` samples into ``out_dir`` (see localisation/dataset.py for the format)."""
+    """Collect ``poses`` samples into ``out_dir`` (see localisation/dataset.py for the format).
+
+    The cameras are placed by the newest calibrations in ``calibration_dir`` (see
+    :mod:`robot.calibration.record`), or by the scenario's nominal (uncalibrated) mounting."""
     detector = detector or default_detector()
     writer: DatasetWriter | None = None
     world = 0
@@ -70,11 +75,12 @@ def collect(
         rig_seed = None if running else world_seed  # a running rig keeps its own world
         with sim_rig(scenario if not running else None, seed=rig_seed, host=host, port=port) as rig:
             world_seed = rig.scenario.seed
+            calibration = _calibration(rig, calibration_dir)
             if writer is None:
-                writer = DatasetWriter(out_dir, _metadata(rig, base_seed, detector))
+                writer = DatasetWriter(out_dir, _metadata(rig, base_seed, detector, calibration))
             if running and world > 0:
                 log.info("a running rig has only one world: revisiting its fruit")
-            with Cell.simulated(rig) as cell:
+            with Cell.simulated(rig, calibration) as cell:
                 _collect_world(
                     cell,
                     Mocap(rig.channel),
@@ -187,16 +193,20 @@ def _skip(skipped: dict[str, int], kind: str, why) -> None:
     log.info("skipped a pose (%s): %s", kind, why)
 
 
-def _metadata(rig, seed: int, detector) -> dict:
-    T_fix, T_eih = rig.nominal_extrinsics
+def _calibration(rig, directory: Path | None) -> Calibration:
+    nominal = rig.nominal_calibration()
+    return nominal if directory is None else load_calibration(directory, nominal)
+
+
+def _metadata(rig, seed: int, detector, calibration: Calibration) -> dict:
     return {
         "format": "pickpoint localisation data set v1 (see localisation/dataset.py)",
         "units": "metres, base frame",
         "created": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
         "scenario": rig.scenario.name,
         "first_seed": seed,
-        "calibration": "scenario nominal (uncalibrated)",
-        "T_base_fix_calibration": T_fix.tolist(),
-        "T_flange_eih_calibration": T_eih.tolist(),
+        "calibration": calibration.source,
+        "T_base_fix_calibration": calibration.T_base_fix.tolist(),
+        "T_flange_eih_calibration": calibration.T_flange_eih.tolist(),
         "detector": type(detector).__name__,
     }

@@ -29,6 +29,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="the shipped ONNX model (default) or the HSV colour baseline",
     )
     p.add_argument("--model", type=Path, help="ONNX detector (default: the shipped one)")
+    p.add_argument(
+        "--calibration",
+        type=Path,
+        metavar="DIR",
+        help="place the cameras by the newest calibrations in DIR (default: the scenario's "
+        "nominal, uncalibrated mounting)",
+    )
     p.add_argument("--host", help="rig address (default: the scenario's)")
     p.add_argument("--port", type=int, help="rig channel port (default: the scenario's)")
     p.set_defaults(func=run)
@@ -69,6 +76,7 @@ def run(args: argparse.Namespace) -> int:
             port=args.port,
             detector=detector,
             progress=progress,
+            calibration_dir=args.calibration,
         )
     except ScenarioError as e:
         print(f"pickpoint collect: {e}")
