@@ -75,11 +75,15 @@ class Cell:
     def __exit__(self, *exc: object) -> None:
         self.disconnect()
 
-    def capture(self, *, fresh: bool = True, timeout: float = 5.0) -> dict[str, RGBDFrame]:
+    def capture(
+        self, *, fresh: bool = True, timeout: float = 5.0, cameras: tuple[str, ...] = ("fix", "eih")
+    ) -> dict[str, RGBDFrame]:
         """A frame from each camera (keys ``"fix"``, ``"eih"``). With ``fresh``, the frame is
-        one whose rendering started after this call (the arm should be at rest)."""
+        one whose rendering started after this call (the arm should be at rest). ``cameras``
+        limits the capture to some of them."""
         frames = {}
-        for key, cam in self.cameras.items():
+        for key in cameras:
+            cam = self.cameras[key]
             if fresh:
                 cam.read(timeout=timeout)  # may have been exposed before the call
             frames[key] = cam.read(timeout=timeout)

@@ -12,9 +12,9 @@ import sys
 from collections.abc import Sequence
 
 from . import __version__
-from .commands import bench, calibrate, collect, datasets, detect, evaluate, sim
+from .commands import bench, calibrate, collect, datasets, detect, evaluate, sim, train, trial
 
-COMMANDS = (sim, calibrate, collect, evaluate, detect, datasets, bench)
+COMMANDS = (sim, calibrate, collect, evaluate, train, trial, detect, datasets, bench)
 
 
 def build_parser() -> argparse.ArgumentParser:

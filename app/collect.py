@@ -26,6 +26,7 @@ from localisation.observation import DEFAULT_RADIUS
 from localisation.pipeline import FruitEstimate, perceive
 from robot.arm import ArmError
 from robot.calibration.record import load_calibration
+from robot.kinematics import Q_PARK
 from robot.rig import rig_answers, sim_rig
 from robot.sim.client import Mocap
 from robot.sim.scenario import load_scenario
@@ -111,8 +112,13 @@ def collect(
 def _collect_world(cell, mocap, detector, writer, poses, world_seed, skipped, progress, revisit):
     arm = cell.arm
     radius = DEFAULT_RADIUS
-    frames = cell.capture()
-    seen = perceive(frames, detector, radius=radius)
+    arm.move_joints(Q_PARK)  # out of the fixed camera's view of the tree
+    arm.wait_settled()
+    fix_frame = cell.capture(cameras=("fix",))[
+        "fix"
+    ]  # the fixed camera's view, kept for every sample:
+    # at an observation pose the arm stands between the fixed camera and the fruit
+    seen = perceive({"fix": fix_frame, "eih": None}, detector, radius=radius)
     targets = [f.fix.surface.p_base + radius * f.fix.surface.ray_base for f in seen.fruits if f.fix]
     log.info("world %d: the fixed camera sees %d fruit", world_seed, len(targets))
     elevations = np.roll([40.0, 30.0, 50.0, 20.0, 60.0], -revisit)
@@ -136,7 +142,8 @@ def _collect_world(cell, mocap, detector, writer, poses, world_seed, skipped, pr
             _skip(skipped, "motion_failed", e)
             arm.recover()
             continue
-        seen = perceive(cell.capture(), detector, [AnalyticalRay()], radius=radius)
+        frames = {"fix": fix_frame, "eih": cell.capture(cameras=("eih",))["eih"]}
+        seen = perceive(frames, detector, [AnalyticalRay()], radius=radius)
         fruit = _nearest_pair(seen.fruits, target)
         if fruit is None:
             _skip(skipped, "not_seen_by_both", f"no pair within {TARGET_GATE} m of the target")

@@ -146,3 +146,35 @@ class OnnxLearner:
 
     def locate(self, obs: Observation) -> Result:
         return locate_with(self.name, self.predict, obs)
+
+
+SHIPPED_LEARNERS = Path(__file__).resolve().parent / "models" / "learners"
+
+
+class UnknownMethod(ValueError):
+    """A method name that is neither a geometric localiser nor a trained learner."""
+
+
+def load_localisers(names, models_dir: Path | None = None) -> dict:
+    """Localisers by name: geometric ones built, learners loaded from ``models_dir/<name>/``
+    (default: the shipped models, trained on the default scenario's calibrated data set)."""
+    from .learners import LEARNERS
+    from .localisers import GEOMETRIC
+
+    models_dir = Path(models_dir) if models_dir is not None else SHIPPED_LEARNERS
+    out = {}
+    for name in names:
+        if name in GEOMETRIC:
+            out[name] = GEOMETRIC[name]()
+        elif name in LEARNERS:
+            folder = models_dir / name
+            if not (folder / "meta.json").is_file():
+                raise UnknownMethod(
+                    f"learner {name!r} has no trained model in {models_dir} "
+                    f"(train one with `pickpoint train --methods {name}`)"
+                )
+            out[name] = OnnxLearner(folder)
+        else:
+            known = ", ".join([*GEOMETRIC, *LEARNERS])
+            raise UnknownMethod(f"unknown method {name!r}; methods: {known}")
+    return out

@@ -28,6 +28,9 @@ FRAMES = ("flange", "hand", "tcp")
 
 # A comfortable configuration (franky-sim's default start): elbow up, hand pointing down.
 Q_HOME = np.array([0.0, 0.0, 0.0, -1.57, 0.0, 1.57, 0.785])
+# The cell's parking pose: turned towards −y (the bin's side) and folded, out of the fixed
+# camera's view of the tree, so that it can scan the fruit (and calibrate) unoccluded.
+Q_PARK = np.array([-1.2, -0.3, 0.0, -2.2, 0.0, 1.9, 0.785])
 
 
 def fr3_urdf_path() -> Path:

@@ -101,3 +101,38 @@ def plan_viewpoint(
             f"({tried} candidates at {distance:.2f} m)"
         )
     return best[1]
+
+
+OBSERVE_STANDOFF = 0.30  # m from the fruit to the TCP on the approach axis
+
+
+def approach_viewpoint(
+    kin: FR3Kinematics,
+    target: np.ndarray,
+    T_flange_cam: np.ndarray,
+    q_now: np.ndarray,
+    *,
+    standoff: float = OBSERVE_STANDOFF,
+    workspace: limits.Workspace | None = None,
+) -> Viewpoint:
+    """The observation pose on the grasp's approach axis: the hand already pointing at the
+    fruit ``standoff`` away, so the straight approach can start from where it looked (one motion
+    fewer per fruit). The arm camera, aimed 0.35 m beyond the TCP, sees the fruit near the image
+    centre, slightly from the side.
+
+    Raises:
+        NoViewpoint: when the pose is outside the workspace or IK finds no solution.
+    """
+    from .grasp import plan_grasp
+
+    workspace = workspace or limits.Workspace()
+    try:
+        T_tcp = plan_grasp(np.asarray(target, float), standoff=standoff).T_pregrasp
+        workspace.check(T_tcp, kin.T_flange_tcp)
+    except (ValueError, limits.LimitError) as e:
+        raise NoViewpoint(f"no approach-axis view of {np.round(target, 3).tolist()} m: {e}") from e
+    ik = kin.ik(T_tcp, q_now, max_restarts=3)
+    if not ik.success:
+        raise NoViewpoint(f"approach-axis view of {np.round(target, 3).tolist()} m: {ik.message}")
+    T_cam = T_tcp @ g.invert(kin.T_flange_tcp) @ np.asarray(T_flange_cam, float)
+    return Viewpoint(ik.q, T_tcp, T_cam, 0.0, 0.0, 0.0)

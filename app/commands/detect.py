@@ -9,9 +9,9 @@ from __future__ import annotations
 import argparse
 import json
 import logging
-import os
-import tempfile
 from pathlib import Path
+
+from app.files import write_atomic
 
 log = logging.getLogger(__name__)
 
@@ -50,19 +50,6 @@ def _parse_classes(text: str | None) -> list[int | str] | None:
         return None
     items = [c.strip() for c in text.split(",") if c.strip()]
     return [int(c) if c.isdigit() else c for c in items]
-
-
-def _atomic_write(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` through a temporary file in the same folder and ``os.replace``."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def run(args: argparse.Namespace) -> int:
@@ -121,14 +108,14 @@ def run(args: argparse.Namespace) -> int:
     }
     out = Path(args.json)
     try:
-        _atomic_write(out, (json.dumps(result, indent=2) + "\n").encode())
+        write_atomic(out, (json.dumps(result, indent=2) + "\n").encode())
         if args.annotated:
             annotated = Path(args.annotated)
             drawn = cv2.cvtColor(detection.draw_detections(rgb, found), cv2.COLOR_RGB2BGR)
             ok, buf = cv2.imencode(annotated.suffix or ".png", drawn)
             if not ok:
                 return fail(f"cannot encode {annotated} (unknown image extension?)")
-            _atomic_write(annotated, buf.tobytes())
+            write_atomic(annotated, buf.tobytes())
     except (OSError, cv2.error) as e:
         return fail(f"cannot write output: {e}")
     summary = ", ".join(f"{d.class_name} {d.score:.2f}" for d in found) or "nothing"

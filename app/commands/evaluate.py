@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import tempfile
 from pathlib import Path
 
 
@@ -30,6 +28,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from app.files import write_atomic
     from localisation.dataset import load_dataset
     from localisation.evaluation import METHODS, evaluate, plot, report_markdown
 
@@ -54,21 +53,13 @@ def run(args: argparse.Namespace) -> int:
         "path": str(args.data),
         **{k: meta.get(k) for k in ("scenario", "calibration")},
     }
-    _write(args.json, json.dumps(result, indent=2))
+    write_atomic(args.json, json.dumps(result, indent=2))
     png = args.plot or args.json.with_suffix(".png")
     plot(result, png)
     title = f"Localisation error — {meta.get('scenario', '?')} ({meta.get('calibration', '?')})"
     table = report_markdown(result, title)
     if args.report:
-        _write(args.report, table + f"\n![MED per method]({png.name})\n")
+        write_atomic(args.report, table + f"\n![MED per method]({png.name})\n")
     print(table)
     print(f"evaluate: results in {args.json}, plot in {png}")
     return 0
-
-
-def _write(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".")
-    with os.fdopen(fd, "w") as f:
-        f.write(text)
-    os.replace(tmp, path)

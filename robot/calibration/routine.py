@@ -22,7 +22,7 @@ import numpy as np
 from localisation import geometry as g
 
 from .. import limits
-from ..kinematics import FR3Kinematics
+from ..kinematics import Q_PARK, FR3Kinematics
 from .board import DEFAULT_BOARD, BoardNotFound, BoardSpec, BoardView, detect_board
 from .fixed import FixedSolution, solve_fixed
 from .handeye import CalibrationError, HandEyeResult, Residuals, board_residuals, solve_hand_eye
@@ -30,9 +30,6 @@ from .handeye import CalibrationError, HandEyeResult, Residuals, board_residuals
 log = logging.getLogger(__name__)
 
 DEFAULT_POSES = 20
-# Where the arm waits while the fixed camera looks at the board: turned towards −y, folded,
-# out of the fixed camera's view of the space in front of the tree.
-Q_PARK = np.array([-1.2, -0.3, 0.0, -2.2, 0.0, 1.9, 0.785])
 MIN_TCP_CLEARANCE = 0.08  # m the TCP stays on the viewer's side of the board plane
 MAX_JOINT_STEP = 1.2  # rad: no joint turns further than this between consecutive views
 Progress = Callable[[str], None]
@@ -115,8 +112,13 @@ def board_views(
     return poses
 
 
+class NotSettled(RuntimeError):
+    """The arm kept moving: an image and a joint reading would not belong together."""
+
+
 def _look(arm, camera, kin: FR3Kinematics, spec: BoardSpec) -> BoardSample:
-    arm.wait_settled()
+    if not (arm.wait_settled() or arm.wait_settled(timeout=5.0)):
+        raise NotSettled("the arm did not come to rest; pose skipped")
     camera.read(timeout=5.0)  # may have been exposed while the arm still moved
     frame = camera.read(timeout=5.0)
     q = arm.state().q
@@ -140,7 +142,7 @@ def collect_board_samples(
         arm.move_to_pose(T_tcp, q_hint=q)
         try:
             s = _look(arm, camera, kin, spec)
-        except BoardNotFound as e:
+        except (BoardNotFound, NotSettled) as e:
             log.warning("pose %d/%d: %s", i + 1, len(poses), e)
             continue
         samples.append(s)
@@ -173,8 +175,9 @@ def calibrate_eye_in_hand(
     if poses < 3:
         raise CalibrationError(f"hand-eye calibration needs at least 3 poses, got {poses}")
     T_board = locate_board(arm, camera, kin, T_flange_cam_nominal, spec)
-    plan = board_views(kin, T_board, T_flange_cam_nominal, arm.state().q, poses, spec=spec,
-                       seed=seed)  # fmt: skip
+    plan = board_views(
+        kin, T_board, T_flange_cam_nominal, arm.state().q, poses, spec=spec, seed=seed
+    )
     samples = collect_board_samples(arm, camera, kin, plan, spec=spec, progress=progress)
     if len(samples) < max(3, poses // 2):
         raise CalibrationError(
@@ -244,8 +247,9 @@ def calibrate_fixed(
             log.warning("placement %d: the fixed camera does not see the board: %s", k + 1, e)
             continue
         T_rough = T_base_fix_nominal @ T_fix_board
-        plan = board_views(kin, T_rough, T_flange_eih, arm.state().q, views, spec=spec,
-                           seed=seed + k)  # fmt: skip
+        plan = board_views(
+            kin, T_rough, T_flange_eih, arm.state().q, views, spec=spec, seed=seed + k
+        )
         samples = collect_board_samples(arm, eih_camera, kin, plan, spec=spec)
         if len(samples) < 2:
             log.warning("placement %d: the arm camera saw the board from < 2 poses", k + 1)

@@ -73,6 +73,10 @@ class RigChannel:
         T = None if T_base_board is None else np.asarray(T_base_board, dtype=float).tolist()
         self.request("place_board", T_base_board=T)
 
+    def reset_fruit(self) -> None:
+        """Put every fruit back on its stem (simulated trials repeat attempts on one world)."""
+        self.request("reset_fruit")
+
     def shutdown(self) -> None:
         with contextlib.suppress(RigUnavailable):
             self.request("shutdown")

@@ -159,6 +159,7 @@ def build_scene(sim, world: World) -> None:
     sc = world.scenario
     root, wb = sim.scene, sim.worldbody
     _speed_up_rendering(root)
+    _grip_without_creep(root)
     _decimate_robot(root)
     _ground_and_lights(root, wb, sc)
     T_base_fix, T_flange_eih = true_extrinsics(sc)
@@ -191,6 +192,17 @@ def _speed_up_rendering(root: ET.Element) -> None:
         mapping = ET.SubElement(visual, "map")
     mapping.set("znear", "0.01")  # × extent: about 1 cm, so close fruit are not clipped
     mapping.set("zfar", "5")
+
+
+def _grip_without_creep(root: ET.Element) -> None:
+    """MuJoCo's default pyramidal friction cone with soft contacts lets a squeezed fruit creep
+    out of the fingers under gravity (seen: a 0.15 kg orange held at 2 × 33 N slid out in
+    ~1.5 s). An elliptic cone with a high impedance ratio holds it, as a real hand does."""
+    option = root.find("option")
+    if option is None:
+        option = ET.SubElement(root, "option")
+    option.set("cone", "elliptic")
+    option.set("impratio", "10")
 
 
 def _decimate_robot(root: ET.Element) -> None:
@@ -387,21 +399,29 @@ def _add_board(root: ET.Element, wb: ET.Element, spec: BoardSpec = DEFAULT_BOARD
     d = 0.004
     verts = [[0, 0, 0], [w, 0, 0], [w, h, 0], [0, h, 0], [0, 0, d], [w, 0, d], [w, h, d], [0, h, d]]
     uv = [[0, 0], [1, 0], [1, 1], [0, 1]] * 2
-    faces = [
-        (0, 3, 2), (0, 2, 1),  # the printed face, normal −z
-        (4, 5, 6), (4, 6, 7),  # the back
-        (0, 1, 5), (0, 5, 4), (1, 2, 6), (1, 6, 5), (2, 3, 7), (2, 7, 6), (3, 0, 4), (3, 4, 7),
-    ]  # fmt: skip
+    front, back = [(0, 3, 2), (0, 2, 1)], [(4, 5, 6), (4, 6, 7)]  # front: normal −z
+    sides = [(0, 1, 5), (0, 5, 4), (1, 2, 6), (1, 6, 5), (2, 3, 7), (2, 7, 6), (3, 0, 4), (3, 4, 7)]
+    faces = front + back + sides
     asset = root.find("asset")
     ET.SubElement(asset, "texture", name=BOARD, type="2d", file=str(board_texture(spec)))
     ET.SubElement(asset, "material", name=BOARD, texture=BOARD, specular="0", shininess="0")
     ET.SubElement(asset, "mesh", name=BOARD, vertex=_v(verts), texcoord=_v(uv), face=_v(faces))
     body = ET.SubElement(wb, "body", name=BOARD, pos=_v(BOARD_STOWED), gravcomp="1")
     ET.SubElement(body, "joint", name=BOARD, type="free", damping="5")
-    ET.SubElement(body, "inertial", pos=_v([w / 2, h / 2, d / 2]), mass="0.3",
-                  diaginertia="0.002 0.002 0.004")  # fmt: skip
-    ET.SubElement(body, "geom", name=BOARD, type="mesh", mesh=BOARD, material=BOARD,
-                  contype="0", conaffinity="0", mass="0")  # fmt: skip
+    ET.SubElement(
+        body, "inertial", pos=_v([w / 2, h / 2, d / 2]), mass="0.3", diaginertia="0.002 0.002 0.004"
+    )
+    ET.SubElement(
+        body,
+        "geom",
+        name=BOARD,
+        type="mesh",
+        mesh=BOARD,
+        material=BOARD,
+        contype="0",
+        conaffinity="0",
+        mass="0",
+    )
 
 
 def _v(a) -> str:

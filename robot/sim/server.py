@@ -112,6 +112,9 @@ class Rig:
             self._stem_force = np.zeros(len(self.world.fruits))
             self._neq = self.model.neq
             self._break_force = self.scenario.fruit.stem_break_force
+            self._fruit_qpos0 = {
+                a: self.data.qpos[a : a + 7].copy() for a in self.index.fruit_joint_qpos
+            }
             self._start_cameras()
             channel = self._start_channel()
             self.running = True
@@ -336,12 +339,30 @@ class Rig:
         if cmd == "true_extrinsics":
             T_fix, T_eih = true_extrinsics(self.scenario)
             return {"T_base_fix": T_fix.tolist(), "T_flange_eih": T_eih.tolist()}, {}
+        if cmd == "reset_fruit":
+            return self.reset_fruit(), {}
         if cmd == "place_board":
             return self.place_board(req.get("T_base_board")), {}
         if cmd == "shutdown":
             self.stop()
             return {}, {}
         raise ValueError(f"unknown command {cmd!r}")
+
+    def reset_fruit(self) -> dict:
+        """Every fruit back on its stem where the world put it, at rest (for repeated trials;
+        a fruit in the hand is pulled out of it, so open the hand and clear the tree first)."""
+        idx = self.index
+        with self.lock:
+            for a, d in zip(idx.fruit_joint_qpos, idx.fruit_joint_dof, strict=True):
+                self.data.qpos[a : a + 7] = self._fruit_qpos0[a]
+                self.data.qvel[d : d + 6] = 0
+            self.data.eq_active[idx.stem_eq] = 1
+            self._stem_force[:] = 0
+            self._take_snapshot()
+            sim_time = float(self.data.time)
+        self.events.append({"event": "fruit_reset", "sim_time": sim_time})
+        log.info("all fruit reset onto their stems")
+        return {"sim_time": sim_time, "fruit": len(idx.stem_eq)}
 
     def place_board(self, T_base_board: list | None) -> dict:
         """Put the calibration board where an operator would (``None`` stows it away)."""

@@ -30,8 +30,12 @@ def test_calibrate_both_cameras_to_the_issue_targets(rig, tmp_path, capsys):
     eih = load_record(eih_file)
     T_fix_true, T_eih_true = Mocap(rig.channel).true_extrinsics()
     assert len(eih.poses) >= 8 and set(eih.details["methods"]) == {
-        "tsai", "park", "horaud", "andreff", "daniilidis"
-    }  # fmt: skip
+        "tsai",
+        "park",
+        "horaud",
+        "andreff",
+        "daniilidis",
+    }
     rot = np.degrees(g.rotation_error(eih.T[:3, :3], T_eih_true[:3, :3]))
     trans = np.linalg.norm(eih.T[:3, 3] - T_eih_true[:3, 3]) * 1e3
     assert rot <= 0.1 and trans <= 1.0, (rot, trans)

@@ -61,10 +61,14 @@ def _synthetic(rng, n=12, noise_deg=0.0, noise_m=0.0):
 
 def test_regression_24871_every_method_exact(real_file):
     d = json.loads(real_file("handeye/opencv_regression_24871.json").read_text())
-    A = [g.make_transform(np.array(R), np.array(t)) for R, t in
-         zip(d["R_gripper2base"], d["t_gripper2base"], strict=True)]  # fmt: skip
-    B = [g.make_transform(np.array(R), np.array(t)) for R, t in
-         zip(d["R_target2cam"], d["t_target2cam"], strict=True)]  # fmt: skip
+    A = [
+        g.make_transform(np.array(R), np.array(t))
+        for R, t in zip(d["R_gripper2base"], d["t_gripper2base"], strict=True)
+    ]
+    B = [
+        g.make_transform(np.array(R), np.array(t))
+        for R, t in zip(d["R_target2cam"], d["t_target2cam"], strict=True)
+    ]
     X_true = np.array(d["T_cam2gripper_true"], dtype=float)
     result = solve_hand_eye(A, B)
     assert set(result.solutions) == set(METHODS)

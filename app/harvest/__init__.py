@@ -1,0 +1,1 @@
+"""The harvest loop: a state machine that observes, localises, picks and places fruit."""

@@ -1,0 +1,449 @@
+"""The harvest controller: scan → observe → perceive → localise → plan → approach → grasp →
+detach → place, for each fruit, with named outcomes, one retry where it helps, and an
+emergency stop that halts the arm from any state.
+
+The fixed camera's view is taken at the scan, with the arm parked out of it (at an observation
+pose the arm stands between the fixed camera and the fruit), and fused with each eye-in-hand
+view; the controller's home is that parking pose. It drives the cell only through
+:class:`robot.guarded.GuardedArm` (keep-out, then the arm's limit and workspace checks) and the
+gripper; it sees the fruit only through the cameras and the calibration. Its state and every
+attempt are published through ``on_event(type, data)`` (the service's event bus, the
+recorder): types ``state``, ``attempt``, ``plan``, ``stop``.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from localisation.association import rough_centre
+from localisation.detection import Detector
+from localisation.localisers import Localiser, NotLocated
+from localisation.observation import DEFAULT_RADIUS
+from localisation.pipeline import FruitEstimate, perceive
+from robot.arm import ArmConnectionError, MotionStopped, ReflexError
+from robot.grasp import GraspPlan, approach_rotation, plan_grasp
+from robot.gripper import HOLDING_MIN_WIDTH, GripperStopped
+from robot.guarded import GuardedArm
+from robot.keepout import KeepOut
+from robot.kinematics import Q_PARK
+from robot.limits import LimitError
+from robot.motion_checks import check_linear_path
+from robot.viewpoints import NoViewpoint, approach_viewpoint, plan_viewpoint
+
+from .layout import CellLayout
+from .states import RETRYABLE, Attempt, Outcome, State, check_transition
+
+log = logging.getLogger(__name__)
+
+ELEVATIONS = (40.0, 30.0, 50.0, 20.0, 60.0)  # as in data collection: the learners' views
+
+
+@dataclass(frozen=True)
+class HarvestConfig:
+    grasp_force: float = 40.0  # N
+    transit_factor: float = 1.0  # franky dynamics factor for joint motions (FR3's limits)
+    carry_factor: float = 1.0  # joint motions with a fruit in the hand
+    approach_factor: float = 0.8  # for the straight motions near the tree
+    target_gate: float = 0.06  # m: the eye-in-hand fruit must be this near the target
+    detach_tolerance: float = 0.01  # m the TCP may lag the pull target (else the stem held)
+    bin_clearance: float = 0.18  # m above the bin's rim for the release
+    radius: float = DEFAULT_RADIUS
+    observe: str = "approach"  # first view: "approach" (on the grasp axis) or "above"
+    on_axis: float = 0.02  # m: from this close to the approach line, go straight in
+
+
+class _Abort(Exception):
+    def __init__(self, outcome: Outcome, detail: str):
+        super().__init__(detail)
+        self.outcome, self.detail = outcome, detail
+
+
+class HarvestController:
+    def __init__(
+        self,
+        cell,
+        detector: Detector,
+        localisers: Mapping[str, Localiser],
+        layout: CellLayout,
+        *,
+        config: HarvestConfig | None = None,
+        on_event: Callable[[str, dict], None] | None = None,
+    ):
+        self.cell, self.detector, self.localisers = cell, detector, dict(localisers)
+        self.layout, self.config = layout, config or HarvestConfig()
+        self.arm = GuardedArm(cell.arm, KeepOut(layout.keep_out, cell.kinematics))
+        self.gripper, self.kin = cell.gripper, cell.kinematics
+        self.on_event = on_event or (lambda kind, data: None)
+        self._state = State.IDLE
+        self._stop = threading.Event()
+        self._operator = threading.Condition()
+        self._command: str | None = None  # "resume" | "home" | "cancel" while STOPPED
+        self.attempts: list[Attempt] = []
+        self.scan_frame = None  # the fixed camera's view at the last scan
+        self.last_plan: GraspPlan | None = None
+
+    # ------------------------------------------------------------------ state
+
+    @property
+    def state(self) -> State:
+        return self._state
+
+    def _set(self, state: State) -> None:
+        check_transition(self._state, state)
+        self._state = state
+        self.on_event("state", {"state": str(state)})
+
+    # ------------------------------------------------------------------ operator
+
+    def stop(self) -> float:
+        """Emergency stop from any thread: the arm halts at once; a running job waits for
+        :meth:`resume`, :meth:`home` or :meth:`cancel`. Returns the seconds the stop call
+        took."""
+        t0 = time.perf_counter()
+        self._stop.set()
+        self.cell.arm.stop()
+        try:
+            self.gripper.stop()
+        except Exception as e:  # the hand may be idle; the arm is what must stop
+            log.debug("gripper stop: %s", e)
+        took = time.perf_counter() - t0
+        prev = self._state
+        self._state = State.STOPPED
+        self.on_event("stop", {"from_state": str(prev), "took_s": took})
+        log.warning("emergency stop (from %s) in %.0f ms", prev, took * 1e3)
+        return took
+
+    def _command_operator(self, command: str) -> None:
+        with self._operator:
+            self._command = command
+            self._operator.notify_all()
+
+    def resume(self) -> None:
+        self._command_operator("resume")
+
+    def cancel(self) -> None:
+        self._command_operator("cancel")
+
+    def home(self) -> None:
+        """Send the arm home: ends a stopped job, or moves now when no job runs."""
+        if self._job_running:
+            self._command_operator("home")
+            return
+        self._stop.clear()
+        self._go_home()
+
+    _job_running = False
+
+    def _wait_operator(self) -> str:
+        with self._operator:
+            while self._command is None:
+                self._operator.wait(0.5)
+            cmd, self._command = self._command, None
+        self._stop.clear()
+        return cmd
+
+    # ------------------------------------------------------------------ jobs
+
+    def scan(self) -> list[np.ndarray]:
+        """Park the arm out of the fixed camera's view and find the fruit: rough centres, in
+        picking order. The frame is kept for the attempts that follow."""
+        self.arm.move_joints(Q_PARK, dynamics_factor=self.config.transit_factor)
+        self.arm.wait_settled()
+        frame = self.cell.capture(cameras=("fix",))["fix"]
+        self.scan_frame = frame
+        seen = perceive({"fix": frame, "eih": None}, self.detector, radius=self.config.radius)
+        targets = [rough_centre(f.fix.surface, self.config.radius) for f in seen.fruits if f.fix]
+        return sorted(targets, key=lambda c: (c[1], -c[2]))  # sweep across, top first
+
+    def harvest(self, method: str, targets: Sequence[np.ndarray] | None = None) -> list[Attempt]:
+        """Pick ``targets`` (rough centres; default: all the fixed camera sees) with ``method``,
+        then go home. Returns the attempts made (retries included)."""
+        if method not in self.localisers:
+            raise ValueError(f"unknown method {method!r}; enabled: {sorted(self.localisers)}")
+        if self._state not in (State.IDLE, State.STOPPED, State.FAULT):
+            raise RuntimeError(f"a harvest is already running (state {self._state})")
+        self._job_running, self._stop = True, threading.Event()
+        done: list[Attempt] = []
+        queue: list[np.ndarray] | None = None
+        i = 0
+        try:
+            self._set(State.SCANNING)
+            while True:
+                try:
+                    if queue is None:
+                        seen = self.scan()  # also the fixed camera's view for the attempts
+                        queue = list(targets) if targets is not None else seen
+                        log.info("harvest with %s: %d targets", method, len(queue))
+                    if i >= len(queue):
+                        self._go_home()
+                        return done
+                    attempts = self.pick(np.asarray(queue[i], float), method)
+                    done += attempts
+                    if attempts[-1].outcome is not Outcome.STOPPED:
+                        i += 1
+                        continue
+                except (MotionStopped, GripperStopped):  # stopped while scanning or homing
+                    self._state = State.STOPPED
+                cmd = self._wait_operator()
+                if cmd == "cancel":
+                    self._set(State.IDLE)
+                    return done
+                self._set(State.SCANNING)
+                if cmd == "home":
+                    i = len(queue or [])
+                    queue = queue or []
+                # "resume": the same fruit again (or the scan, if that was stopped)
+        finally:
+            self._job_running = False
+
+    def pick(self, target: np.ndarray, method: str) -> list[Attempt]:
+        """One fruit: an attempt and, when the outcome is worth it, one retry. Outside a job
+        (after :meth:`scan`) it is a job of one fruit that ends idle, or stopped."""
+        if self._state in (State.IDLE, State.STOPPED, State.FAULT):
+            self._stop.clear()
+            self._set(State.SCANNING)
+        out = []
+        for retry in (0, 1):
+            a = self._attempt(target, method, retry)
+            out.append(a)
+            if a.outcome not in RETRYABLE:
+                break
+        if not self._job_running and self._state is State.SCANNING:
+            self._set(State.IDLE)
+        return out
+
+    # ------------------------------------------------------------------ one attempt
+
+    def _attempt(self, target: np.ndarray, method: str, retry: int) -> Attempt:
+        a = Attempt(target=target.tolist(), method=method, retry=retry, started_wall=time.time())
+        t_robot0, t_wall0 = self.arm.state().time_s, time.monotonic()
+        phase = [t_robot0]
+
+        def mark(name: str) -> None:
+            now = self.arm.state().time_s
+            a.timings_s[name] = now - phase[0]
+            phase[0] = now
+
+        plan = None
+        try:
+            self._set(State.OBSERVING)
+            self._observe(target, retry)
+            mark("observe")
+            self._set(State.PERCEIVING)
+            fruit = self._perceive(target, method)
+            mark("perceive")
+            self._set(State.LOCALISING)
+            result = self.localisers[method].locate(fruit.observation)
+            if isinstance(result, NotLocated):
+                raise _Abort(Outcome.NOT_LOCATED, result.reason)
+            a.g = np.asarray(result.g).tolist()
+            self._set(State.PLANNING)
+            plan = self._plan(np.asarray(result.g))
+            self._set(State.APPROACHING)
+            self._approach(plan)
+            mark("approach")
+            self._set(State.GRASPING)
+            width = self._grasp()
+            a.extra["grasp_width_m"] = width
+            mark("grasp")
+            self._set(State.DETACHING)
+            self._detach(plan)
+            mark("detach")
+            self._set(State.PLACING)
+            self._place()
+            mark("place")
+            a.outcome = Outcome.PICKED
+            a.cycle_time_s = self.arm.state().time_s - t_robot0
+            a.wall_time_s = time.monotonic() - t_wall0
+        except _Abort as e:
+            a.outcome, a.detail = e.outcome, e.detail
+        except (MotionStopped, GripperStopped) as e:
+            a.outcome, a.detail = Outcome.STOPPED, str(e)
+        except ReflexError as e:
+            a.outcome, a.detail = Outcome.REFLEX, str(e)
+        except ArmConnectionError as e:
+            a.outcome, a.detail = Outcome.ARM_LOST, str(e)
+        except LimitError as e:  # a refused motion: keep-out, joint limits, workspace
+            a.outcome, a.detail = Outcome.REFUSED, str(e)
+        if a.outcome is Outcome.STOPPED or self._stop.is_set():
+            a.outcome = Outcome.STOPPED
+            self._state = State.STOPPED
+        elif a.outcome is Outcome.REFLEX:
+            self._recover_reflex(plan)
+        elif a.outcome is Outcome.ARM_LOST:
+            self._reconnect()
+        elif a.outcome is not Outcome.PICKED:
+            self._back_off(plan)
+        if self._state is not State.STOPPED:
+            self._set(State.SCANNING)
+        log.info(
+            "attempt at %s with %s: %s %s",
+            np.round(target, 3).tolist(),
+            method,
+            a.outcome,
+            a.detail,
+        )
+        self.attempts.append(a)
+        self.on_event("attempt", a.as_json())
+        return a
+
+    def _observe(self, target: np.ndarray, retry: int) -> None:
+        """First from the approach axis (then the approach is one straight motion); a retry,
+        or a target the axis view cannot reach, looks from above as data collection does."""
+        T_cam, q = self.cell.calibration.T_flange_eih, self.arm.state().q
+        try:
+            if retry == 0 and self.config.observe == "approach":
+                try:
+                    vp = approach_viewpoint(self.kin, target, T_cam, q)
+                except NoViewpoint:
+                    vp = plan_viewpoint(self.kin, target, T_cam, q, elevations=ELEVATIONS)
+            else:
+                elevations = np.roll(ELEVATIONS, -2 * retry)
+                vp = plan_viewpoint(self.kin, target, T_cam, q, elevations=elevations)
+        except NoViewpoint as e:
+            raise _Abort(Outcome.UNREACHABLE, str(e)) from None
+        self.arm.move_joints(vp.q, dynamics_factor=self.config.transit_factor)
+        self.arm.wait_settled()
+
+    def _perceive(self, target: np.ndarray, method: str) -> FruitEstimate:
+        if self.scan_frame is None:
+            raise RuntimeError("scan() before the first attempt: no fixed-camera view")
+        frames = {"fix": self.scan_frame, **self.cell.capture(cameras=("eih",))}
+        seen = perceive(frames, self.detector, radius=self.config.radius)
+        r, gate = self.config.radius, self.config.target_gate
+
+        def dist(f: FruitEstimate, cam: str) -> float:
+            s = getattr(f, cam)
+            return (
+                np.inf if s is None else float(np.linalg.norm(rough_centre(s.surface, r) - target))
+            )
+
+        near_eih = [f for f in seen.fruits if dist(f, "eih") < gate]
+        if not near_eih:
+            if any(dist(f, "fix") < gate for f in seen.fruits):
+                raise _Abort(Outcome.SINGLE_CAMERA, "only the fixed camera sees the target")
+            n = len(seen.detections.get("eih", []))
+            raise _Abort(Outcome.NO_DETECTION, f"no fruit at the target ({n} eye-in-hand boxes)")
+        fruit = min(near_eih, key=lambda f: dist(f, "eih"))
+        needs = getattr(self.localisers[method], "cameras", ("fix", "eih"))
+        if "fix" in needs and fruit.fix is None:
+            raise _Abort(Outcome.SINGLE_CAMERA, "only the eye-in-hand camera sees the target")
+        return fruit
+
+    def _plan(self, G: np.ndarray) -> GraspPlan:
+        try:
+            plan = plan_grasp(G)
+        except ValueError as e:
+            raise _Abort(Outcome.UNREACHABLE, str(e)) from None
+        for name, T in (
+            ("pre-grasp", plan.T_pregrasp),
+            ("grasp", plan.T_grasp),
+            ("detach", plan.T_detach),
+        ):
+            ik = self.kin.ik(T, self.arm.state().q, max_restarts=3)
+            if not ik.success:
+                raise _Abort(Outcome.UNREACHABLE, f"{name} pose out of reach: {ik.message}")
+            self.arm.keepout.check_configuration(ik.q, f"{name} pose refused")
+        self.last_plan = plan
+        self.on_event("plan", plan.as_json())
+        return plan
+
+    def _approach(self, plan: GraspPlan) -> None:
+        if self.gripper.width() < 0.075:
+            self.gripper.open()
+        if not self._straight_in_from_here(plan):
+            self.arm.move_to_pose(plan.T_pregrasp, dynamics_factor=self.config.transit_factor)
+        self.arm.move_linear(plan.T_grasp, dynamics_factor=self.config.approach_factor)
+        self.arm.wait_settled(
+            tolerance_rad=5e-3, timeout=0.5
+        )  # the closing hand tolerates a tremor
+
+    def _straight_in_from_here(self, plan: GraspPlan) -> bool:
+        """Is the hand already behind the fruit on the approach axis, pointing along it, with a
+        continuous straight path in? (Else it goes to the pre-grasp pose first.)"""
+        state = self.arm.state()
+        T = state.T_base_tcp
+        d = plan.G - T[:3, 3]
+        along = float(d @ plan.axis)
+        off_line = np.linalg.norm(d - along * plan.axis)
+        aligned = float(T[:3, 2] @ plan.axis) > np.cos(np.radians(5.0))
+        if not (aligned and off_line < self.config.on_axis and along >= 0.1):
+            return False
+        try:
+            check_linear_path(self.kin, self.cell.arm.workspace, state.q, plan.T_grasp)
+        except LimitError:
+            return False  # e.g. a wrist singularity on the way: take the pre-grasp route
+        return True
+
+    def _grasp(self) -> float:
+        g = self.gripper.grasp(force=self.config.grasp_force)
+        if not g.grasped:
+            raise _Abort(Outcome.MISSED_GRASP, f"the hand closed to {g.width_m * 1e3:.1f} mm")
+        return g.width_m
+
+    def _detach(self, plan: GraspPlan) -> None:
+        self.arm.move_linear(plan.T_detach, dynamics_factor=self.config.approach_factor)
+        self.arm.wait_settled(timeout=1.0)
+        lag = np.linalg.norm(self.arm.state().T_base_tcp[:3, 3] - plan.T_detach[:3, 3])
+        if self.gripper.width() < HOLDING_MIN_WIDTH:
+            raise _Abort(Outcome.NOT_DETACHED, "the fruit slipped out of the hand while pulling")
+        # (a fruit that slips out after the stem broke is on the ground: judged at the bin)
+        if lag > self.config.detach_tolerance:
+            raise _Abort(Outcome.NOT_DETACHED, f"the stem held: the TCP lags {lag * 1e3:.0f} mm")
+
+    def bin_pose(self) -> np.ndarray:
+        b = self.layout.bin_centre
+        T = np.eye(4)
+        T[:3, :3] = approach_rotation(np.array([b[0], b[1], 0.0]) / np.hypot(*b))
+        T[:3, 3] = [b[0], b[1], self.layout.bin_top + self.config.bin_clearance]
+        return T
+
+    def _place(self) -> None:
+        self.arm.move_to_pose(self.bin_pose(), dynamics_factor=self.config.carry_factor)
+        if self.gripper.width() < HOLDING_MIN_WIDTH:
+            raise _Abort(Outcome.DROPPED, "the hand was empty over the bin")
+        self.gripper.open()
+
+    # ------------------------------------------------------------------ recovery
+
+    def _back_off(self, plan: GraspPlan | None) -> None:
+        """After a failed attempt near the tree: open the hand, pull straight back out."""
+        try:
+            if self.gripper.width() < 0.075:
+                self.gripper.open()
+            T = self.arm.state().T_base_tcp
+            if plan is not None and np.linalg.norm(T[:3, 3] - plan.G) < 0.2:
+                back = T.copy()
+                back[:3, 3] -= 0.12 * plan.axis
+                self.arm.move_linear(back, dynamics_factor=self.config.approach_factor)
+        except (LimitError, ReflexError) as e:
+            log.warning("backing off after a failed attempt: %s", e)
+
+    def _recover_reflex(self, plan: GraspPlan | None) -> None:
+        self._set(State.FAULT)
+        if not self.cell.arm.recover():
+            log.error("automatic error recovery failed; the operator must recover the arm")
+            return
+        self._back_off(plan)
+
+    def _reconnect(self) -> None:
+        """The connection to the robot dropped (libfranka's 1 kHz link timed out): connect
+        again, so that the job goes on with the next fruit."""
+        self._set(State.FAULT)
+        try:
+            self.cell.arm.disconnect()
+            self.cell.arm.connect()
+        except Exception as e:
+            log.error("could not reconnect to the arm: %s", e)
+            raise
+
+    def _go_home(self) -> None:
+        self._set(State.HOMING)
+        self.arm.move_joints(Q_PARK, dynamics_factor=self.config.transit_factor)
+        self._set(State.IDLE)  # a stop while homing leaves the state STOPPED (raised above)

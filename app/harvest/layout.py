@@ -1,0 +1,36 @@
+"""The cell's site layout the harvest loop plans with: where the bin is and what to keep out of.
+
+An operator states these for a real cell; on the simulated cell they come from the scenario
+(the trunk's foot and radius, the bin's place and size), as a person would measure them.
+Nothing here is the perception's business, and nothing reads the simulator's fruit truth.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from robot.keepout import Cylinder
+
+TRUNK_MARGIN = 0.03  # m added to the trunk's radius (bark, sway)
+
+
+@dataclass(frozen=True)
+class CellLayout:
+    bin_centre: np.ndarray  # (x, y) of the bin, m
+    bin_top: float  # height of the bin's rim, m
+    keep_out: tuple[Cylinder, ...]
+
+    @classmethod
+    def from_scenario(cls, scenario) -> CellLayout:
+        t = scenario.tree
+        trunk = Cylinder(
+            "tree trunk",
+            t.trunk_position[0],
+            t.trunk_position[1],
+            t.trunk_radius + TRUNK_MARGIN,
+            0.0,
+            t.trunk_height,
+        )
+        return cls(np.array(scenario.bin.position, dtype=float), scenario.bin.size[2], (trunk,))

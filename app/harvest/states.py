@@ -1,0 +1,104 @@
+"""The harvest controller's states, the transitions between them, and the outcomes of an attempt.
+
+Every transition the controller makes is checked against :data:`TRANSITIONS` (one place to read
+the machine). Any state may go to STOPPED (emergency stop) or FAULT (a robot reflex); from
+STOPPED the operator resumes (back to SCANNING) or sends the arm home.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from enum import StrEnum
+from typing import Any
+
+
+class State(StrEnum):
+    IDLE = "idle"
+    SCANNING = "scanning"  # the fixed camera finds the fruit; choose the next target
+    OBSERVING = "observing"  # the arm takes the eye-in-hand camera to an observation pose
+    PERCEIVING = "perceiving"  # both cameras: detect, surface points, associate
+    LOCALISING = "localising"  # G by the chosen method
+    PLANNING = "planning"  # pre-grasp, approach, detach poses; reach and keep-out checks
+    APPROACHING = "approaching"  # to the pre-grasp pose, then straight in to G
+    GRASPING = "grasping"
+    DETACHING = "detaching"  # pull back and up until the stem breaks
+    PLACING = "placing"  # to the bin, release
+    HOMING = "homing"
+    STOPPED = "stopped"  # emergency stop: waiting for the operator
+    FAULT = "fault"  # a robot reflex: recovering
+
+
+TRANSITIONS: dict[State, frozenset[State]] = {
+    State.IDLE: frozenset({State.SCANNING, State.HOMING}),
+    State.SCANNING: frozenset({State.OBSERVING, State.HOMING, State.IDLE}),
+    State.OBSERVING: frozenset({State.PERCEIVING, State.SCANNING}),
+    State.PERCEIVING: frozenset({State.LOCALISING, State.OBSERVING, State.SCANNING}),
+    State.LOCALISING: frozenset({State.PLANNING, State.OBSERVING, State.SCANNING}),
+    State.PLANNING: frozenset({State.APPROACHING, State.SCANNING}),
+    State.APPROACHING: frozenset({State.GRASPING, State.SCANNING}),
+    State.GRASPING: frozenset({State.DETACHING, State.OBSERVING, State.SCANNING}),
+    State.DETACHING: frozenset({State.PLACING, State.OBSERVING, State.SCANNING}),
+    State.PLACING: frozenset({State.SCANNING}),
+    State.HOMING: frozenset({State.IDLE}),
+    State.STOPPED: frozenset({State.SCANNING, State.HOMING, State.IDLE}),
+    State.FAULT: frozenset({State.SCANNING, State.HOMING, State.IDLE}),
+}
+ALWAYS_ALLOWED = frozenset({State.STOPPED, State.FAULT})
+
+
+class Outcome(StrEnum):
+    PICKED = "picked"  # detached, held to the bin, released there
+    NO_DETECTION = "no_detection"  # the eye-in-hand camera saw no fruit at the target
+    SINGLE_CAMERA = "single_camera"  # seen by one camera only: no observation to localise
+    NOT_LOCATED = "not_located"  # the method refused (e.g. too few cloud points)
+    UNREACHABLE = "unreachable"  # no observation pose, or G outside the arm's reach
+    REFUSED = "refused"  # a planned motion failed the limit, workspace or keep-out check
+    MISSED_GRASP = "missed_grasp"  # the hand closed on nothing
+    NOT_DETACHED = "not_detached"  # the stem held: the arm could not pull back
+    DROPPED = "dropped"  # held after the grasp, empty before the bin
+    REFLEX = "reflex"  # the robot stopped itself (collision, limits)
+    ARM_LOST = "arm_lost"  # the connection to the robot dropped; reconnected
+    STOPPED = "stopped"  # emergency stop by the operator
+
+
+# Worth one more try from a fresh observation (the first may have been unlucky).
+RETRYABLE = frozenset(
+    {
+        Outcome.NO_DETECTION,
+        Outcome.SINGLE_CAMERA,
+        Outcome.NOT_LOCATED,
+        Outcome.MISSED_GRASP,
+        Outcome.NOT_DETACHED,
+    }
+)
+
+
+class TransitionError(RuntimeError):
+    """A transition the state machine does not allow (a bug, never an operator error)."""
+
+
+def check_transition(current: State, nxt: State) -> None:
+    if nxt not in ALWAYS_ALLOWED and nxt not in TRANSITIONS[current]:
+        raise TransitionError(f"harvest state {current} cannot go to {nxt}")
+
+
+@dataclass
+class Attempt:
+    """One try at one fruit (a retry is a second Attempt with ``retry=1``)."""
+
+    target: list[float]  # the rough centre aimed at (fixed camera), m
+    method: str
+    retry: int = 0
+    outcome: Outcome | None = None
+    detail: str = ""
+    g: list[float] | None = None  # the G it went for, m
+    started_wall: float = 0.0  # time.time()
+    cycle_time_s: float | None = None  # robot (controller) time from start to release
+    wall_time_s: float | None = None
+    timings_s: dict[str, float] = field(default_factory=dict)  # robot time per phase
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def as_json(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["outcome"] = str(self.outcome) if self.outcome else None
+        return d

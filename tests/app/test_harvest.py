@@ -1,0 +1,122 @@
+"""The harvest controller on the real rig process: a pick into the bin, the emergency stop, a
+refused motion, and the trial command end to end."""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from app.cell import Cell
+from app.cli import main
+from app.collect import default_detector
+from app.harvest.controller import HarvestController
+from app.harvest.layout import CellLayout
+from app.harvest.states import Outcome, State
+from localisation.serving import UnknownMethod, load_localisers
+from robot.grasp import plan_grasp
+from robot.keepout import KeepOutError
+from robot.sim.client import Mocap
+
+
+@pytest.fixture(scope="module")
+def controller(rig):
+    rig.channel.place_board(None)
+    with Cell.simulated(rig) as cell:
+        events: list[tuple[str, dict]] = []
+        ctl = HarvestController(
+            cell,
+            default_detector(),
+            load_localisers(["sphere_fit"]),
+            CellLayout.from_scenario(rig.scenario),
+            on_event=lambda kind, data: events.append((kind, data)),
+        )
+        ctl.events = events
+        yield ctl
+
+
+def _target_for(ctl, mocap, fruit_id):
+    centre = np.array(next(f["centre"] for f in mocap.fruits() if f["id"] == fruit_id))
+    return min(ctl.scan(), key=lambda t: np.linalg.norm(t - centre))
+
+
+def test_pick_one_fruit_into_the_bin(rig, controller):
+    mocap = Mocap(rig.channel)  # the test reads truth to check; the controller does not
+    rig.channel.reset_fruit()
+    controller.gripper.open()
+    target = _target_for(controller, mocap, 5)  # the free fruit low on the right
+    centre = np.array(next(f["centre"] for f in mocap.fruits() if f["id"] == 5))
+    attempts = controller.pick(target, "sphere_fit")
+    assert attempts[-1].outcome is Outcome.PICKED, [(a.outcome, a.detail) for a in attempts]
+    time.sleep(1.0)
+    fruit = next(f for f in mocap.fruits() if f["id"] == 5)
+    assert not fruit["attached"] and fruit["in_bin"]
+    assert np.linalg.norm(np.array(attempts[-1].g) - centre) < 0.01  # G on the tree
+    assert attempts[-1].cycle_time_s is not None and attempts[-1].cycle_time_s < 15
+    kinds = [k for k, _ in controller.events]
+    assert "attempt" in kinds and "plan" in kinds
+    states = [d["state"] for k, d in controller.events if k == "state"]
+    for s in ("observing", "perceiving", "localising", "approaching", "grasping", "placing"):
+        assert s in states
+
+
+def test_emergency_stop_halts_within_100_ms(rig, controller):
+    rig.channel.reset_fruit()
+    arm = controller.cell.arm
+    job = threading.Thread(target=controller.harvest, args=("sphere_fit",), daemon=True)
+    job.start()
+    deadline = time.monotonic() + 60
+    while np.abs(arm.state().dq).max() < 0.3:  # wait for a fast motion
+        assert time.monotonic() < deadline and job.is_alive(), "no motion started"
+        time.sleep(0.002)
+    t0, robot_t0 = time.perf_counter(), arm.state().time_s
+    controller.stop()
+    while (s := arm.state()) and np.abs(s.dq).max() > 0.01:
+        time.sleep(0.0005)
+    wall_s, robot_s = time.perf_counter() - t0, s.time_s - robot_t0
+    # the robot's own clock is the physical measure (the simulator may run slower than real
+    # time on a loaded machine; wall time is then longer, and bounded loosely)
+    assert robot_s < 0.1, f"{robot_s * 1e3:.0f} ms (robot time) from the stop call to rest"
+    assert wall_s < 0.3, f"{wall_s * 1e3:.0f} ms (wall) from the stop call to rest"
+    time.sleep(0.3)
+    assert controller.state is State.STOPPED and job.is_alive()  # waiting for the operator
+    controller.home()
+    job.join(60)
+    assert not job.is_alive() and controller.state is State.IDLE
+    assert any(k == "stop" for k, _ in controller.events)
+
+
+def test_planner_refuses_a_motion_into_the_trunk(controller):
+    arm = controller.arm
+    arm.wait_settled()
+    q_before = arm.state().q
+    n = len(arm.refusals)
+    trunk = controller.layout.keep_out[0]
+    with pytest.raises(KeepOutError, match="tree trunk"):
+        arm.move_to_pose(plan_grasp(np.array([trunk.x - 0.05, trunk.y, 0.6])).T_grasp)
+    assert len(arm.refusals) == n + 1
+    assert np.abs(arm.state().q - q_before).max() < 1e-3  # nothing moved
+
+
+def test_unknown_or_untrained_methods_named(tmp_path):
+    with pytest.raises(UnknownMethod, match="unknown method 'magic'"):
+        load_localisers(["magic"])
+    with pytest.raises(UnknownMethod, match="no trained model"):
+        load_localisers(["adaboost"], tmp_path)
+
+
+def test_trial_command_end_to_end(tmp_path, capsys):
+    out = tmp_path / "trial.json"
+    args = ["trial", "--positions", "1", "--attempts", "1", "--methods", "sphere_fit"]
+    rig = ["--host", "127.0.0.78", "--port", "1378"]  # its own rig (one world per seed)
+    assert main([*args, "--json", str(out), "--report", str(tmp_path / "t.md"), *rig]) == 0
+    result = json.loads(out.read_text())
+    m = result["methods"]["sphere_fit"]
+    assert m["attempts"] == 1 and set(m) >= {"successes", "success_rate", "cycle_time_s_median"}
+    assert sum(m["outcomes"].values()) - m["outcomes"].get("picked_not_in_bin", 0) == 1
+    assert m["successes"] == 1, m["records"]
+    assert (tmp_path / "trial.png").stat().st_size > 10_000
+    assert "| sphere_fit | 1/1" in (tmp_path / "t.md").read_text()
