@@ -30,7 +30,7 @@ from robot.kinematics import Q_PARK
 from robot.rig import rig_answers, sim_rig
 from robot.sim.client import Mocap
 from robot.sim.scenario import load_scenario
-from robot.viewpoints import NoViewpoint, plan_viewpoint
+from robot.viewpoints import NoViewpoint, approach_viewpoint, plan_viewpoint
 
 from .cell import Calibration, Cell
 
@@ -59,6 +59,7 @@ def collect(
     detector: Detector | None = None,
     progress: Callable[[int, int], None] | None = None,
     calibration_dir: Path | None = None,
+    viewpoint: str = "approach",
 ) -> Path:
     """Collect ``poses`` samples into ``out_dir`` (see localisation/dataset.py for the format).
 
@@ -78,7 +79,9 @@ def collect(
             world_seed = rig.scenario.seed
             calibration = _calibration(rig, calibration_dir)
             if writer is None:
-                writer = DatasetWriter(out_dir, _metadata(rig, base_seed, detector, calibration))
+                meta = _metadata(rig, base_seed, detector, calibration)
+                meta["viewpoint"] = viewpoint
+                writer = DatasetWriter(out_dir, meta)
             if running and world > 0:
                 log.info("a running rig has only one world: revisiting its fruit")
             with Cell.simulated(rig, calibration) as cell:
@@ -92,6 +95,7 @@ def collect(
                     skipped,
                     progress,
                     revisit=world,
+                    viewpoint=viewpoint,
                 )
         world += 1
         if world > 4 * poses:
@@ -109,7 +113,9 @@ def collect(
     return Path(out_dir)
 
 
-def _collect_world(cell, mocap, detector, writer, poses, world_seed, skipped, progress, revisit):
+def _collect_world(
+    cell, mocap, detector, writer, poses, world_seed, skipped, progress, revisit, viewpoint
+):
     arm = cell.arm
     radius = DEFAULT_RADIUS
     arm.move_joints(Q_PARK)  # out of the fixed camera's view of the tree
@@ -126,13 +132,7 @@ def _collect_world(cell, mocap, detector, writer, poses, world_seed, skipped, pr
         if writer.count >= poses:
             return
         try:
-            vp = plan_viewpoint(
-                cell.kinematics,
-                target,
-                cell.calibration.T_flange_eih,
-                arm.state().q,
-                elevations=elevations,
-            )
+            vp = _viewpoint(cell, target, elevations, viewpoint)
             arm.move_joints(vp.q)
             arm.wait_settled()
         except NoViewpoint as e:
@@ -174,6 +174,18 @@ def _collect_world(cell, mocap, detector, writer, poses, world_seed, skipped, pr
         )
         if progress:
             progress(writer.count, poses)
+
+
+def _viewpoint(cell, target, elevations, viewpoint: str):
+    """Where the arm camera looks from: as the harvest loop first looks (``approach``: on the
+    grasp axis, falling back on a view from above) or from above (``above``)."""
+    args = (cell.kinematics, target, cell.calibration.T_flange_eih, cell.arm.state().q)
+    if viewpoint == "approach":
+        try:
+            return approach_viewpoint(*args)
+        except NoViewpoint:
+            pass
+    return plan_viewpoint(*args, elevations=elevations)
 
 
 def _nearest_pair(fruits: list[FruitEstimate], target: np.ndarray) -> FruitEstimate | None:

@@ -36,6 +36,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="place the cameras by the newest calibrations in DIR (default: the scenario's "
         "nominal, uncalibrated mounting)",
     )
+    p.add_argument(
+        "--viewpoint",
+        choices=["approach", "above"],
+        default="approach",
+        help="the arm camera's view: on the grasp axis as the harvest loop first looks "
+        "(default), or from above at 20–60° as in the first data sets",
+    )
     p.add_argument("--host", help="rig address (default: the scenario's)")
     p.add_argument("--port", type=int, help="rig channel port (default: the scenario's)")
     p.set_defaults(func=run)
@@ -77,6 +84,7 @@ def run(args: argparse.Namespace) -> int:
             detector=detector,
             progress=progress,
             calibration_dir=args.calibration,
+            viewpoint=args.viewpoint,
         )
     except ScenarioError as e:
         print(f"pickpoint collect: {e}")
