@@ -1,0 +1,137 @@
+"""The service's settings: one pydantic-settings class, from ``PICKPOINT_*`` variables and ``.env``.
+
+Lists (tokens, CORS origins, methods) are comma-separated (``PICKPOINT_METHODS=analytical,lr``)
+or JSON. Unsafe or impossible combinations are refused when the settings are built, naming the
+field: a real rig without its robot address, an unknown localiser, a short token, or a
+non-loopback host without an operator token (see :meth:`Settings.check_exposure`).
+"""
+
+from __future__ import annotations
+
+import ipaddress
+from pathlib import Path
+from typing import Annotated, Literal
+
+from pydantic import Field, field_validator, model_validator
+from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
+
+from localisation.detection import DEFAULT_MODEL
+from localisation.evaluation import METHODS
+from localisation.localisers import GEOMETRIC
+
+MIN_TOKEN_LENGTH = 16
+DEFAULT_METHODS = tuple(GEOMETRIC)  # learned ones need a trained model: add them by name
+
+CommaList = Annotated[list[str], NoDecode]
+
+
+class SettingsError(ValueError):
+    """The settings cannot be used as they are; the message names the field."""
+
+
+class Settings(BaseSettings):
+    """Everything ``pickpoint serve`` needs; every field is ``PICKPOINT_<NAME>`` in the env."""
+
+    model_config = SettingsConfigDict(
+        env_prefix="PICKPOINT_", env_file=".env", extra="ignore", validate_default=True
+    )
+
+    host: str = Field("127.0.0.1", description="address the HTTP server binds to")
+    port: int = Field(8000, ge=1, le=65535)
+    rig: Literal["sim", "real", "none"] = Field(
+        "sim",
+        description="sim: start (or join) the simulated rig; real: RealSense cameras and an FR3; "
+        "none: no cell (localisation, history and models only)",
+    )
+    scenario: str = Field("default", description="sim: scenario name or TOML file")
+    seed: int | None = Field(None, description="sim: override the scenario's seed")
+    rig_host: str | None = Field(None, description="sim: loopback address of the rig")
+    rig_port: int | None = Field(None, ge=1, le=65535, description="sim: rig channel port")
+    robot_ip: str | None = Field(None, description="real: the FR3's address")
+    realsense_fixed_serial: str | None = Field(None, description="real: fixed camera serial")
+    realsense_eih_serial: str | None = Field(None, description="real: eye-in-hand camera serial")
+    database_url: str = Field(
+        "sqlite:///data/pickpoint.db", description="SQLAlchemy URL (SQLite or PostgreSQL)"
+    )
+    viewer_tokens: CommaList = Field(default_factory=list, repr=False)
+    operator_tokens: CommaList = Field(default_factory=list, repr=False)
+    cors_origins: CommaList = Field(default_factory=list, description="empty: no CORS")
+    recordings_dir: Path = Path("recordings")
+    calibration_dir: Path = Path("data/calibration")
+    datasets_dir: Path = Field(Path("data"), description="collected data sets, one per folder")
+    models_dir: Path = Field(Path("data/models"), description="trained learners")
+    methods: CommaList = Field(default_factory=lambda: list(DEFAULT_METHODS))
+    detector_model: Path = DEFAULT_MODEL
+    detector_score: float = Field(0.25, ge=0.0, le=1.0)
+    perception_max_hz: float = Field(15.0, gt=0.0, le=100.0)
+    telemetry_hz: float = Field(25.0, ge=1.0, le=200.0)
+    ws_queue: int = Field(64, ge=1, le=10_000, description="messages buffered per WS client")
+
+    @field_validator("viewer_tokens", "operator_tokens", "cors_origins", "methods", mode="before")
+    @classmethod
+    def _split(cls, value: object) -> object:
+        if isinstance(value, str):
+            text = value.strip()
+            if text.startswith("["):
+                import json
+
+                return json.loads(text)
+            return [v.strip() for v in text.split(",") if v.strip()]
+        return value
+
+    @field_validator("viewer_tokens", "operator_tokens")
+    @classmethod
+    def _strong(cls, tokens: list[str]) -> list[str]:
+        for t in tokens:
+            if len(t) < MIN_TOKEN_LENGTH:
+                raise ValueError(
+                    f"a token of {len(t)} characters is too short (at least {MIN_TOKEN_LENGTH}; "
+                    "e.g. python -c 'import secrets; print(secrets.token_urlsafe(24))')"
+                )
+        return tokens
+
+    @field_validator("methods")
+    @classmethod
+    def _known(cls, methods: list[str]) -> list[str]:
+        unknown = [m for m in methods if m not in METHODS]
+        if unknown:
+            raise ValueError(f"unknown method(s) {unknown}; methods: {', '.join(METHODS)}")
+        return list(dict.fromkeys(methods))
+
+    @model_validator(mode="after")
+    def _real_needs_hardware(self) -> Settings:
+        if self.rig == "real":
+            missing = [
+                f"PICKPOINT_{name.upper()}"
+                for name in ("robot_ip", "realsense_fixed_serial", "realsense_eih_serial")
+                if not getattr(self, name)
+            ]
+            if missing:
+                raise ValueError(f"rig 'real' needs {', '.join(missing)}")
+        return self
+
+    @property
+    def open_access(self) -> bool:
+        """No token configured: every request is allowed (loopback only, see check_exposure)."""
+        return not (self.viewer_tokens or self.operator_tokens)
+
+    def check_exposure(self) -> None:
+        """Refuse to serve beyond this machine without an operator token."""
+        if not is_loopback(self.host) and not self.operator_tokens:
+            raise SettingsError(
+                f"host {self.host!r} is reachable from other machines: set PICKPOINT_OPERATOR_TOKENS "
+                "(and PICKPOINT_VIEWER_TOKENS) before serving on it, or serve on 127.0.0.1"
+            )
+
+    def describe(self) -> dict:
+        """The settings a person may see (no tokens)."""
+        return self.model_dump(mode="json", exclude={"viewer_tokens", "operator_tokens"})
+
+
+def is_loopback(host: str) -> bool:
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
