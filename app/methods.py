@@ -1,0 +1,98 @@
+"""The localisers the service offers, by name: the geometric ones always, the learned ones when
+a trained model is in the models folder (``<models_dir>/<method>/``, written by
+:func:`localisation.serving.save_learner`; see :mod:`app.training`).
+
+Learned models are served with onnxruntime (:class:`localisation.serving.OnnxLearner`) and
+reloaded when their folder changes, so a model trained while the service runs is used at once.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from pathlib import Path
+
+from localisation.evaluation import METHODS
+from localisation.learners import LEARNERS
+from localisation.localisers import GEOMETRIC, Localiser, NotLocated, Result
+from localisation.observation import Observation
+
+log = logging.getLogger(__name__)
+
+
+class UnknownMethod(KeyError):
+    def __str__(self) -> str:
+        return f"unknown method {self.args[0]!r}; methods: {', '.join(METHODS)}"
+
+
+class NotTrained(LookupError):
+    """A learned method has no trained model yet, or its model cannot be loaded."""
+
+
+class Unavailable:
+    """Stands in for a learner without a usable model: every ``locate`` says why."""
+
+    def __init__(self, name: str, reason: str):
+        self.name, self.reason = name, reason
+
+    def locate(self, obs: Observation) -> Result:
+        return NotLocated(self.reason, self.name)
+
+
+class MethodRegistry:
+    """Localisers by name; thread-safe."""
+
+    def __init__(self, models_dir: Path, enabled: list[str]):
+        self.models_dir = Path(models_dir)
+        self.enabled_names = list(enabled)
+        self._geometric = {name: cls() for name, cls in GEOMETRIC.items()}
+        self._learned: dict[str, tuple[float, Localiser]] = {}  # name → (mtime, learner)
+        self._lock = threading.Lock()
+
+    def model_folder(self, name: str) -> Path:
+        return self.models_dir / name
+
+    def trained(self, name: str) -> bool:
+        return (self.model_folder(name) / "meta.json").is_file()
+
+    def get(self, name: str) -> Localiser:
+        """The localiser ``name``; raises :class:`UnknownMethod` or :class:`NotTrained`."""
+        if name in self._geometric:
+            return self._geometric[name]
+        if name not in LEARNERS:
+            raise UnknownMethod(name)
+        folder = self.model_folder(name)
+        meta = folder / "meta.json"
+        try:
+            mtime = meta.stat().st_mtime
+        except FileNotFoundError:
+            raise NotTrained(
+                f"learner {name!r} has not been trained: no model in {folder}; train one with "
+                f'POST /api/v1/models/train {{"method": "{name}", "dataset": NAME}}'
+            ) from None
+        with self._lock:
+            cached = self._learned.get(name)
+            if cached is None or cached[0] != mtime:
+                from localisation.serving import OnnxLearner
+
+                try:
+                    cached = (mtime, OnnxLearner(folder))
+                except Exception as e:  # onnxruntime's errors share no base class
+                    why = f"the model of {name!r} in {folder} cannot be loaded: {e}"
+                    raise NotTrained(why) from e
+                self._learned[name] = cached
+                log.info("loaded learner %s from %s", name, folder)
+            return cached[1]
+
+    def enabled(self) -> list[Localiser]:
+        """The enabled localisers; an untrained learner stands in as one that says so."""
+        out: list[Localiser] = []
+        for name in self.enabled_names:
+            try:
+                out.append(self.get(name))
+            except NotTrained as e:
+                out.append(Unavailable(name, str(e)))
+        return out
+
+    def untrained_enabled(self) -> list[str]:
+        return [n for n in self.enabled_names if n in LEARNERS and not self.trained(n)]

@@ -1,0 +1,209 @@
+"""The running service, in one object: rig, cell, loops, store, events, methods and training.
+
+Routers get it as a dependency (``app.api.deps.RuntimeDep``) and never reach into globals.
+:meth:`Runtime.start` opens everything in order on one :class:`contextlib.ExitStack` and
+:meth:`Runtime.stop` closes it in reverse (loops, cell, the rig process this service started,
+the store).
+
+For the harvest controller (to come): set :attr:`Runtime.harvest` to it. It should
+
+- hold :attr:`motion_lock` while it moves the arm (``POST /home`` refuses while it is held),
+- take perception results from :meth:`PerceptionLoop.wait_newer` (the loop reads the cameras),
+- record with ``runtime.store`` (``create_job``, ``update_job``, ``record_attempt``),
+- publish ``harvest.*`` events with ``runtime.events.publish(type, data)``,
+- expose ``state`` (a string, shown in ``/state`` and telemetry) and ``stop()``, which
+  :meth:`stop_arm` calls before stopping the arm.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import threading
+import time
+from typing import Any
+
+from robot.rig import SimRig
+
+from . import __version__
+from .calibration_file import CalibrationInfo
+from .cell import Cell
+from .events import EventBus
+from .methods import MethodRegistry
+from .perception import PerceptionLoop
+from .settings import Settings
+from .store import Store
+from .telemetry import TelemetryLoop
+from .training import Trainer
+
+log = logging.getLogger(__name__)
+
+
+class Busy(RuntimeError):
+    """The arm is already being driven (a job or another motion)."""
+
+
+class NoCell(RuntimeError):
+    """The service runs without a cell, or the cell is not connected."""
+
+
+class Runtime:
+    """See the module docstring.
+
+    Args:
+        settings: the service settings.
+        cell: an already built cell to use instead of opening the configured one (connected
+            here if it is not; a test or a script that manages its own rig passes one).
+        store: a store to use instead of opening ``settings.database_url``.
+    """
+
+    def __init__(self, settings: Settings, *, cell: Cell | None = None, store: Store | None = None):
+        self.settings = settings
+        self.cell = cell
+        self.store = store
+        self.rig: SimRig | None = None
+        self.calibration: CalibrationInfo | None = (
+            CalibrationInfo(cell.calibration) if cell is not None else None
+        )
+        self.calibration_id: int | None = None
+        self.events = EventBus()
+        self.methods = MethodRegistry(settings.models_dir, settings.methods)
+        self.perception: PerceptionLoop | None = None
+        self.telemetry: TelemetryLoop | None = None
+        self.trainer: Trainer | None = None
+        self.harvest: Any = None  # the harvest controller, once it exists (see above)
+        self.motion_lock = threading.Lock()
+        self.session_id: int | None = None
+        self.started_at: float | None = None
+        self._stack = contextlib.ExitStack()
+
+    # ------------------------------------------------------------------ lifecycle
+
+    def start(self) -> None:
+        """Open store, cell and loops; on any failure, close what was opened and raise."""
+        s = self.settings
+        s.check_exposure()
+        try:
+            self._open(s)
+        except BaseException:
+            self._stack.close()
+            raise
+        self.started_at = time.time()
+
+    def _open(self, s: Settings) -> None:
+        from .rig import open_cell
+
+        if self.store is None:
+            self.store = Store.open(s.database_url)
+            self._stack.callback(self.store.close)
+        if self.cell is None:
+            self.rig, self.cell, self.calibration = open_cell(s, self._stack)
+        elif not self.cell.arm.is_connected:
+            self._stack.enter_context(self.cell)
+        if self.calibration is not None:
+            c = self.calibration
+            self.calibration_id = self.store.record_calibration(
+                source=c.calibration.source,
+                T_base_fix=c.calibration.T_base_fix,
+                T_flange_eih=c.calibration.T_flange_eih,
+                calibrated_at=c.calibrated_at,
+                meta=c.meta,
+            )
+        self.session_id = self.store.start_session(
+            version=__version__,
+            rig=s.rig,
+            scenario=self.rig.scenario.name if self.rig else None,
+            seed=self.rig.scenario.seed if self.rig else None,
+            calibration_id=self.calibration_id,
+            settings=s.describe(),
+        )
+        self._stack.callback(self.store.end_session, self.session_id)
+        for name in self.methods.untrained_enabled():
+            log.warning("method %s is enabled but not trained: its estimates say so", name)
+        self.trainer = Trainer(s.datasets_dir, s.models_dir, self.store, self.events)
+        self._stack.callback(self.trainer.shutdown)
+        if self.cell is not None:
+            self._start_loops(s)
+
+    def _start_loops(self, s: Settings) -> None:
+        from localisation.detection import OnnxDetector
+
+        detector = OnnxDetector(
+            s.detector_model, classes=["orange"], score_threshold=s.detector_score, threads=1
+        )
+        self.perception = PerceptionLoop(
+            self.cell.cameras, detector, self.methods.enabled, max_hz=s.perception_max_hz
+        )
+        self.perception.start()
+        self._stack.callback(self.perception.stop)
+        self.telemetry = TelemetryLoop(
+            self.cell.arm,
+            self.cell.gripper,
+            self.events,
+            perception=self.perception,
+            harvest_state=self.harvest_state,
+            hz=s.telemetry_hz,
+        )
+        self.telemetry.start()
+        self._stack.callback(self.telemetry.stop)
+
+    def stop(self) -> None:
+        self._stack.close()
+        log.info("service runtime stopped")
+
+    # ------------------------------------------------------------------ state
+
+    def harvest_state(self) -> str:
+        # "idle" until the harvest controller exists; then its own state.
+        return "idle" if self.harvest is None else str(self.harvest.state)
+
+    def require_cell(self) -> Cell:
+        if self.cell is None:
+            raise NoCell("this service runs without a cell (PICKPOINT_RIG=none)")
+        if not self.cell.arm.is_connected:
+            raise NoCell("the cell is not connected")
+        return self.cell
+
+    def problems(self) -> list[str]:
+        """What is wrong now (empty when all is well); ``/health`` is degraded when not empty."""
+        out = []
+        if self.cell is None:
+            return out if self.settings.rig == "none" else ["the cell is not open"]
+        proc = self.rig.process if self.rig is not None else None
+        if proc is not None and proc.poll() is not None:
+            out.append(f"the rig process exited with code {proc.returncode}")
+        p = self.perception
+        if p is not None and p.stalled:
+            out.append(f"perception has not finished a cycle lately (last error: {p.last_error})")
+        if self.telemetry is not None and self.telemetry.robot_error:
+            out.append(f"robot: {self.telemetry.robot_error}")
+        return out
+
+    # ------------------------------------------------------------------ motions
+
+    def stop_arm(self) -> None:
+        """Stop the harvest job (when there is one) and the arm, at once; always allowed."""
+        cell = self.require_cell()
+        if self.harvest is not None:
+            self.harvest.stop()
+        cell.arm.stop()
+        self.events.publish("arm.stopped", {})
+
+    def home_arm(self) -> list[float]:
+        """Joint motion to Q_HOME (checked by the arm); returns the joint target, rad."""
+        from robot.kinematics import Q_HOME
+
+        cell = self.require_cell()
+        if not self.motion_lock.acquire(blocking=False):
+            raise Busy("the arm is busy (a harvest job or another motion); stop it first")
+        try:
+            self.events.publish("arm.homing", {"q_target": Q_HOME.tolist()})
+            try:
+                target = cell.arm.move_joints(Q_HOME)
+            except Exception as e:
+                self.events.publish("arm.error", {"action": "home", "error": str(e)})
+                raise
+            self.events.publish("arm.homed", {"q_target": target.tolist()})
+            return target.tolist()
+        finally:
+            self.motion_lock.release()

@@ -1,0 +1,114 @@
+"""Telemetry: a thread that samples the robot at a fixed rate, keeps the newest sample for
+``GET /state`` and publishes it with the harvest state and the fruits seen as ``telemetry``
+events (to every WebSocket client) while anyone listens.
+
+The arm's state is read every tick; the gripper's width, which franky reads over the network
+from the hand, every ``gripper_every`` ticks. Ticks follow absolute deadlines, so the rate
+holds when a tick runs long (a missed tick is skipped, not queued).
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections.abc import Callable
+
+from .events import EventBus
+from .perception import PerceptionLoop, RateMeter
+
+log = logging.getLogger(__name__)
+
+
+def robot_view(arm_state, gripper_width: float | None) -> dict:
+    """The arm as the API shows it: joints (rad, rad/s), TCP pose (4×4, metres, base frame)."""
+    T = arm_state.T_base_tcp
+    return {
+        "q": arm_state.q.tolist(),
+        "dq": arm_state.dq.tolist(),
+        "tcp_position": T[:3, 3].tolist(),
+        "T_base_tcp": T.tolist(),
+        "gripper_width": gripper_width,
+        "time_s": arm_state.time_s,
+    }
+
+
+class TelemetryLoop:
+    """See the module docstring. ``harvest_state`` returns the harvest controller's state."""
+
+    def __init__(
+        self,
+        arm,
+        gripper,
+        events: EventBus,
+        *,
+        perception: PerceptionLoop | None,
+        harvest_state: Callable[[], str],
+        hz: float = 25.0,
+        gripper_every: int = 5,
+    ):
+        self.arm, self.gripper, self.events = arm, gripper, events
+        self.perception, self.harvest_state = perception, harvest_state
+        self.period = 1.0 / hz
+        self.gripper_every = gripper_every
+        self.robot: dict | None = None  # the newest robot_view
+        self.robot_error: str | None = None
+        self.rate = RateMeter()
+        self._gripper_width: float | None = None
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    def start(self) -> None:
+        self._thread = threading.Thread(target=self._run, name="telemetry", daemon=True)
+        self._thread.start()
+
+    def stop(self, timeout: float = 5.0) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout)
+
+    def message(self) -> dict:
+        """The telemetry payload now."""
+        snap = self.perception.latest if self.perception else None
+        return {
+            "robot": self.robot,
+            "robot_error": self.robot_error,
+            "harvest": {"state": self.harvest_state()},
+            "perception": {
+                "seq": snap.seq if snap else None,
+                "captured_at": snap.capture_started if snap else None,
+                "hz": round(self.perception.cycle_rate.hz, 2) if self.perception else 0.0,
+            },
+            "fruits": snap.fruits if snap else [],
+        }
+
+    def _run(self) -> None:
+        tick = 0
+        next_t = time.monotonic()
+        while not self._stop.is_set():
+            self._sample(tick)
+            self.rate.tick()
+            if self.events.subscribers:
+                self.events.publish("telemetry", self.message())
+            tick += 1
+            next_t += self.period
+            now = time.monotonic()
+            if next_t < now:  # fell behind: skip the missed ticks
+                next_t = now + self.period - (now - next_t) % self.period
+            self._stop.wait(next_t - now)
+
+    def _sample(self, tick: int) -> None:
+        try:
+            if tick % self.gripper_every == 0:
+                self._gripper_width = float(self.gripper.width())
+            state = self.arm.state()
+        except Exception as e:  # ArmError, GripperError: shown in /state and /health
+            message = f"{type(e).__name__}: {e}"
+            if message != self.robot_error:
+                log.error("reading the robot failed: %s", message)
+            self.robot_error = message
+            return
+        if self.robot_error is not None:
+            log.info("reading the robot works again")
+        self.robot_error = None
+        self.robot = robot_view(state, self._gripper_width)
