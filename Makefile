@@ -25,7 +25,7 @@ $(STAMP): pyproject.toml requirements.lock scripts/system-deps.sh
 install: $(STAMP)
 
 run: $(STAMP)
-	$(BIN)/pickpoint --help
+	$(BIN)/pickpoint serve
 
 test: $(STAMP)
 	$(BIN)/ruff check .

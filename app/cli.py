@@ -12,9 +12,9 @@ import sys
 from collections.abc import Sequence
 
 from . import __version__
-from .commands import bench, collect, datasets, detect, evaluate, sim
+from .commands import bench, collect, datasets, detect, evaluate, serve, sim
 
-COMMANDS = (sim, collect, evaluate, detect, datasets, bench)
+COMMANDS = (serve, sim, collect, evaluate, detect, datasets, bench)
 
 
 def build_parser() -> argparse.ArgumentParser:

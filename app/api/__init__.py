@@ -1,0 +1,11 @@
+"""The REST and WebSocket API under ``/api/v1``: one router per resource."""
+
+from fastapi import APIRouter
+
+from . import calibration, cameras, harvests, localise, models, motion, recordings, status, ws
+
+PREFIX = "/api/v1"
+
+api_router = APIRouter(prefix=PREFIX)
+for module in (status, cameras, localise, harvests, models, calibration, recordings, motion, ws):
+    api_router.include_router(module.router)

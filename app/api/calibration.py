@@ -1,0 +1,28 @@
+"""``GET /calibration``: the calibration the running cell uses."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter, HTTPException
+
+from .auth import Viewer
+from .deps import RuntimeDep
+from .schemas import CalibrationOut
+
+router = APIRouter(tags=["calibration"], dependencies=[Viewer])
+
+
+@router.get("/calibration", response_model=CalibrationOut)
+def calibration(runtime: RuntimeDep) -> CalibrationOut:
+    """Source, transforms (4×4, metres) and date of the calibration perception uses."""
+    info = runtime.calibration
+    if info is None:
+        raise HTTPException(503, "no calibration: this service runs without a cell")
+    c = info.calibration
+    return CalibrationOut(
+        source=c.source,
+        T_base_fix=c.T_base_fix.tolist(),
+        T_flange_eih=c.T_flange_eih.tolist(),
+        calibrated_at=info.calibrated_at,
+        path=str(info.path) if info.path else None,
+        store_id=runtime.calibration_id,
+    )

@@ -1,0 +1,75 @@
+"""``GET /fruits`` (what perception sees now) and ``POST /localise`` (stateless: observations
+in, picking points out, with any method)."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from fastapi import APIRouter, HTTPException
+
+from localisation.localisers import Located
+from localisation.observation import Observation
+
+from ..methods import NotTrained, UnknownMethod
+from .auth import Viewer
+from .deps import RuntimeDep
+from .schemas import Fruits, LocaliseIn, LocaliseOut, ObservationIn
+
+router = APIRouter(tags=["localisation"], dependencies=[Viewer])
+
+
+@router.get("/fruits", response_model=Fruits)
+def fruits(runtime: RuntimeDep) -> Fruits:
+    """The fruits of the newest perception cycle: surface points, scores and G per method."""
+    if runtime.perception is None:
+        raise HTTPException(503, "no cameras: this service runs without a cell")
+    snap = runtime.perception.latest
+    if snap is None:
+        raise HTTPException(503, "no perception cycle has finished yet")
+    return Fruits(
+        seq=snap.seq,
+        captured_at=snap.capture_started,
+        age_s=round(time.time() - snap.capture_started, 3),
+        methods=list(runtime.methods.enabled_names),
+        fruits=snap.fruits,
+    )
+
+
+def observation(o: ObservationIn) -> Observation:
+    """The localisers' input from a request body (arrays as the pipeline builds them)."""
+
+    def arr(v, shape=None):
+        return None if v is None else np.asarray(v, dtype=np.float64).reshape(shape or (-1,))
+
+    return Observation(
+        c_fix=arr(o.c_fix),
+        c_eih=arr(o.c_eih),
+        T_base_fix=arr(o.T_base_fix, (4, 4)),
+        T_base_eih=arr(o.T_base_eih, (4, 4)),
+        ray_fix=arr(o.ray_fix),
+        ray_eih=arr(o.ray_eih),
+        cloud_fix=arr(o.cloud_fix, (-1, 3)),
+        cloud_eih=arr(o.cloud_eih, (-1, 3)),
+        radius=o.radius,
+    )
+
+
+@router.post(
+    "/localise",
+    response_model=LocaliseOut,
+    responses={409: {"description": "the learned method has not been trained"}},
+)
+def localise(body: LocaliseIn, runtime: RuntimeDep) -> LocaliseOut:
+    """G for each observation with ``method``; an unusable observation gets its reason."""
+    try:
+        localiser = runtime.methods.get(body.method.value)
+    except NotTrained as e:
+        raise HTTPException(409, str(e)) from e
+    except UnknownMethod as e:  # the schema lists the methods; kept for a stale registry
+        raise HTTPException(422, str(e)) from e
+    results = []
+    for o in body.observations:
+        r = localiser.locate(observation(o))
+        results.append({"g": r.g.tolist()} if isinstance(r, Located) else {"error": r.reason})
+    return LocaliseOut(method=body.method.value, results=results)
