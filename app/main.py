@@ -5,11 +5,14 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import math
 from pathlib import Path
 
-from fastapi import FastAPI
+from fastapi import FastAPI, Request
+from fastapi.encoders import jsonable_encoder
+from fastapi.exceptions import RequestValidationError
 from fastapi.middleware.cors import CORSMiddleware
-from fastapi.responses import HTMLResponse
+from fastapi.responses import HTMLResponse, JSONResponse
 from fastapi.staticfiles import StaticFiles
 from starlette.concurrency import run_in_threadpool
 
@@ -68,6 +71,7 @@ def create_app(settings: Settings | None = None, runtime: Runtime | None = None)
             allow_methods=["GET", "POST"],
             allow_headers=["Authorization", "Content-Type"],
         )
+    app.add_exception_handler(RequestValidationError, _invalid_request)
     app.include_router(api_router)
     if (STATIC / "index.html").is_file():
         app.mount("/", StaticFiles(directory=STATIC, html=True), name="dashboard")
@@ -78,3 +82,21 @@ def create_app(settings: Settings | None = None, runtime: Runtime | None = None)
             return HTMLResponse(PLACEHOLDER)
 
     return app
+
+
+async def _invalid_request(request: Request, exc: RequestValidationError) -> JSONResponse:
+    """FastAPI's 422, except that the inputs echoed back stay valid JSON (a NaN sent in, which
+    Python's JSON parser accepts, is echoed as the string "nan")."""
+    return JSONResponse(
+        status_code=422, content={"detail": _json_safe(jsonable_encoder(exc.errors()))}
+    )
+
+
+def _json_safe(v):
+    if isinstance(v, float) and not math.isfinite(v):
+        return str(v)
+    if isinstance(v, dict):
+        return {k: _json_safe(x) for k, x in v.items()}
+    if isinstance(v, list | tuple):
+        return [_json_safe(x) for x in v]
+    return v

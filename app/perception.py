@@ -23,6 +23,8 @@ from localisation.detection import Detector
 from localisation.localisers import Localiser, Located
 from localisation.pipeline import FruitEstimate, Perception, perceive
 from localisation.types import RGBDFrame
+from robot.arm import ArmError
+from robot.cameras import CameraError
 
 log = logging.getLogger(__name__)
 
@@ -224,6 +226,8 @@ class PerceptionLoop:
         message = f"{type(e).__name__}: {e}"
         now = time.monotonic()
         if message != self.last_error or now - self._logged_at > ERROR_LOG_INTERVAL_S:
-            log.error("perception cycle failed (%d so far): %s", self.errors, message, exc_info=e)
+            # a camera or the arm going away is reported as such; anything else is a bug
+            trace = not isinstance(e, CameraError | ArmError)
+            log.error("perception failed (%d so far): %s", self.errors, message, exc_info=trace)
             self._logged_at = now
         self.last_error, self.last_error_at = message, time.time()

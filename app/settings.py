@@ -60,6 +60,7 @@ class Settings(BaseSettings):
     calibration_dir: Path = Path("data/calibration")
     datasets_dir: Path = Field(Path("data"), description="collected data sets, one per folder")
     models_dir: Path = Field(Path("data/models"), description="trained learners")
+    log_dir: Path = Field(Path("data/logs"), description="the rig process's log")
     methods: CommaList = Field(default_factory=lambda: list(DEFAULT_METHODS))
     detector_model: Path = DEFAULT_MODEL
     detector_score: float = Field(0.25, ge=0.0, le=1.0)
@@ -119,8 +120,9 @@ class Settings(BaseSettings):
         """Refuse to serve beyond this machine without an operator token."""
         if not is_loopback(self.host) and not self.operator_tokens:
             raise SettingsError(
-                f"host {self.host!r} is reachable from other machines: set PICKPOINT_OPERATOR_TOKENS "
-                "(and PICKPOINT_VIEWER_TOKENS) before serving on it, or serve on 127.0.0.1"
+                f"host {self.host!r} is reachable from other machines: set "
+                "PICKPOINT_OPERATOR_TOKENS (and PICKPOINT_VIEWER_TOKENS) before serving on it, "
+                "or serve on 127.0.0.1"
             )
 
     def describe(self) -> dict:

@@ -161,7 +161,8 @@ class Store:
         ``picked``, ``missed``, ``dropped``, ``refused``, ``error``)."""
         g_v = _vec3(g, "g")
         t_v = _vec3(truth, "truth")
-        started_at = started_at or utcnow()
+        started_at = _aware(started_at, "started_at") or utcnow()
+        finished_at = _aware(finished_at, "finished_at")
         row = Attempt(
             method=method,
             outcome=outcome,
@@ -244,6 +245,12 @@ class Store:
         if row is None:
             raise NotFound(f"no {model.__tablename__[:-1]} {key}")
         return row
+
+
+def _aware(t: dt.datetime | None, name: str) -> dt.datetime | None:
+    if t is not None and t.tzinfo is None:
+        raise ValueError(f"{name} is a naive datetime ({t.isoformat()}); give it a time zone")
+    return t
 
 
 def _vec3(v: Sequence[float] | None, name: str) -> tuple[float, float, float] | None:

@@ -1,0 +1,70 @@
+"""Helpers for the service tests: settings in a temporary folder, and an app without a cell."""
+
+from __future__ import annotations
+
+import contextlib
+from pathlib import Path
+
+import numpy as np
+from fastapi.testclient import TestClient
+
+from app.main import create_app
+from app.settings import Settings
+from localisation import geometry as g
+from localisation.observation import Observation
+
+OPERATOR = "operator-token-0123456789"
+VIEWER = "viewer-token-0123456789"
+
+
+def make_settings(tmp: Path, **overrides) -> Settings:
+    """Settings whose every file lives under ``tmp`` (``.env`` ignored)."""
+    values = {
+        "rig": "none",
+        "database_url": f"sqlite:///{tmp}/pickpoint.db",
+        "recordings_dir": tmp / "recordings",
+        "calibration_dir": tmp / "calibration",
+        "datasets_dir": tmp / "data",
+        "models_dir": tmp / "models",
+        "log_dir": tmp / "logs",
+        **overrides,
+    }
+    return Settings(_env_file=None, **values)
+
+
+@contextlib.contextmanager
+def offline_client(tmp: Path, **overrides):
+    """A TestClient on a service without a cell (rig ``none``), lifespan running."""
+    with TestClient(create_app(make_settings(tmp, **overrides))) as client:
+        yield client
+
+
+def bearer(token: str) -> dict[str, str]:
+    return {"Authorization": f"Bearer {token}"}
+
+
+def random_observation(rng: np.random.Generator, *, clouds: bool = False) -> Observation:
+    """A fruit in the cell's reach seen by two cameras, with noise on the surface points."""
+    G = rng.uniform([0.4, -0.2, 0.35], [0.65, 0.2, 0.65])
+    r = rng.uniform(0.03, 0.045)
+    T_fix = g.look_at(np.array([-0.15, 0.0, 1.15]) + rng.normal(0, 0.02, 3), G)
+    T_eih = g.look_at(G + rng.uniform([-0.3, -0.1, 0.15], [-0.15, 0.1, 0.3]), G)
+    ray_fix = T_fix[:3, 2] + rng.normal(0, 0.02, 3)
+    ray_eih = T_eih[:3, 2] + rng.normal(0, 0.02, 3)
+    extra = {}
+    if clouds:
+        for cam, T in (("fix", T_fix), ("eih", T_eih)):
+            d = rng.normal(size=(600, 3))
+            d /= np.linalg.norm(d, axis=1, keepdims=True)
+            d = d[d @ T[:3, 2] < -0.3][:150]  # the side facing the camera
+            extra[f"cloud_{cam}"] = G + r * d + rng.normal(0, 0.001, d.shape)
+    return Observation(
+        c_fix=G - r * T_fix[:3, 2] + rng.normal(0, 0.003, 3),
+        c_eih=G - r * T_eih[:3, 2] + rng.normal(0, 0.002, 3),
+        T_base_fix=T_fix,
+        T_base_eih=T_eih,
+        ray_fix=ray_fix / np.linalg.norm(ray_fix),
+        ray_eih=ray_eih / np.linalg.norm(ray_eih),
+        radius=r,
+        **extra,
+    )
