@@ -23,6 +23,8 @@ import threading
 import time
 from typing import Any
 
+import numpy as np
+
 from robot.rig import SimRig
 
 from . import __version__
@@ -189,21 +191,37 @@ class Runtime:
         cell.arm.stop()
         self.events.publish("arm.stopped", {})
 
-    def home_arm(self) -> list[float]:
-        """Joint motion to Q_HOME (checked by the arm); returns the joint target, rad."""
+    @property
+    def home_q(self) -> np.ndarray:
+        """Where ``POST /home`` goes: ``settings.home_q``, else the simulated rig's starting
+        configuration (clear of its tree; Q_HOME drives the hand into a branch of the default
+        scenario), else :data:`robot.kinematics.Q_HOME`."""
         from robot.kinematics import Q_HOME
 
+        if self.settings.home_q is not None:
+            return np.array(self.settings.home_q, dtype=np.float64)
+        if self.rig is not None:
+            return np.array(self.rig.scenario.robot.initial_q, dtype=np.float64)
+        return Q_HOME.copy()
+
+    def home_arm(self) -> dict:
+        """Joint motion to :attr:`home_q` (checked by the arm), then wait for the joints to
+        settle; returns ``q_target``, the measured ``q`` (rad) and whether it ``settled``."""
         cell = self.require_cell()
+        home = self.home_q
         if not self.motion_lock.acquire(blocking=False):
             raise Busy("the arm is busy (a harvest job or another motion); stop it first")
         try:
-            self.events.publish("arm.homing", {"q_target": Q_HOME.tolist()})
+            self.events.publish("arm.homing", {"q_target": home.tolist()})
             try:
-                target = cell.arm.move_joints(Q_HOME)
+                target = cell.arm.move_joints(home)
+                settled = cell.arm.wait_settled()
+                q = cell.arm.state().q
             except Exception as e:
                 self.events.publish("arm.error", {"action": "home", "error": str(e)})
                 raise
-            self.events.publish("arm.homed", {"q_target": target.tolist()})
-            return target.tolist()
+            done = {"q_target": target.tolist(), "q": q.tolist(), "settled": settled}
+            self.events.publish("arm.homed", done)
+            return done
         finally:
             self.motion_lock.release()

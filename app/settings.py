@@ -62,6 +62,13 @@ class Settings(BaseSettings):
     models_dir: Path = Field(Path("data/models"), description="trained learners")
     log_dir: Path = Field(Path("data/logs"), description="the rig process's log")
     methods: CommaList = Field(default_factory=lambda: list(DEFAULT_METHODS))
+    home_q: list[float] | None = Field(
+        None,
+        min_length=7,
+        max_length=7,
+        description="POST /home target, rad; default: the scenario's initial_q on the simulated "
+        "rig (robot.kinematics.Q_HOME reaches into its tree), Q_HOME on a real one",
+    )
     detector_model: Path = DEFAULT_MODEL
     detector_score: float = Field(0.25, ge=0.0, le=1.0)
     perception_max_hz: float = Field(15.0, gt=0.0, le=100.0)

@@ -21,6 +21,7 @@ from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from starlette.requests import HTTPConnection
 
 from .deps import SettingsDep
+from .schemas import problem
 
 Role = Literal["viewer", "operator"]
 
@@ -77,3 +78,5 @@ def require_operator(
 
 Viewer = Depends(require_viewer)
 Operator = Depends(require_operator)
+VIEWER_ERRORS = {401: problem("no token, or an unknown one")}
+OPERATOR_ERRORS = {**VIEWER_ERRORS, 403: problem("a viewer token on an operator route")}

@@ -4,14 +4,14 @@ from __future__ import annotations
 
 from fastapi import APIRouter, HTTPException
 
-from .auth import Viewer
+from .auth import VIEWER_ERRORS, Viewer
 from .deps import RuntimeDep
-from .schemas import CalibrationOut
+from .schemas import NO_CELL, CalibrationOut
 
-router = APIRouter(tags=["calibration"], dependencies=[Viewer])
+router = APIRouter(tags=["calibration"], dependencies=[Viewer], responses=VIEWER_ERRORS)
 
 
-@router.get("/calibration", response_model=CalibrationOut)
+@router.get("/calibration", response_model=CalibrationOut, responses=NO_CELL)
 def calibration(runtime: RuntimeDep) -> CalibrationOut:
     """Source, transforms (4×4, metres) and date of the calibration perception uses."""
     info = runtime.calibration

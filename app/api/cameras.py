@@ -16,10 +16,13 @@ from starlette.concurrency import run_in_threadpool
 from localisation.detection import draw_detections
 
 from ..perception import PerceptionSnapshot
-from .auth import Viewer
+from .auth import VIEWER_ERRORS, Viewer
 from .deps import RuntimeDep
+from .schemas import NO_CELL
 
-router = APIRouter(prefix="/cameras", tags=["cameras"], dependencies=[Viewer])
+router = APIRouter(
+    prefix="/cameras", tags=["cameras"], dependencies=[Viewer], responses=VIEWER_ERRORS
+)
 
 BOUNDARY = "frame"
 
@@ -59,7 +62,7 @@ def encode(snap: PerceptionSnapshot, key: str, annotated: bool, quality: int) ->
 @router.get(
     "/{name}/frame.jpg",
     response_class=Response,
-    responses={200: {"content": {"image/jpeg": {}}, "description": "the newest frame"}},
+    responses={200: {"content": {"image/jpeg": {}}, "description": "the newest frame"}, **NO_CELL},
 )
 async def frame(
     name: CameraName, runtime: RuntimeDep, annotated: DrawBoxes = False, quality: Quality = 85
@@ -73,7 +76,10 @@ async def frame(
 @router.get(
     "/{name}/stream.mjpg",
     response_class=StreamingResponse,
-    responses={200: {"content": {f"multipart/x-mixed-replace; boundary={BOUNDARY}": {}}}},
+    responses={
+        200: {"content": {f"multipart/x-mixed-replace; boundary={BOUNDARY}": {}}},
+        **NO_CELL,
+    },
 )
 async def stream(
     name: CameraName,

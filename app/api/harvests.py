@@ -11,11 +11,11 @@ from fastapi import APIRouter, Query
 from fastapi.responses import Response
 
 from ..store import AttemptFilter
-from .auth import Viewer
+from .auth import VIEWER_ERRORS, Viewer
 from .deps import RuntimeDep
 from .schemas import AttemptOut, Attempts
 
-router = APIRouter(tags=["harvests"], dependencies=[Viewer])
+router = APIRouter(tags=["harvests"], dependencies=[Viewer], responses=VIEWER_ERRORS)
 
 CSV_COLUMNS = [
     "id",

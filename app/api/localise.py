@@ -12,14 +12,14 @@ from localisation.localisers import Located
 from localisation.observation import Observation
 
 from ..methods import NotTrained, UnknownMethod
-from .auth import Viewer
+from .auth import VIEWER_ERRORS, Viewer
 from .deps import RuntimeDep
-from .schemas import Fruits, LocaliseIn, LocaliseOut, ObservationIn
+from .schemas import NO_CELL, Fruits, LocaliseIn, LocaliseOut, ObservationIn, problem
 
-router = APIRouter(tags=["localisation"], dependencies=[Viewer])
+router = APIRouter(tags=["localisation"], dependencies=[Viewer], responses=VIEWER_ERRORS)
 
 
-@router.get("/fruits", response_model=Fruits)
+@router.get("/fruits", response_model=Fruits, responses=NO_CELL)
 def fruits(runtime: RuntimeDep) -> Fruits:
     """The fruits of the newest perception cycle: surface points, scores and G per method."""
     if runtime.perception is None:
@@ -58,7 +58,10 @@ def observation(o: ObservationIn) -> Observation:
 @router.post(
     "/localise",
     response_model=LocaliseOut,
-    responses={409: {"description": "the learned method has not been trained"}},
+    responses={
+        400: problem("unknown method"),
+        409: problem("the learned method has not been trained"),
+    },
 )
 def localise(body: LocaliseIn, runtime: RuntimeDep) -> LocaliseOut:
     """G for each observation with ``method``; an unusable observation gets its reason."""
@@ -67,7 +70,7 @@ def localise(body: LocaliseIn, runtime: RuntimeDep) -> LocaliseOut:
     except NotTrained as e:
         raise HTTPException(409, str(e)) from e
     except UnknownMethod as e:  # the schema lists the methods; kept for a stale registry
-        raise HTTPException(422, str(e)) from e
+        raise HTTPException(400, str(e)) from e
     results = []
     for o in body.observations:
         r = localiser.locate(observation(o))

@@ -9,11 +9,11 @@ from fastapi import APIRouter, HTTPException
 from localisation.learners import LEARNERS
 
 from ..training import DatasetNotFound
-from .auth import Operator, Viewer
+from .auth import OPERATOR_ERRORS, VIEWER_ERRORS, Operator, Viewer
 from .deps import RuntimeDep
-from .schemas import Learner, Models, TrainIn, TrainingTask
+from .schemas import Learner, Models, TrainIn, TrainingTask, problem
 
-router = APIRouter(prefix="/models", tags=["models"])
+router = APIRouter(prefix="/models", tags=["models"], responses=VIEWER_ERRORS)
 
 
 def learner(runtime, method: str) -> Learner:
@@ -49,7 +49,7 @@ def models(runtime: RuntimeDep) -> Models:
     status_code=202,
     response_model=TrainingTask,
     dependencies=[Operator],
-    responses={404: {"description": "no such data set"}},
+    responses={**OPERATOR_ERRORS, 400: problem("not a learner"), 404: problem("no such data set")},
 )
 def train(body: TrainIn, runtime: RuntimeDep) -> TrainingTask:
     """Train ``method`` on data set ``dataset`` in the background; follow it in ``GET /models``
@@ -59,5 +59,5 @@ def train(body: TrainIn, runtime: RuntimeDep) -> TrainingTask:
     except DatasetNotFound as e:
         raise HTTPException(404, str(e)) from e
     except ValueError as e:
-        raise HTTPException(422, str(e)) from e
+        raise HTTPException(400, str(e)) from e
     return TrainingTask.model_validate(task)

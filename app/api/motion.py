@@ -5,24 +5,24 @@ from __future__ import annotations
 
 from fastapi import APIRouter, HTTPException
 
-from robot.arm import ArmConnectionError, ArmError, MotionRefused
+from robot.arm import ArmConnectionError, ArmError
 
 from ..runtime import Busy
-from .auth import Operator
+from .auth import OPERATOR_ERRORS, Operator
 from .deps import CellDep, RuntimeDep
-from .schemas import Homed, Stopped
+from .schemas import Homed, Stopped, problem
 
-router = APIRouter(tags=["motion"], dependencies=[Operator])
+router = APIRouter(tags=["motion"], dependencies=[Operator], responses=OPERATOR_ERRORS)
 
-ERRORS = {409: {"description": "refused, stopped or failed; the message says which"}}
+ERRORS = {
+    409: problem("refused (busy, limits), stopped or failed; the message says which"),
+    503: problem("no cell, or the robot cannot be reached"),
+}
 
 
 def _http(e: ArmError) -> HTTPException:
-    if isinstance(e, ArmConnectionError):
-        return HTTPException(503, str(e))
-    if isinstance(e, MotionRefused):
-        return HTTPException(422, str(e))
-    return HTTPException(409, str(e))
+    """The arm's refusals and failures: 409, except a lost connection (503)."""
+    return HTTPException(503 if isinstance(e, ArmConnectionError) else 409, str(e))
 
 
 @router.post("/stop", response_model=Stopped, responses=ERRORS)
@@ -37,9 +37,10 @@ def stop(runtime: RuntimeDep, _cell: CellDep) -> Stopped:
 
 @router.post("/home", response_model=Homed, responses=ERRORS)
 def home(runtime: RuntimeDep, _cell: CellDep) -> Homed:
-    """Move the arm to the home joint configuration; returns when it is there."""
+    """Move the arm to the home configuration (``PICKPOINT_HOME_Q``; on the simulated rig by
+    default its starting configuration, clear of the tree) and wait for it to settle."""
     try:
-        return Homed(q_target=runtime.home_arm())
+        return Homed(**runtime.home_arm())
     except Busy as e:
         raise HTTPException(409, str(e)) from e
     except ArmError as e:

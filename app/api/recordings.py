@@ -11,11 +11,13 @@ from fastapi import APIRouter, HTTPException
 from fastapi.responses import FileResponse
 
 from ..training import NAME_PATTERN
-from .auth import Viewer
+from .auth import VIEWER_ERRORS, Viewer
 from .deps import SettingsDep
-from .schemas import Recording, Recordings
+from .schemas import Recording, Recordings, problem
 
-router = APIRouter(prefix="/recordings", tags=["recordings"], dependencies=[Viewer])
+router = APIRouter(
+    prefix="/recordings", tags=["recordings"], dependencies=[Viewer], responses=VIEWER_ERRORS
+)
 
 
 def _files(folder: Path) -> list[Path]:
@@ -39,8 +41,8 @@ def recordings(settings: SettingsDep) -> Recordings:
     response_class=FileResponse,
     responses={
         200: {"content": {"application/octet-stream": {}}},
-        400: {"description": "not a plain file name"},
-        404: {"description": "no such recording"},
+        400: problem("not a plain file name"),
+        404: problem("no such recording"),
     },
 )
 def recording(name: str, settings: SettingsDep) -> FileResponse:

@@ -32,6 +32,20 @@ class Strict(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
 
+class Problem(BaseModel):
+    """Why a request was refused."""
+
+    detail: str
+
+
+def problem(description: str) -> dict:
+    """An OpenAPI ``responses`` entry for a refusal with a message."""
+    return {"model": Problem, "description": description}
+
+
+NO_CELL = {503: problem("no cell, or it has not produced a result yet")}
+
+
 # ---------------------------------------------------------------------------- health, state
 
 
@@ -224,4 +238,6 @@ class Stopped(BaseModel):
 
 
 class Homed(BaseModel):
-    q_target: list[float] = Field(description="Q_HOME, rad")
+    q_target: list[float] = Field(description="the home configuration, rad")
+    q: list[float] = Field(description="the joints measured after the motion, rad")
+    settled: bool = Field(description="the joints came to rest within 3 s")

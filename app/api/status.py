@@ -8,11 +8,11 @@ from fastapi import APIRouter
 
 from .. import __version__
 from ..cell import CAMERA_KEYS
-from .auth import Viewer
+from .auth import VIEWER_ERRORS, Viewer
 from .deps import RuntimeDep
 from .schemas import CameraStatus, Health, PerceptionStats, State
 
-router = APIRouter(tags=["status"], dependencies=[Viewer])
+router = APIRouter(tags=["status"], dependencies=[Viewer], responses=VIEWER_ERRORS)
 
 IDLE_STATS = {
     "running": False,
