@@ -17,9 +17,11 @@ from pathlib import Path
 
 import numpy as np
 
+from .bench_service import bench_service
+
 log = logging.getLogger(__name__)
 
-BENCHMARKS: dict[str, Callable[[argparse.Namespace], dict]] = {}
+BENCHMARKS: dict[str, Callable[[argparse.Namespace], dict]] = {"service": bench_service}
 
 
 def benchmark(name: str):
