@@ -32,6 +32,11 @@ def to_json(obj: Any) -> str:
     return json.dumps(obj, default=_plain, allow_nan=False, separators=(",", ":"))
 
 
+def event_json(type: str, data: Any = None) -> str:
+    """One message: ``{"type", "time" (unix s), "data"}`` as JSON text."""
+    return to_json({"type": type, "time": time.time(), "data": data})
+
+
 def _plain(o: Any) -> Any:
     if isinstance(o, np.ndarray):
         return o.tolist()
@@ -106,7 +111,7 @@ class EventBus:
         self.published += 1
         if not subs:
             return
-        text = to_json({"type": type, "time": time.time(), "data": data})
+        text = event_json(type, data)
         for sub in subs:
             try:
                 sub.loop.call_soon_threadsafe(sub.offer, text)

@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from localisation.detection import Detector
-from localisation.localisers import Localiser, Located
+from localisation.localisers import Localiser, Located, Result
 from localisation.pipeline import FruitEstimate, Perception, perceive
 from localisation.types import RGBDFrame
 from robot.arm import ArmError
@@ -31,6 +31,11 @@ log = logging.getLogger(__name__)
 ERROR_LOG_INTERVAL_S = 10.0  # a persisting failure is logged again at most this often
 STALE_AFTER_S = 5.0  # no cycle for this long: perception counts as stalled
 RATE_WINDOW_S = 5.0
+
+
+def estimate_view(result: Result) -> dict:
+    """A localiser's result as the API shows it: ``{"g": [x, y, z]}`` or ``{"error": why}``."""
+    return {"g": result.g.tolist()} if isinstance(result, Located) else {"error": result.reason}
 
 
 def fruit_view(k: int, fruit: FruitEstimate) -> dict:
@@ -53,10 +58,7 @@ def fruit_view(k: int, fruit: FruitEstimate) -> dict:
         "score_eih": score_eih,
         "box_fix": list(det_fix.bbox_xyxy) if det_fix else None,
         "box_eih": list(det_eih.bbox_xyxy) if det_eih else None,
-        "estimates": {
-            name: {"g": r.g.tolist()} if isinstance(r, Located) else {"error": r.reason}
-            for name, r in fruit.estimates.items()
-        },
+        "estimates": {name: estimate_view(r) for name, r in fruit.estimates.items()},
     }
 
 

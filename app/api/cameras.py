@@ -9,7 +9,7 @@ from typing import Annotated
 
 import cv2
 import numpy as np
-from fastapi import APIRouter, HTTPException, Query
+from fastapi import APIRouter, Query
 from fastapi.responses import Response, StreamingResponse
 from starlette.concurrency import run_in_threadpool
 
@@ -17,7 +17,7 @@ from localisation.detection import draw_detections
 
 from ..perception import PerceptionSnapshot
 from .auth import VIEWER_ERRORS, Viewer
-from .deps import RuntimeDep
+from .deps import RuntimeDep, SnapshotDep
 from .schemas import NO_CELL
 
 router = APIRouter(
@@ -38,15 +38,6 @@ DrawBoxes = Annotated[bool, Query(description="draw the detection boxes")]
 Quality = Annotated[int, Query(ge=10, le=100, description="JPEG quality")]
 
 
-def _snapshot(runtime) -> PerceptionSnapshot:
-    if runtime.perception is None:
-        raise HTTPException(503, "no cameras: this service runs without a cell")
-    snap = runtime.perception.latest
-    if snap is None:
-        raise HTTPException(503, "no frame yet: the perception loop has not finished a cycle")
-    return snap
-
-
 def encode(snap: PerceptionSnapshot, key: str, annotated: bool, quality: int) -> bytes:
     image = snap.frames[key].color
     if annotated:
@@ -65,9 +56,8 @@ def encode(snap: PerceptionSnapshot, key: str, annotated: bool, quality: int) ->
     responses={200: {"content": {"image/jpeg": {}}, "description": "the newest frame"}, **NO_CELL},
 )
 async def frame(
-    name: CameraName, runtime: RuntimeDep, annotated: DrawBoxes = False, quality: Quality = 85
+    name: CameraName, snap: SnapshotDep, annotated: DrawBoxes = False, quality: Quality = 85
 ) -> Response:
-    snap = _snapshot(runtime)
     jpeg = await run_in_threadpool(encode, snap, KEYS[name], annotated, quality)
     headers = {"Cache-Control": "no-store", "X-Frame-Seq": str(snap.seq)}
     return Response(jpeg, media_type="image/jpeg", headers=headers)
@@ -84,13 +74,13 @@ async def frame(
 async def stream(
     name: CameraName,
     runtime: RuntimeDep,
+    _first: SnapshotDep,
     annotated: DrawBoxes = False,
     quality: Quality = 70,
     frames: Annotated[int | None, Query(ge=1, description="stop after this many")] = None,
 ) -> StreamingResponse:
     """Each new frame as it is perceived (``multipart/x-mixed-replace``), until the client
     goes or ``frames`` have been sent."""
-    _snapshot(runtime)
     key = KEYS[name]
 
     async def parts():

@@ -8,6 +8,7 @@ from fastapi import Depends, HTTPException
 from starlette.requests import HTTPConnection
 
 from ..cell import Cell
+from ..perception import PerceptionSnapshot
 from ..runtime import NoCell, Runtime
 from ..settings import Settings
 
@@ -32,3 +33,16 @@ def get_cell(runtime: RuntimeDep) -> Cell:
 
 
 CellDep = Annotated[Cell, Depends(get_cell)]
+
+
+def get_snapshot(runtime: RuntimeDep) -> PerceptionSnapshot:
+    """The newest perception result (frames, detections, fruits), or 503 saying why none."""
+    if runtime.perception is None:
+        raise HTTPException(503, "no cameras: this service runs without a cell")
+    snap = runtime.perception.latest
+    if snap is None:
+        raise HTTPException(503, "no perception cycle has finished yet")
+    return snap
+
+
+SnapshotDep = Annotated[PerceptionSnapshot, Depends(get_snapshot)]

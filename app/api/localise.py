@@ -8,25 +8,20 @@ import time
 import numpy as np
 from fastapi import APIRouter, HTTPException
 
-from localisation.localisers import Located
 from localisation.observation import Observation
 
 from ..methods import NotTrained, UnknownMethod
+from ..perception import estimate_view
 from .auth import VIEWER_ERRORS, Viewer
-from .deps import RuntimeDep
+from .deps import RuntimeDep, SnapshotDep
 from .schemas import NO_CELL, Fruits, LocaliseIn, LocaliseOut, ObservationIn, problem
 
 router = APIRouter(tags=["localisation"], dependencies=[Viewer], responses=VIEWER_ERRORS)
 
 
 @router.get("/fruits", response_model=Fruits, responses=NO_CELL)
-def fruits(runtime: RuntimeDep) -> Fruits:
+def fruits(runtime: RuntimeDep, snap: SnapshotDep) -> Fruits:
     """The fruits of the newest perception cycle: surface points, scores and G per method."""
-    if runtime.perception is None:
-        raise HTTPException(503, "no cameras: this service runs without a cell")
-    snap = runtime.perception.latest
-    if snap is None:
-        raise HTTPException(503, "no perception cycle has finished yet")
     return Fruits(
         seq=snap.seq,
         captured_at=snap.capture_started,
@@ -71,8 +66,5 @@ def localise(body: LocaliseIn, runtime: RuntimeDep) -> LocaliseOut:
         raise HTTPException(409, str(e)) from e
     except UnknownMethod as e:  # the schema lists the methods; kept for a stale registry
         raise HTTPException(400, str(e)) from e
-    results = []
-    for o in body.observations:
-        r = localiser.locate(observation(o))
-        results.append({"g": r.g.tolist()} if isinstance(r, Located) else {"error": r.reason})
+    results = [estimate_view(localiser.locate(observation(o))) for o in body.observations]
     return LocaliseOut(method=body.method.value, results=results)

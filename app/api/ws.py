@@ -13,12 +13,11 @@ import asyncio
 import contextlib
 import json
 import logging
-import time
 
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 
 from .. import __version__
-from ..events import Subscription, to_json
+from ..events import Subscription, event_json
 from .auth import connection_role
 from .deps import RuntimeDep
 
@@ -44,7 +43,7 @@ async def ws(websocket: WebSocket, runtime: RuntimeDep) -> None:
             "role": role,
             "telemetry_hz": runtime.settings.telemetry_hz,
         }
-        await websocket.send_text(to_json({"type": "hello", "time": time.time(), "data": hello}))
+        await websocket.send_text(event_json("hello", hello))
         tasks = {
             asyncio.create_task(_send(websocket, sub)),
             asyncio.create_task(_receive(websocket, sub)),
@@ -81,4 +80,4 @@ async def _receive(websocket: WebSocket, sub: Subscription) -> None:
         except (ValueError, AttributeError):
             continue
         if kind == "ping":  # answered through the queue: one sender per socket
-            sub.offer(to_json({"type": "pong", "time": time.time(), "data": {}}))
+            sub.offer(event_json("pong", {}))
