@@ -106,6 +106,18 @@ class Settings(BaseSettings):
             raise ValueError(f"unknown method(s) {unknown}; methods: {', '.join(METHODS)}")
         return list(dict.fromkeys(methods))
 
+    @field_validator("home_q")
+    @classmethod
+    def _within_limits(cls, q: list[float] | None) -> list[float] | None:
+        if q is not None:
+            from robot.limits import LimitError, check_joint_target
+
+            try:
+                check_joint_target(q)
+            except LimitError as e:
+                raise ValueError(f"home_q: {e}") from None
+        return q
+
     @model_validator(mode="after")
     def _real_needs_hardware(self) -> Settings:
         if self.rig == "real":

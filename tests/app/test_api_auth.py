@@ -91,3 +91,12 @@ def test_cors_is_closed_by_default_and_opens_to_the_configured_origins(tmp_path)
     with offline_client(tmp_path, cors_origins="http://dashboard.example") as c:
         r = c.options("/api/v1/health", headers=origin)
         assert r.headers["access-control-allow-origin"] == "http://dashboard.example"
+
+
+def test_impossible_settings_are_refused_naming_the_field(tmp_path):
+    with pytest.raises(ValidationError, match="home_q: joint 4"):
+        make_settings(tmp_path, home_q=[0.0] * 7)
+    with pytest.raises(ValidationError, match="unknown method"):
+        make_settings(tmp_path, methods="analytical,best")
+    with pytest.raises(ValidationError, match="PICKPOINT_ROBOT_IP"):
+        make_settings(tmp_path, rig="real")
