@@ -104,7 +104,6 @@ class PerceptionLoop:
         detector: the detector, used from this loop's thread only.
         localisers: called each cycle for the localisers to run (so newly trained ones count).
         max_hz: upper bound on the cycle rate (the cameras' rate bounds it too).
-        on_cycle: called in the loop's thread with each snapshot (keep it short).
     """
 
     def __init__(
@@ -115,12 +114,10 @@ class PerceptionLoop:
         *,
         max_hz: float = 15.0,
         read_timeout: float = 2.0,
-        on_cycle: Callable[[PerceptionSnapshot], None] | None = None,
     ):
         self.cameras, self.detector, self.localisers = cameras, detector, localisers
         self.period = 1.0 / max_hz
         self.read_timeout = read_timeout
-        self.on_cycle = on_cycle
         self.latest: PerceptionSnapshot | None = None
         self.cycle_rate = RateMeter()
         self.camera_rate = {k: RateMeter() for k in cameras}
@@ -200,8 +197,6 @@ class PerceptionLoop:
             with self._new:
                 self.latest = snapshot
                 self._new.notify_all()
-            if self.on_cycle is not None:
-                self.on_cycle(snapshot)
             self._stop.wait(max(0.0, self.period - (time.monotonic() - t_start)))
         log.info("perception loop stopped")
 
