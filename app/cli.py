@@ -12,9 +12,20 @@ import sys
 from collections.abc import Sequence
 
 from . import __version__
-from .commands import bench, calibrate, collect, datasets, detect, evaluate, sim, train, trial
+from .commands import (
+    bench,
+    calibrate,
+    collect,
+    datasets,
+    detect,
+    evaluate,
+    serve,
+    sim,
+    train,
+    trial,
+)
 
-COMMANDS = (sim, calibrate, collect, evaluate, train, trial, detect, datasets, bench)
+COMMANDS = (serve, sim, calibrate, collect, evaluate, train, trial, detect, datasets, bench)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,48 @@
+"""Dependencies shared by the routers, as typed aliases."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from fastapi import Depends, HTTPException
+from starlette.requests import HTTPConnection
+
+from ..cell import Cell
+from ..perception import PerceptionSnapshot
+from ..runtime import NoCell, Runtime
+from ..settings import Settings
+
+
+def get_runtime(conn: HTTPConnection) -> Runtime:
+    return conn.app.state.runtime
+
+
+def get_settings(conn: HTTPConnection) -> Settings:
+    return conn.app.state.runtime.settings
+
+
+RuntimeDep = Annotated[Runtime, Depends(get_runtime)]
+SettingsDep = Annotated[Settings, Depends(get_settings)]
+
+
+def get_cell(runtime: RuntimeDep) -> Cell:
+    try:
+        return runtime.require_cell()
+    except NoCell as e:
+        raise HTTPException(503, str(e)) from e
+
+
+CellDep = Annotated[Cell, Depends(get_cell)]
+
+
+def get_snapshot(runtime: RuntimeDep) -> PerceptionSnapshot:
+    """The newest perception result (frames, detections, fruits), or 503 saying why none."""
+    if runtime.perception is None:
+        raise HTTPException(503, "no cameras: this service runs without a cell")
+    snap = runtime.perception.latest
+    if snap is None:
+        raise HTTPException(503, "no perception cycle has finished yet")
+    return snap
+
+
+SnapshotDep = Annotated[PerceptionSnapshot, Depends(get_snapshot)]
