@@ -24,7 +24,7 @@ from localisation.detection import DEFAULT_MODEL, ColourDetector, Detector, Onnx
 from localisation.localisers import AnalyticalRay, Located
 from localisation.observation import DEFAULT_RADIUS
 from localisation.pipeline import FruitEstimate, perceive
-from robot.arm import ArmError
+from robot.arm import ArmConnectionError, ArmError
 from robot.calibration.record import load_calibration
 from robot.kinematics import Q_PARK
 from robot.rig import rig_answers, sim_rig
@@ -72,37 +72,41 @@ def collect(
     sc = load_scenario(scenario, seed=seed)
     base_seed = sc.seed
     running = rig_answers(host or sc.robot.host, port or sc.robot.rig_port)
-    while writer is None or writer.count < poses:
-        world_seed = base_seed + world
-        rig_seed = None if running else world_seed  # a running rig keeps its own world
-        with sim_rig(scenario if not running else None, seed=rig_seed, host=host, port=port) as rig:
-            world_seed = rig.scenario.seed
-            calibration = _calibration(rig, calibration_dir)
-            if writer is None:
-                meta = _metadata(rig, base_seed, detector, calibration)
-                meta["viewpoint"] = viewpoint
-                writer = DatasetWriter(out_dir, meta)
-            if running and world > 0:
-                log.info("a running rig has only one world: revisiting its fruit")
-            with Cell.simulated(rig, calibration) as cell:
-                _collect_world(
-                    cell,
-                    Mocap(rig.channel),
-                    detector,
-                    writer,
-                    poses,
-                    world_seed,
-                    skipped,
-                    progress,
-                    revisit=world,
-                    viewpoint=viewpoint,
-                )
-        world += 1
-        if world > 4 * poses:
-            raise RuntimeError(f"gave up after {world} worlds with {writer.count} samples")
-    writer.metadata["skipped"] = skipped
-    writer.metadata["worlds"] = world
-    writer.close()
+    try:
+        while writer is None or writer.count < poses:
+            world_seed = base_seed + world
+            rig_seed = None if running else world_seed  # a running rig keeps its own world
+            with sim_rig(
+                scenario if not running else None, seed=rig_seed, host=host, port=port
+            ) as rig:
+                world_seed = rig.scenario.seed
+                calibration = _calibration(rig, calibration_dir)
+                if writer is None:
+                    meta = _metadata(rig, base_seed, detector, calibration)
+                    meta["viewpoint"] = viewpoint
+                    writer = DatasetWriter(out_dir, meta)
+                if running and world > 0:
+                    log.info("a running rig has only one world: revisiting its fruit")
+                with Cell.simulated(rig, calibration) as cell:
+                    _collect_world(
+                        cell,
+                        Mocap(rig.channel),
+                        detector,
+                        writer,
+                        poses,
+                        world_seed,
+                        skipped,
+                        progress,
+                        revisit=world,
+                        viewpoint=viewpoint,
+                    )
+            world += 1
+            if world > 4 * poses:
+                raise RuntimeError(f"gave up after {world} worlds with {writer.count} samples")
+    finally:  # what was collected is kept, and marked when the collection did not finish
+        if writer is not None:
+            writer.metadata.update(skipped=skipped, worlds=world, complete=writer.count >= poses)
+            writer.close()
     log.info(
         "collected %d samples in %d worlds into %s (skipped: %s)",
         writer.count,
@@ -137,6 +141,11 @@ def _collect_world(
             arm.wait_settled()
         except NoViewpoint as e:
             _skip(skipped, "no_viewpoint", e)
+            continue
+        except ArmConnectionError as e:  # libfranka's link timed out (a loaded machine)
+            _skip(skipped, "arm_lost", e)
+            arm.disconnect()
+            arm.connect()
             continue
         except ArmError as e:
             _skip(skipped, "motion_failed", e)

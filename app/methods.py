@@ -1,6 +1,7 @@
 """The localisers the service offers, by name: the geometric ones always, the learned ones when
 a trained model is in the models folder (``<models_dir>/<method>/``, written by
-:func:`localisation.serving.save_learner`; see :mod:`app.training`).
+:func:`localisation.serving.save_learner`; see :mod:`app.training`), else the shipped one
+(``localisation/models/learners/``).
 
 Learned models are served with onnxruntime (:class:`localisation.serving.OnnxLearner`) and
 reloaded when their folder changes, so a model trained while the service runs is used at once.
@@ -50,7 +51,14 @@ class MethodRegistry:
         self._lock = threading.Lock()
 
     def model_folder(self, name: str) -> Path:
-        return self.models_dir / name
+        """``<models_dir>/<name>/`` when trained here, else the shipped model (if any)."""
+        from localisation.serving import SHIPPED_LEARNERS
+
+        own = self.models_dir / name
+        shipped = SHIPPED_LEARNERS / name
+        if not (own / "meta.json").is_file() and (shipped / "meta.json").is_file():
+            return shipped
+        return own
 
     def trained(self, name: str) -> bool:
         return (self.model_folder(name) / "meta.json").is_file()

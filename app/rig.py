@@ -8,11 +8,14 @@ stack disconnects the cell and stops a rig process this service started.
 from __future__ import annotations
 
 import contextlib
+import datetime as dt
 import logging
+from dataclasses import dataclass, field
+from pathlib import Path
 
+from robot.calibration.record import assemble, latest_records
 from robot.rig import SimRig, sim_rig
 
-from .calibration_file import CalibrationInfo, latest_calibration
 from .cell import Calibration, Cell
 from .settings import Settings
 
@@ -23,6 +26,36 @@ class CellUnavailable(RuntimeError):
     """The cell cannot be opened as configured; the message says what to change."""
 
 
+@dataclass(frozen=True)
+class CalibrationInfo:
+    """The calibration the runtime uses, with when it was made (None: nominal) and the files."""
+
+    calibration: Calibration
+    calibrated_at: dt.datetime | None = None
+    paths: tuple[Path, ...] = ()
+    meta: dict = field(default_factory=dict)
+
+
+def load_calibration_info(folder: Path, nominal: Calibration | None) -> CalibrationInfo:
+    """The newest eye-in-hand and fixed calibrations in ``folder`` (``pickpoint calibrate``
+    writes them); ``nominal`` stands in for a missing one (a real cell has no nominal: both are
+    required)."""
+    records = latest_records(folder)
+    if nominal is None:
+        missing = {"eye_in_hand", "fixed"} - set(records)
+        if missing:
+            raise CellUnavailable(
+                f"rig 'real' needs both calibrations; none of kind {sorted(missing)} in "
+                f"{folder} (PICKPOINT_CALIBRATION_DIR): run `pickpoint calibrate` first"
+            )
+        nominal = Calibration(records["fixed"].T, records["eye_in_hand"].T, "calibrated")
+    cal = assemble(nominal, records.get("eye_in_hand"), records.get("fixed"))
+    when = max((dt.datetime.fromisoformat(r.created) for r in records.values()), default=None)
+    log.info("calibration in use: %s", cal.source)
+    meta = {k: {"method": r.method, "residuals": r.residuals} for k, r in records.items()}
+    return CalibrationInfo(cal, when, tuple(r.path for r in records.values() if r.path), meta)
+
+
 def open_cell(
     settings: Settings, stack: contextlib.ExitStack
 ) -> tuple[SimRig | None, Cell | None, CalibrationInfo | None]:
@@ -30,7 +63,6 @@ def open_cell(
     if settings.rig == "none":
         log.info("no cell (PICKPOINT_RIG=none): localisation, history and models only")
         return None, None, None
-    info = latest_calibration(settings.calibration_dir)
     if settings.rig == "sim":
         log_dir = settings.log_dir
         log_dir.mkdir(parents=True, exist_ok=True)
@@ -43,19 +75,13 @@ def open_cell(
                 log_file=log_dir / "rig.log",
             )
         )
-        if info is None:
-            T_fix, T_eih = rig.nominal_extrinsics
-            info = CalibrationInfo(Calibration(T_fix, T_eih, "scenario nominal (uncalibrated)"))
+        info = load_calibration_info(settings.calibration_dir, rig.nominal_calibration())
         cell = Cell.simulated(rig, info.calibration)
         where = "started here" if rig.started_here else "already running"
         log.info("simulated rig %s (%s), scenario %r", rig.robot_host, where, rig.scenario.name)
     else:
         rig = None
-        if info is None:
-            raise CellUnavailable(
-                f"rig 'real' needs a calibration: no *.json in {settings.calibration_dir} "
-                "(PICKPOINT_CALIBRATION_DIR); calibrate the cell first"
-            )
+        info = load_calibration_info(settings.calibration_dir, None)
         cell = real_cell(settings, info.calibration)
     stack.enter_context(cell)
     return rig, cell, info

@@ -28,11 +28,11 @@ import numpy as np
 from robot.rig import SimRig
 
 from . import __version__
-from .calibration_file import CalibrationInfo
 from .cell import Cell
 from .events import EventBus
 from .methods import MethodRegistry
 from .perception import PerceptionLoop
+from .rig import CalibrationInfo
 from .settings import Settings
 from .store import Store
 from .telemetry import TelemetryLoop
@@ -73,7 +73,8 @@ class Runtime:
         self.perception: PerceptionLoop | None = None
         self.telemetry: TelemetryLoop | None = None
         self.trainer: Trainer | None = None
-        self.harvest: Any = None  # the harvest controller, once it exists (see above)
+        self.harvest: Any = None  # the harvest controller (None without a cell)
+        self.jobs: Any = None  # app.jobs.JobManager
         self.motion_lock = threading.Lock()
         self.session_id: int | None = None
         self.started_at: float | None = None
@@ -148,6 +149,30 @@ class Runtime:
         )
         self.telemetry.start()
         self._stack.callback(self.telemetry.stop)
+        layout = self._layout(s)
+        if layout is not None:
+            from .jobs import JobManager
+
+            self.jobs = JobManager(self, layout, detector)
+            self.harvest = self.jobs.controller
+            self._stack.callback(self.jobs.close)
+
+    def _layout(self, s: Settings):
+        """Where the bin is and what to keep out of: the scenario's on the simulated rig,
+        the settings' on a real cell (no harvest jobs without a bin)."""
+        from robot.keepout import Cylinder
+
+        from .harvest.layout import CellLayout
+
+        if self.rig is not None:
+            return CellLayout.from_scenario(self.rig.scenario)
+        if s.bin_position is None:
+            log.warning("no PICKPOINT_BIN_POSITION: harvest jobs are disabled on this cell")
+            return None
+        zones = tuple(
+            Cylinder(f"keep-out {i}", x, y, r, 0.0, h) for i, (x, y, r, h) in enumerate(s.keep_out)
+        )
+        return CellLayout(np.array(s.bin_position, float), s.bin_top, zones)
 
     def stop(self) -> None:
         self._stack.close()
@@ -187,8 +212,9 @@ class Runtime:
         """Stop the harvest job (when there is one) and the arm, at once; always allowed."""
         cell = self.require_cell()
         if self.harvest is not None:
-            self.harvest.stop()
-        cell.arm.stop()
+            self.harvest.stop()  # stops the arm first thing
+        else:
+            cell.arm.stop()
         self.events.publish("arm.stopped", {})
 
     @property
@@ -209,6 +235,10 @@ class Runtime:
         settle; returns ``q_target``, the measured ``q`` (rad) and whether it ``settled``."""
         cell = self.require_cell()
         home = self.home_q
+        if self.jobs is not None and self.jobs.running and str(self.harvest.state) == "stopped":
+            self.harvest.home()  # the stopped job ends by going home (the controller's park)
+            self.events.publish("arm.homing", {"job": self.jobs.current})
+            return {"q_target": None, "q": cell.arm.state().q.tolist(), "settled": False}
         if not self.motion_lock.acquire(blocking=False):
             raise Busy("the arm is busy (a harvest job or another motion); stop it first")
         try:

@@ -69,6 +69,18 @@ class Settings(BaseSettings):
         description="POST /home target, rad; default: the scenario's initial_q on the simulated "
         "rig (robot.kinematics.Q_HOME reaches into its tree), Q_HOME on a real one",
     )
+    bin_position: list[float] | None = Field(
+        None,
+        min_length=2,
+        max_length=2,
+        description="real cell: the bin's centre (x, y), m, base frame (sim: the scenario's)",
+    )
+    bin_top: float = Field(0.14, gt=0.0, le=1.0, description="real cell: the bin's rim height, m")
+    keep_out: list[list[float]] = Field(
+        default_factory=list,
+        description="real cell: vertical keep-out cylinders [x, y, radius, height] (m), e.g. "
+        "the trunk; the simulated rig takes its trunk from the scenario",
+    )
     detector_model: Path = DEFAULT_MODEL
     detector_score: float = Field(0.25, ge=0.0, le=1.0)
     perception_max_hz: float = Field(15.0, gt=0.0, le=100.0)

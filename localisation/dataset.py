@@ -119,7 +119,12 @@ def load_dataset(path: Path) -> tuple[list[Observation], np.ndarray, dict]:
         raise ValueError(f"{csv_path} lacks columns {missing[:5]}")
     clouds = np.load(path / "clouds.npz") if (path / "clouds.npz").is_file() else {}
     meta_path = path / "metadata.json"
-    meta = json.loads(meta_path.read_text()) if meta_path.is_file() else {}
+    if not meta_path.is_file():
+        raise ValueError(
+            f"{path} is an incomplete data set (no metadata.json): its collection was "
+            "interrupted before it could close"
+        )
+    meta = json.loads(meta_path.read_text())
     obs, gs = [], []
     for r in rows:
         v = {k: float(r[k]) for k in COLUMNS}

@@ -2,10 +2,32 @@
 
 from fastapi import APIRouter
 
-from . import calibration, cameras, harvests, localise, models, motion, recordings, status, ws
+from . import (
+    calibration,
+    cameras,
+    harvests,
+    jobs,
+    localise,
+    models,
+    motion,
+    recordings,
+    status,
+    ws,
+)
 
 PREFIX = "/api/v1"
 
 api_router = APIRouter(prefix=PREFIX)
-for module in (status, cameras, localise, harvests, models, calibration, recordings, motion, ws):
+for module in (
+    status,
+    cameras,
+    localise,
+    harvests,
+    jobs,
+    models,
+    calibration,
+    recordings,
+    motion,
+    ws,
+):
     api_router.include_router(module.router)

@@ -23,6 +23,7 @@ def calibration(runtime: RuntimeDep) -> CalibrationOut:
         T_base_fix=c.T_base_fix.tolist(),
         T_flange_eih=c.T_flange_eih.tolist(),
         calibrated_at=info.calibrated_at,
-        path=str(info.path) if info.path else None,
+        files=[str(p) for p in info.paths],
+        residuals=info.meta,
         store_id=runtime.calibration_id,
     )

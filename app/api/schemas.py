@@ -218,8 +218,9 @@ class CalibrationOut(BaseModel):
     source: str
     T_base_fix: list[list[float]]
     T_flange_eih: list[list[float]]
-    calibrated_at: dt.datetime | None
-    path: str | None
+    calibrated_at: dt.datetime | None = Field(description="the newest file's date (None: nominal)")
+    files: list[str] = Field(description="the calibration files in use (none: nominal)")
+    residuals: dict[str, Any] = Field(description="method and residuals per calibration kind")
     store_id: int | None
 
 
@@ -238,6 +239,30 @@ class Stopped(BaseModel):
 
 
 class Homed(BaseModel):
-    q_target: list[float] = Field(description="the home configuration, rad")
+    q_target: list[float] | None = Field(
+        description="the home configuration, rad (None: a stopped harvest job was sent home)"
+    )
     q: list[float] = Field(description="the joints measured after the motion, rad")
     settled: bool = Field(description="the joints came to rest within 3 s")
+
+
+class JobRequest(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    method: str = Field(min_length=1, max_length=40, description="a localisation method")
+    fruits: list[Annotated[int, Field(ge=0, le=1000)]] | None = Field(
+        None, max_length=100, description="fruit ids from GET /fruits; null: all it sees"
+    )
+
+
+class JobOut(BaseModel):
+    id: int
+    status: str
+    method: str
+    request: dict[str, Any]
+    created_at: dt.datetime
+    started_at: dt.datetime | None
+    finished_at: dt.datetime | None
+    error: str | None
+    harvest_state: str | None = Field(description="the controller's state while this job runs")
+    attempts: list[AttemptOut]

@@ -10,7 +10,7 @@ from .sim import add_scenario_args
 
 log = logging.getLogger(__name__)
 
-DEFAULT_DIR = Path("calibration")
+DEFAULT_DIR = Path("data/calibration")  # where the service looks (PICKPOINT_CALIBRATION_DIR)
 
 
 def register(sub: argparse._SubParsersAction) -> None:

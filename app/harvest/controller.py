@@ -75,7 +75,7 @@ class HarvestController:
         config: HarvestConfig | None = None,
         on_event: Callable[[str, dict], None] | None = None,
     ):
-        self.cell, self.detector, self.localisers = cell, detector, dict(localisers)
+        self.cell, self.detector, self.localisers = cell, detector, localisers
         self.layout, self.config = layout, config or HarvestConfig()
         self.arm = GuardedArm(cell.arm, KeepOut(layout.keep_out, cell.kinematics))
         self.gripper, self.kin = cell.gripper, cell.kinematics
@@ -84,6 +84,7 @@ class HarvestController:
         self._stop = threading.Event()
         self._operator = threading.Condition()
         self._command: str | None = None  # "resume" | "home" | "cancel" while STOPPED
+        self._cancel = threading.Event()
         self.attempts: list[Attempt] = []
         self.scan_frame = None  # the fixed camera's view at the last scan
         self.last_plan: GraspPlan | None = None
@@ -127,7 +128,14 @@ class HarvestController:
     def resume(self) -> None:
         self._command_operator("resume")
 
+    @property
+    def cancelled(self) -> bool:
+        """The last job was cancelled."""
+        return self._cancel.is_set()
+
     def cancel(self) -> None:
+        """End the running job: after the current fruit, or at once when it waits stopped."""
+        self._cancel.set()
         self._command_operator("cancel")
 
     def home(self) -> None:
@@ -169,6 +177,9 @@ class HarvestController:
         if self._state not in (State.IDLE, State.STOPPED, State.FAULT):
             raise RuntimeError(f"a harvest is already running (state {self._state})")
         self._job_running, self._stop = True, threading.Event()
+        self._cancel.clear()
+        with self._operator:
+            self._command = None
         done: list[Attempt] = []
         queue: list[np.ndarray] | None = None
         i = 0
@@ -180,7 +191,7 @@ class HarvestController:
                         seen = self.scan()  # also the fixed camera's view for the attempts
                         queue = list(targets) if targets is not None else seen
                         log.info("harvest with %s: %d targets", method, len(queue))
-                    if i >= len(queue):
+                    if i >= len(queue) or self._cancel.is_set():
                         self._go_home()
                         return done
                     attempts = self.pick(np.asarray(queue[i], float), method)

@@ -137,6 +137,8 @@ def assemble(
 ) -> Calibration:
     """The cell's calibration: calibrated transforms where there are records, ``nominal``
     for the others; ``source`` names what was used."""
+    if eye_in_hand is None and fixed is None:
+        return nominal
     parts = []
     T_eih, T_fix = nominal.T_flange_eih, nominal.T_base_fix
     if eye_in_hand is not None:

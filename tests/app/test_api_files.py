@@ -7,8 +7,10 @@ import time
 import numpy as np
 import pytest
 
-from app.calibration_file import CalibrationFileError, read_calibration, write_calibration
+from app.cell import Calibration
+from app.rig import CellUnavailable, load_calibration_info
 from localisation.dataset import DatasetWriter, Sample
+from robot.calibration.record import CalibrationRecord
 from tests.app.service import bearer, offline_client, random_observation
 
 OPERATOR = "operator-token-for-files-0123"
@@ -54,19 +56,19 @@ def test_path_traversal_is_refused(client, name, status):
     assert b"outside the recordings folder" not in r.content
 
 
-def test_calibration_files_round_trip_and_bad_ones_are_named(tmp_path):
+def test_the_newest_calibrations_are_used_and_named(tmp_path):
     T_fix = np.eye(4)
     T_fix[:3, 3] = [-0.15, 0.0, 1.15]
-    path = write_calibration(
-        tmp_path, "cal", T_base_fix=T_fix, T_flange_eih=np.eye(4), source="hand-eye (Tsai)"
-    )
-    info = read_calibration(path)
+    nominal = Calibration(np.eye(4), np.eye(4), "scenario nominal (uncalibrated)")
+    CalibrationRecord("fixed", T_fix, "pnp", {}).save(tmp_path / "fixed.json")
+    info = load_calibration_info(tmp_path, nominal)
     assert np.array_equal(info.calibration.T_base_fix, T_fix)
-    assert info.calibration.source == "hand-eye (Tsai) (cal.json)"
+    assert "fixed.json" in info.calibration.source and "eye-in-hand: scenario nominal" in (
+        info.calibration.source
+    )
     assert info.calibrated_at is not None and info.calibrated_at.tzinfo is not None
-    path.write_text('{"T_base_fix": [[2,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]], "T_flange_eih": 1}')
-    with pytest.raises(CalibrationFileError, match="T_base_fix is not a rigid"):
-        read_calibration(path)
+    with pytest.raises(CellUnavailable, match=r"needs both calibrations.*eye_in_hand"):
+        load_calibration_info(tmp_path, None)  # a real cell has no nominal to fall back on
 
 
 def write_dataset(folder, n=30, seed=0):

@@ -191,6 +191,57 @@ def test_home_then_stop_with_events(service, rig):
     assert not [c for c in contacts if any(b.startswith("robot") for b in c["bodies"])]
 
 
+def _wait_job(base, job_id, timeout=240):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        job = get(base, f"/harvest/jobs/{job_id}").json()
+        if job["status"] in ("done", "failed", "cancelled"):
+            return job
+        time.sleep(0.5)
+    pytest.fail(f"job {job_id} did not finish in {timeout} s")
+
+
+def test_a_harvest_job_picks_a_fruit_and_its_attempt_is_recorded(service, rig):
+    from robot.sim.client import Mocap
+
+    base, _ = service
+    rig.channel.reset_fruit()
+    time.sleep(1.0)
+    truth = np.array(next(f["centre"] for f in Mocap(rig.channel).fruits() if f["id"] == 5))
+    fruits = get(base, "/fruits").json()["fruits"]
+    seen = [f for f in fruits if f["c_fix"] is not None]
+    fid = min(seen, key=lambda f: np.linalg.norm(np.subtract(f["c_fix"], truth)))["id"]
+    r = httpx.post(base + "/api/v1/harvest/jobs", json={"method": "sphere_fit", "fruits": [fid]})
+    assert r.status_code == 202, r.text
+    job = _wait_job(base, r.json()["id"])
+    assert job["status"] == "done", job
+    assert job["attempts"][-1]["outcome"] == "picked", job["attempts"]
+    assert job["attempts"][-1]["error_mm"] < 10  # against the mocap centre (sim)
+    busy = httpx.post(base + "/api/v1/harvest/jobs", json={"method": "magic"})
+    assert busy.status_code == 422 and "unknown method" in busy.text
+    csv_text = get(base, "/harvests", params={"format": "csv"}).text
+    assert "picked" in csv_text and "sphere_fit" in csv_text
+
+
+def test_stop_during_a_job_then_home_ends_it(service, rig):
+    base, app = service
+    rig.channel.reset_fruit()
+    r = httpx.post(base + "/api/v1/harvest/jobs", json={"method": "sphere_fit"})
+    assert r.status_code == 202, r.text
+    arm = app.state.runtime.cell.arm
+    end = time.monotonic() + 60
+    while np.abs(arm.state().dq).max() < 0.3:
+        assert time.monotonic() < end, "the job never moved the arm"
+        time.sleep(0.005)
+    assert httpx.post(base + "/api/v1/stop", timeout=30).status_code == 200
+    time.sleep(0.5)
+    assert get(base, "/state").json()["harvest"]["state"] == "stopped"
+    assert np.abs(arm.state().dq).max() < 0.01
+    assert httpx.post(base + "/api/v1/home", timeout=30).status_code == 200
+    job = _wait_job(base, r.json()["id"], timeout=90)
+    assert job["status"] == "done" and get(base, "/state").json()["harvest"]["state"] == "idle"
+
+
 CHECKS = [
     not_a_server_error,
     status_code_conformance,
