@@ -29,6 +29,7 @@ class GraspPlan:
     T_pregrasp: np.ndarray
     T_grasp: np.ndarray
     T_detach: np.ndarray
+    q_pregrasp: np.ndarray | None = None  # the configuration chosen for the pre-grasp pose
 
     def as_json(self) -> dict:
         return {

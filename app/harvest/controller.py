@@ -13,6 +13,7 @@ recorder): types ``state``, ``attempt``, ``plan``, ``stop``.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import threading
 import time
@@ -21,6 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from localisation import geometry as g
 from localisation.association import rough_centre
 from localisation.detection import Detector
 from localisation.localisers import Localiser, NotLocated
@@ -41,6 +43,7 @@ from .states import RETRYABLE, Attempt, Outcome, State, check_transition
 
 log = logging.getLogger(__name__)
 
+TWIST_DEG = 35.0  # wrist twist about the approach axis when a straight pull does not detach
 ELEVATIONS = (40.0, 30.0, 50.0, 20.0, 60.0)  # as in data collection: the learners' views
 
 
@@ -326,8 +329,8 @@ class HarvestController:
         if self.scan_frame is None:
             raise RuntimeError("scan() before the first attempt: no fixed-camera view")
         frames = {"fix": self.scan_frame, **self.cell.capture(cameras=("eih",))}
-        seen = perceive(frames, self.detector, radius=self.config.radius)
         r, gate = self.config.radius, self.config.target_gate
+        seen = perceive(frames, self.detector, radius=r, gate=gate)
 
         def dist(f: FruitEstimate, cam: str) -> float:
             s = getattr(f, cam)
@@ -348,28 +351,47 @@ class HarvestController:
         return fruit
 
     def _plan(self, G: np.ndarray) -> GraspPlan:
+        """The grasp poses, and a pre-grasp configuration from which the straight approach and
+        the straight pull are continuous (IK branches differ: from some, the line in crosses a
+        wrist singularity), clear of the keep-out zones."""
         try:
             plan = plan_grasp(G)
         except ValueError as e:
             raise _Abort(Outcome.UNREACHABLE, str(e)) from None
-        for name, T in (
-            ("pre-grasp", plan.T_pregrasp),
-            ("grasp", plan.T_grasp),
-            ("detach", plan.T_detach),
-        ):
-            ik = self.kin.ik(T, self.arm.state().q, max_restarts=3)
+        ws = self.cell.arm.workspace
+        why = "no IK solution"
+        for seed in (self.arm.state().q, Q_PARK, *self._seeds):
+            ik = self.kin.ik(plan.T_pregrasp, seed, max_restarts=2)
             if not ik.success:
-                raise _Abort(Outcome.UNREACHABLE, f"{name} pose out of reach: {ik.message}")
-            self.arm.keepout.check_configuration(ik.q, f"{name} pose refused")
-        self.last_plan = plan
-        self.on_event("plan", plan.as_json())
-        return plan
+                why = f"pre-grasp pose out of reach: {ik.message}"
+                continue
+            grasp = self.kin.ik(plan.T_grasp, ik.q)
+            try:
+                check_linear_path(self.kin, ws, ik.q, plan.T_grasp)
+                check_linear_path(self.kin, ws, grasp.q, plan.T_detach)
+                for q in (ik.q, grasp.q):
+                    self.arm.keepout.check_configuration(q, "grasp pose refused")
+            except LimitError as e:
+                why = str(e)
+                continue
+            plan = dataclasses.replace(plan, q_pregrasp=ik.q)
+            self.last_plan = plan
+            self.on_event("plan", plan.as_json())
+            return plan
+        kind = Outcome.UNREACHABLE if why.startswith("pre-grasp") else Outcome.REFUSED
+        raise _Abort(kind, why)
+
+    _seeds = (
+        np.array([0.0, -0.3, 0.0, -2.0, 0.0, 1.8, 0.785]),
+        np.array([0.5, -0.2, 0.0, -1.8, 0.0, 1.7, 0.0]),
+        np.array([-0.5, -0.2, 0.0, -1.8, 0.0, 1.7, 1.5]),
+    )
 
     def _approach(self, plan: GraspPlan) -> None:
         if self.gripper.width() < 0.075:
             self.gripper.open()
         if not self._straight_in_from_here(plan):
-            self.arm.move_to_pose(plan.T_pregrasp, dynamics_factor=self.config.transit_factor)
+            self.arm.move_joints(plan.q_pregrasp, dynamics_factor=self.config.transit_factor)
         self.arm.move_linear(plan.T_grasp, dynamics_factor=self.config.approach_factor)
         self.arm.wait_settled(
             tolerance_rad=5e-3, timeout=0.5
@@ -399,14 +421,21 @@ class HarvestController:
         return g.width_m
 
     def _detach(self, plan: GraspPlan) -> None:
-        self.arm.move_linear(plan.T_detach, dynamics_factor=self.config.approach_factor)
-        self.arm.wait_settled(timeout=1.0)
-        lag = np.linalg.norm(self.arm.state().T_base_tcp[:3, 3] - plan.T_detach[:3, 3])
-        if self.gripper.width() < HOLDING_MIN_WIDTH:
-            raise _Abort(Outcome.NOT_DETACHED, "the fruit slipped out of the hand while pulling")
-        # (a fruit that slips out after the stem broke is on the ground: judged at the bin)
-        if lag > self.config.detach_tolerance:
-            raise _Abort(Outcome.NOT_DETACHED, f"the stem held: the TCP lags {lag * 1e3:.0f} mm")
+        """Pull straight back and up; if the stem holds (the TCP lags the pull), twist the wrist
+        about the approach axis and pull again."""
+        for twist_deg in (0.0, TWIST_DEG):
+            T = plan.T_detach.copy()
+            T[:3, :3] = g.rotvec_to_matrix(np.radians(twist_deg) * plan.axis) @ T[:3, :3]
+            self.arm.move_linear(T, dynamics_factor=self.config.approach_factor)
+            self.arm.wait_settled(timeout=1.0)
+            lag = np.linalg.norm(self.arm.state().T_base_tcp[:3, 3] - T[:3, 3])
+            if self.gripper.width() < HOLDING_MIN_WIDTH:
+                raise _Abort(Outcome.NOT_DETACHED, "the fruit slipped out of the hand pulling")
+            # (a fruit that slips out after the stem broke is on the ground: judged at the bin)
+            if lag <= self.config.detach_tolerance:
+                return
+            log.info("the stem held (TCP %.0f mm behind the pull): twisting", lag * 1e3)
+        raise _Abort(Outcome.NOT_DETACHED, f"the stem held: the TCP lags {lag * 1e3:.0f} mm")
 
     def bin_pose(self) -> np.ndarray:
         b = self.layout.bin_centre
