@@ -6,7 +6,7 @@ import argparse
 import logging
 from pathlib import Path
 
-from .sim import add_scenario_args
+from .sim import add_rig_args, add_scenario_args
 
 log = logging.getLogger(__name__)
 
@@ -35,8 +35,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help=f"fixed: the eye-in-hand calibration to use (default: newest in {DEFAULT_DIR}/)",
     )
     p.add_argument("--out", type=Path, required=True, help="calibration file to write (JSON)")
-    p.add_argument("--host", help="rig address (default: the scenario's)")
-    p.add_argument("--port", type=int, help="rig channel port (default: the scenario's)")
+    add_rig_args(p)
     p.set_defaults(func=run)
 
 

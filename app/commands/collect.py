@@ -6,7 +6,7 @@ import argparse
 import logging
 from pathlib import Path
 
-from .sim import add_scenario_args
+from .sim import add_calibration_arg, add_rig_args, add_scenario_args
 
 log = logging.getLogger(__name__)
 
@@ -29,13 +29,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="the shipped ONNX model (default) or the HSV colour baseline",
     )
     p.add_argument("--model", type=Path, help="ONNX detector (default: the shipped one)")
-    p.add_argument(
-        "--calibration",
-        type=Path,
-        metavar="DIR",
-        help="place the cameras by the newest calibrations in DIR (default: the scenario's "
-        "nominal, uncalibrated mounting)",
-    )
+    add_calibration_arg(p)
     p.add_argument(
         "--viewpoint",
         choices=["approach", "above"],
@@ -43,8 +37,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="the arm camera's view: on the grasp axis as the harvest loop first looks "
         "(default), or from above at 20–60° as in the first data sets",
     )
-    p.add_argument("--host", help="rig address (default: the scenario's)")
-    p.add_argument("--port", type=int, help="rig channel port (default: the scenario's)")
+    add_rig_args(p)
     p.set_defaults(func=run)
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+from pathlib import Path
 
 log = logging.getLogger(__name__)
 
@@ -26,6 +27,22 @@ def add_scenario_args(p: argparse.ArgumentParser) -> None:
         "--scenario", metavar="FILE", help="scenario TOML file or shipped name (default: default)"
     )
     p.add_argument("--seed", type=int, help="override the scenario's seed")
+
+
+def add_rig_args(p: argparse.ArgumentParser) -> None:
+    """Where the rig is (a running one is used; else one is started there)."""
+    p.add_argument("--host", help="rig address (default: the scenario's)")
+    p.add_argument("--port", type=int, help="rig channel port (default: the scenario's)")
+
+
+def add_calibration_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--calibration",
+        type=Path,
+        metavar="DIR",
+        help="place the cameras by the newest calibrations in DIR (default: the scenario's "
+        "nominal, uncalibrated mounting)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:

@@ -6,7 +6,7 @@ import argparse
 import json
 from pathlib import Path
 
-from .sim import add_scenario_args
+from .sim import add_calibration_arg, add_rig_args, add_scenario_args
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -26,16 +26,10 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="comma-separated localisation methods",
     )
     p.add_argument("--models", type=Path, help="trained learners (default: the shipped ones)")
-    p.add_argument(
-        "--calibration",
-        type=Path,
-        metavar="DIR",
-        help="newest calibrations in DIR (default: the scenario's nominal mounting)",
-    )
+    add_calibration_arg(p)
     p.add_argument("--json", type=Path, required=True, metavar="OUT", help="results (JSON)")
     p.add_argument("--report", type=Path, metavar="OUT.md", help="also a Markdown table")
-    p.add_argument("--host", help="rig address (default: the scenario's)")
-    p.add_argument("--port", type=int, help="rig channel port (default: the scenario's)")
+    add_rig_args(p)
     p.set_defaults(func=run)
 
 
