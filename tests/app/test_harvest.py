@@ -77,6 +77,7 @@ def test_emergency_stop_halts_within_100_ms(rig, controller):
     while (s := arm.state()) and np.abs(s.dq).max() > 0.01:
         time.sleep(0.0005)
     wall_s, robot_s = time.perf_counter() - t0, s.time_s - robot_t0
+    print(f"emergency stop: at rest {robot_s * 1e3:.0f} ms robot time, {wall_s * 1e3:.0f} ms wall")
     # the robot's own clock is the physical measure (the simulator may run slower than real
     # time on a loaded machine; wall time is then longer, and bounded loosely)
     assert robot_s < 0.1, f"{robot_s * 1e3:.0f} ms (robot time) from the stop call to rest"
