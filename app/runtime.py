@@ -146,6 +146,7 @@ class Runtime:
             perception=self.perception,
             harvest_state=self.harvest_state,
             hz=s.telemetry_hz,
+            motion_lock=self.motion_lock,
         )
         self.telemetry.start()
         self._stack.callback(self.telemetry.stop)

@@ -33,6 +33,9 @@ def robot_view(arm_state, gripper_width: float | None) -> dict:
     }
 
 
+RECONNECT_EVERY_S = 2.0
+
+
 class TelemetryLoop:
     """See the module docstring. ``harvest_state`` returns the harvest controller's state."""
 
@@ -46,6 +49,7 @@ class TelemetryLoop:
         harvest_state: Callable[[], str],
         hz: float = 25.0,
         gripper_every: int = 5,
+        motion_lock: threading.Lock | None = None,
     ):
         self.arm, self.gripper, self.events = arm, gripper, events
         self.perception, self.harvest_state = perception, harvest_state
@@ -57,6 +61,8 @@ class TelemetryLoop:
         self._gripper_width: float | None = None
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
+        self.motion_lock = motion_lock
+        self._last_reconnect = 0.0
 
     def start(self) -> None:
         self._thread = threading.Thread(target=self._run, name="telemetry", daemon=True)
@@ -97,6 +103,26 @@ class TelemetryLoop:
                 next_t = now + self.period - (now - next_t) % self.period
             self._stop.wait(next_t - now)
 
+    def _reconnect(self) -> None:
+        """A lost robot (libfranka's link timed out; the rig restarted): connect again, at
+        most every RECONNECT_EVERY_S, until it answers. Never while a motion holds the arm."""
+        now = time.monotonic()
+        if now - self._last_reconnect < RECONNECT_EVERY_S:
+            return
+        self._last_reconnect = now
+        if self.motion_lock is not None and not self.motion_lock.acquire(blocking=False):
+            return
+        try:
+            for part in (self.arm, self.gripper):
+                part.disconnect()
+                part.connect()
+            log.info("reconnected to the robot")
+        except Exception as e:
+            log.debug("reconnecting to the robot failed: %s", e)
+        finally:
+            if self.motion_lock is not None:
+                self.motion_lock.release()
+
     def _sample(self, tick: int) -> None:
         try:
             if tick % self.gripper_every == 0:
@@ -107,6 +133,7 @@ class TelemetryLoop:
             if message != self.robot_error:
                 log.error("reading the robot failed: %s", message)
             self.robot_error = message
+            self._reconnect()
             return
         if self.robot_error is not None:
             log.info("reading the robot works again")
