@@ -45,6 +45,8 @@ log = logging.getLogger(__name__)
 
 TWIST_DEG = 35.0  # wrist twist about the approach axis when a straight pull does not detach
 ELEVATIONS = (40.0, 30.0, 50.0, 20.0, 60.0)  # as in data collection: the learners' views
+RETRY_ELEVATIONS = (25.0, 10.0, 40.0)
+RETRY_AZIMUTHS = (30.0, -30.0, 45.0, -45.0)
 
 
 @dataclass(frozen=True)
@@ -317,9 +319,16 @@ class HarvestController:
                     vp = approach_viewpoint(self.kin, target, T_cam, q)
                 except NoViewpoint:
                     vp = plan_viewpoint(self.kin, target, T_cam, q, elevations=ELEVATIONS)
-            else:
-                elevations = np.roll(ELEVATIONS, -2 * retry)
-                vp = plan_viewpoint(self.kin, target, T_cam, q, elevations=elevations)
+            else:  # past the leaves that hid it: from the side and closer
+                vp = plan_viewpoint(
+                    self.kin,
+                    target,
+                    T_cam,
+                    q,
+                    distance=0.30,
+                    elevations=RETRY_ELEVATIONS,
+                    azimuths=RETRY_AZIMUTHS,
+                )
         except NoViewpoint as e:
             raise _Abort(Outcome.UNREACHABLE, str(e)) from None
         self.arm.move_joints(vp.q, dynamics_factor=self.config.transit_factor)

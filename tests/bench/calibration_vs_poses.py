@@ -35,7 +35,12 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=Path("results/calibration"))
     ap.add_argument("--host", default="127.0.0.93")
     ap.add_argument("--port", type=int, default=1393)
+    ap.add_argument("--replot", action="store_true", help="only redraw the plot from --out's JSON")
     args = ap.parse_args()
+    if args.replot:
+        runs = json.loads((args.out / "calibration_vs_poses.json").read_text())["runs"]
+        _plot(runs, args.out / "calibration_vs_poses.png")
+        return
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
     for noisy in ("franky_sim", "trimesh", "robot.arm", "robot.gripper", "app.cell"):
         logging.getLogger(noisy).setLevel(logging.WARNING)
@@ -123,6 +128,9 @@ def _plot(runs: list[dict], path: Path) -> None:
     for ax, target, unit in ((a1, 0.1, "rotation error (°)"), (a2, 1.0, "translation error (mm)")):
         ax.axhline(target, color="k", ls="--", lw=0.8, label="issue target")
         ax.set_xscale("log")
+        ns = sorted({r["poses"] for r in ok})
+        ax.set_xticks(ns, [str(n) for n in ns])
+        ax.minorticks_off()
         ax.set_xlabel("poses (N)")
         ax.set_ylabel(unit)
         ax.grid(alpha=0.3)
