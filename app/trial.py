@@ -50,7 +50,10 @@ def run_trial(
     port: int | None = None,
     config: HarvestConfig | None = None,
     progress: Callable[[str], None] | None = None,
+    checkpoint: Callable[[dict], None] | None = None,
 ) -> dict:
+    """Run the trial; ``checkpoint(result)`` gets the results so far after every attempt (the
+    command writes them, so that a crash loses nothing done)."""
     localisers = load_localisers(methods, models_dir)
     detector = default_detector()
     records: dict[str, list[dict]] = {m: [] for m in methods}
@@ -82,9 +85,16 @@ def run_trial(
                         rig.channel.reset_fruit()
                         ctl.scan()  # a fresh fixed-camera view of the reset tree
                         for target, fruit_id in picks:
-                            rec = _attempt(ctl, mocap, target, fruit_id, method, k)
+                            try:
+                                rec = _attempt(ctl, mocap, target, fruit_id, method, k)
+                            except Exception as e:  # recorded as a failure; the trial goes on
+                                log.exception("attempt at fruit %d failed unexpectedly", fruit_id)
+                                rec = _failed(fruit_id, method, k, e)
                             rec.update(world=base_seed + world)
                             records[method].append(rec)
+                            if checkpoint:
+                                partial = summarise(records, positions, attempts, dict(refusals))
+                                checkpoint({**partial, "complete": False})
                             if progress:
                                 done = sum(len(v) for v in records.values())
                                 progress(f"{done}/{total} {method}: {rec['outcome']}")
@@ -92,7 +102,7 @@ def run_trial(
         world += 1
         if world > positions:
             raise RuntimeError(f"only {found} fruit positions found in {world} worlds")
-    return summarise(records, positions, attempts, dict(refusals))
+    return {**summarise(records, positions, attempts, dict(refusals)), "complete": True}
 
 
 def _positions(targets, truth) -> list[tuple[np.ndarray, int]]:
@@ -141,6 +151,23 @@ def _attempt(ctl, mocap, target, fruit_id: int, method: str, k: int) -> dict:
         "timings_s": final.timings_s,
         "detail": final.detail,
         "knocked_off": knocked,  # other fruit whose stems broke during the attempt
+    }
+
+
+def _failed(fruit_id: int, method: str, k: int, e: Exception) -> dict:
+    return {
+        "fruit": fruit_id,
+        "attempt": k + 1,
+        "method": method,
+        "success": False,
+        "outcome": "error",
+        "tries": ["error"],
+        "localisation_error_mm": [],
+        "cycle_time_s": None,
+        "wall_time_s": None,
+        "timings_s": {},
+        "detail": f"{type(e).__name__}: {e}",
+        "knocked_off": [],
     }
 
 

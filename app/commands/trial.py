@@ -58,6 +58,7 @@ def run(args: argparse.Namespace) -> int:
             host=args.host,
             port=args.port,
             progress=progress,
+            checkpoint=lambda partial: write_atomic(args.json, json.dumps(partial, indent=1)),
         )
     except (UnknownMethod, ScenarioError) as e:
         print(f"pickpoint trial: {e}")

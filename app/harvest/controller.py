@@ -28,9 +28,9 @@ from localisation.detection import Detector
 from localisation.localisers import Localiser, NotLocated
 from localisation.observation import DEFAULT_RADIUS
 from localisation.pipeline import FruitEstimate, perceive
-from robot.arm import ArmConnectionError, MotionStopped, ReflexError
+from robot.arm import ArmConnectionError, ArmError, MotionStopped, ReflexError
 from robot.grasp import GraspPlan, approach_rotation, plan_grasp
-from robot.gripper import HOLDING_MIN_WIDTH, GripperStopped
+from robot.gripper import HOLDING_MIN_WIDTH, GripperError, GripperStopped
 from robot.guarded import GuardedArm
 from robot.keepout import KeepOut
 from robot.kinematics import Q_PARK
@@ -285,6 +285,10 @@ class HarvestController:
             a.outcome, a.detail = Outcome.REFLEX, str(e)
         except ArmConnectionError as e:
             a.outcome, a.detail = Outcome.ARM_LOST, str(e)
+        except ArmError as e:  # e.g. a motion that timed out: the robot did not do it
+            a.outcome, a.detail = Outcome.REFLEX, f"{type(e).__name__}: {e}"
+        except GripperError as e:
+            a.outcome, a.detail = Outcome.HAND_ERROR, str(e)
         except LimitError as e:  # a refused motion: keep-out, joint limits, workspace
             a.outcome, a.detail = Outcome.REFUSED, str(e)
         if a.outcome is Outcome.STOPPED or self._stop.is_set():
@@ -471,7 +475,7 @@ class HarvestController:
                 back = T.copy()
                 back[:3, 3] -= 0.12 * plan.axis
                 self.arm.move_linear(back, dynamics_factor=self.config.approach_factor)
-        except (LimitError, ReflexError) as e:
+        except (LimitError, ArmError, GripperError) as e:
             log.warning("backing off after a failed attempt: %s", e)
 
     def _recover_reflex(self, plan: GraspPlan | None) -> None:

@@ -58,6 +58,7 @@ class Outcome(StrEnum):
     DROPPED = "dropped"  # held after the grasp, empty before the bin
     REFLEX = "reflex"  # the robot stopped itself (collision, limits)
     ARM_LOST = "arm_lost"  # the connection to the robot dropped; reconnected
+    HAND_ERROR = "hand_error"  # the gripper failed a command
     STOPPED = "stopped"  # emergency stop by the operator
 
 
