@@ -41,21 +41,25 @@ class GraspPlan:
 
 
 def approach_rotation(axis: np.ndarray) -> np.ndarray:
-    """TCP orientation with z along ``axis`` (horizontal) and the fingers closing horizontally."""
+    """TCP orientation with z along ``axis`` (not vertical) and the fingers closing
+    horizontally."""
     z = np.asarray(axis, dtype=np.float64)
     y = np.cross([0.0, 0.0, 1.0], z)
     y /= np.linalg.norm(y)
     return np.column_stack([np.cross(y, z), y, z])
 
 
-def plan_grasp(G: np.ndarray, *, standoff: float = STANDOFF) -> GraspPlan:
+def plan_grasp(G: np.ndarray, *, standoff: float = STANDOFF, pitch_deg: float = 0.0) -> GraspPlan:
+    """The grasp of a fruit at G; ``pitch_deg`` tilts the approach down from the horizontal
+    (for fruit hanging low, where a horizontal hand cannot reach the pre-grasp pose)."""
     G = np.asarray(G, dtype=np.float64)
     if G.shape != (3,) or not np.all(np.isfinite(G)):
         raise ValueError(f"G must be a finite 3-vector, got {G!r}")
     horizontal = np.array([G[0], G[1], 0.0])
     if np.linalg.norm(horizontal) < 0.2:
         raise ValueError("G is within 0.2 m of the robot's base axis: no horizontal approach")
-    axis = horizontal / np.linalg.norm(horizontal)
+    p = np.radians(pitch_deg)
+    axis = np.cos(p) * horizontal / np.linalg.norm(horizontal) + np.array([0.0, 0.0, -np.sin(p)])
     R = approach_rotation(axis)
     up = np.array([0.0, 0.0, 1.0])
     detach = G - PULL_BACK * axis + PULL_UP * up

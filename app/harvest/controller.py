@@ -46,6 +46,8 @@ log = logging.getLogger(__name__)
 TWIST_DEG = 35.0  # wrist twist about the approach axis when a straight pull does not detach
 ELEVATIONS = (40.0, 30.0, 50.0, 20.0, 60.0)  # as in data collection: the learners' views
 RETRY_ELEVATIONS = (25.0, 10.0, 40.0)
+APPROACH_PITCHES_DEG = (0.0, 20.0, 35.0)
+IK_TOLERANCE = {"position_tolerance": 1e-4, "rotation_tolerance": 1e-3}  # 0.1 mm, 0.06°
 RETRY_AZIMUTHS = (30.0, -30.0, 45.0, -45.0)
 
 
@@ -367,30 +369,31 @@ class HarvestController:
         """The grasp poses, and a pre-grasp configuration from which the straight approach and
         the straight pull are continuous (IK branches differ: from some, the line in crosses a
         wrist singularity), clear of the keep-out zones."""
-        try:
-            plan = plan_grasp(G)
-        except ValueError as e:
-            raise _Abort(Outcome.UNREACHABLE, str(e)) from None
         ws = self.cell.arm.workspace
         why = "no IK solution"
-        for seed in (self.arm.state().q, Q_PARK, *self._seeds):
-            ik = self.kin.ik(plan.T_pregrasp, seed, max_restarts=2)
-            if not ik.success:
-                why = f"pre-grasp pose out of reach: {ik.message}"
-                continue
-            grasp = self.kin.ik(plan.T_grasp, ik.q)
+        for pitch in APPROACH_PITCHES_DEG:  # horizontal first; tilted down for low fruit
             try:
-                check_linear_path(self.kin, ws, ik.q, plan.T_grasp)
-                check_linear_path(self.kin, ws, grasp.q, plan.T_detach)
-                for q in (ik.q, grasp.q):
-                    self.arm.keepout.check_configuration(q, "grasp pose refused")
-            except LimitError as e:
-                why = str(e)
-                continue
-            plan = dataclasses.replace(plan, q_pregrasp=ik.q)
-            self.last_plan = plan
-            self.on_event("plan", plan.as_json())
-            return plan
+                plan = plan_grasp(G, pitch_deg=pitch)
+            except ValueError as e:
+                raise _Abort(Outcome.UNREACHABLE, str(e)) from None
+            for seed in (self.arm.state().q, Q_PARK, *self._seeds):
+                ik = self.kin.ik(plan.T_pregrasp, seed, max_restarts=2, **IK_TOLERANCE)
+                if not ik.success:
+                    why = f"pre-grasp pose out of reach: {ik.message}"
+                    continue
+                grasp = self.kin.ik(plan.T_grasp, ik.q, **IK_TOLERANCE)
+                try:
+                    check_linear_path(self.kin, ws, ik.q, plan.T_grasp)
+                    check_linear_path(self.kin, ws, grasp.q, plan.T_detach)
+                    for q in (ik.q, grasp.q):
+                        self.arm.keepout.check_configuration(q, "grasp pose refused")
+                except LimitError as e:
+                    why = str(e)
+                    continue
+                plan = dataclasses.replace(plan, q_pregrasp=ik.q)
+                self.last_plan = plan
+                self.on_event("plan", plan.as_json())
+                return plan
         kind = Outcome.UNREACHABLE if why.startswith("pre-grasp") else Outcome.REFUSED
         raise _Abort(kind, why)
 
