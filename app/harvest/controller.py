@@ -13,7 +13,6 @@ recorder): types ``state``, ``attempt``, ``plan``, ``stop``.
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 import threading
 import time
@@ -29,26 +28,21 @@ from localisation.localisers import Localiser, NotLocated
 from localisation.observation import DEFAULT_RADIUS
 from localisation.pipeline import FruitEstimate, perceive
 from robot.arm import ArmConnectionError, ArmError, MotionStopped, ReflexError
-from robot.grasp import GraspPlan, approach_rotation, plan_grasp
+from robot.grasp import GraspPlan, approach_rotation
 from robot.gripper import HOLDING_MIN_WIDTH, GripperError, GripperStopped
 from robot.guarded import GuardedArm
 from robot.keepout import KeepOut
 from robot.kinematics import Q_PARK
 from robot.limits import LimitError
-from robot.motion_checks import check_linear_path
-from robot.viewpoints import NoViewpoint, approach_viewpoint, plan_viewpoint
+from robot.viewpoints import NoViewpoint
 
 from .layout import CellLayout
+from .planning import PlanError, observation_viewpoint, plan_pick, straight_in
 from .states import RETRYABLE, Attempt, Outcome, State, check_transition
 
 log = logging.getLogger(__name__)
 
 TWIST_DEG = 35.0  # wrist twist about the approach axis when a straight pull does not detach
-ELEVATIONS = (40.0, 30.0, 50.0, 20.0, 60.0)  # as in data collection: the learners' views
-RETRY_ELEVATIONS = (25.0, 10.0, 40.0)
-APPROACH_PITCHES_DEG = (0.0, 20.0, 35.0)
-IK_TOLERANCE = {"position_tolerance": 1e-4, "rotation_tolerance": 1e-3}  # 0.1 mm, 0.06°
-RETRY_AZIMUTHS = (30.0, -30.0, 45.0, -45.0)
 
 
 @dataclass(frozen=True)
@@ -62,7 +56,6 @@ class HarvestConfig:
     bin_clearance: float = 0.18  # m above the bin's rim for the release
     radius: float = DEFAULT_RADIUS
     observe: str = "approach"  # first view: "approach" (on the grasp axis) or "above"
-    on_axis: float = 0.02  # m: from this close to the approach line, go straight in
 
 
 class _Abort(Exception):
@@ -316,25 +309,15 @@ class HarvestController:
         return a
 
     def _observe(self, target: np.ndarray, retry: int) -> None:
-        """First from the approach axis (then the approach is one straight motion); a retry,
-        or a target the axis view cannot reach, looks from above as data collection does."""
-        T_cam, q = self.cell.calibration.T_flange_eih, self.arm.state().q
         try:
-            if retry == 0 and self.config.observe == "approach":
-                try:
-                    vp = approach_viewpoint(self.kin, target, T_cam, q)
-                except NoViewpoint:
-                    vp = plan_viewpoint(self.kin, target, T_cam, q, elevations=ELEVATIONS)
-            else:  # past the leaves that hid it: from the side and closer
-                vp = plan_viewpoint(
-                    self.kin,
-                    target,
-                    T_cam,
-                    q,
-                    distance=0.30,
-                    elevations=RETRY_ELEVATIONS,
-                    azimuths=RETRY_AZIMUTHS,
-                )
+            vp = observation_viewpoint(
+                self.kin,
+                target,
+                self.cell.calibration.T_flange_eih,
+                self.arm.state().q,
+                retry=retry,
+                first=self.config.observe,
+            )
         except NoViewpoint as e:
             raise _Abort(Outcome.UNREACHABLE, str(e)) from None
         self.arm.move_joints(vp.q, dynamics_factor=self.config.transit_factor)
@@ -366,69 +349,26 @@ class HarvestController:
         return fruit
 
     def _plan(self, G: np.ndarray) -> GraspPlan:
-        """The grasp poses, and a pre-grasp configuration from which the straight approach and
-        the straight pull are continuous (IK branches differ: from some, the line in crosses a
-        wrist singularity), clear of the keep-out zones."""
-        ws = self.cell.arm.workspace
-        why = "no IK solution"
-        for pitch in APPROACH_PITCHES_DEG:  # horizontal first; tilted down for low fruit
-            try:
-                plan = plan_grasp(G, pitch_deg=pitch)
-            except ValueError as e:
-                raise _Abort(Outcome.UNREACHABLE, str(e)) from None
-            for seed in (self.arm.state().q, Q_PARK, *self._seeds):
-                ik = self.kin.ik(plan.T_pregrasp, seed, max_restarts=2, **IK_TOLERANCE)
-                if not ik.success:
-                    why = f"pre-grasp pose out of reach: {ik.message}"
-                    continue
-                grasp = self.kin.ik(plan.T_grasp, ik.q, **IK_TOLERANCE)
-                try:
-                    check_linear_path(self.kin, ws, ik.q, plan.T_grasp)
-                    check_linear_path(self.kin, ws, grasp.q, plan.T_detach)
-                    for q in (ik.q, grasp.q):
-                        self.arm.keepout.check_configuration(q, "grasp pose refused")
-                except LimitError as e:
-                    why = str(e)
-                    continue
-                plan = dataclasses.replace(plan, q_pregrasp=ik.q)
-                self.last_plan = plan
-                self.on_event("plan", plan.as_json())
-                return plan
-        kind = Outcome.UNREACHABLE if why.startswith("pre-grasp") else Outcome.REFUSED
-        raise _Abort(kind, why)
-
-    _seeds = (
-        np.array([0.0, -0.3, 0.0, -2.0, 0.0, 1.8, 0.785]),
-        np.array([0.5, -0.2, 0.0, -1.8, 0.0, 1.7, 0.0]),
-        np.array([-0.5, -0.2, 0.0, -1.8, 0.0, 1.7, 1.5]),
-    )
+        try:
+            plan = plan_pick(
+                self.kin, self.arm.keepout, self.cell.arm.workspace, G, self.arm.state().q
+            )
+        except PlanError as e:
+            raise _Abort(Outcome.UNREACHABLE if e.unreachable else Outcome.REFUSED, str(e)) from e
+        self.last_plan = plan
+        self.on_event("plan", plan.as_json())
+        return plan
 
     def _approach(self, plan: GraspPlan) -> None:
         if self.gripper.width() < 0.075:
             self.gripper.open()
-        if not self._straight_in_from_here(plan):
+        state = self.arm.state()
+        if not straight_in(self.kin, self.cell.arm.workspace, plan, state.q, state.T_base_tcp):
             self.arm.move_joints(plan.q_pregrasp, dynamics_factor=self.config.transit_factor)
         self.arm.move_linear(plan.T_grasp, dynamics_factor=self.config.approach_factor)
         self.arm.wait_settled(
             tolerance_rad=5e-3, timeout=0.5
         )  # the closing hand tolerates a tremor
-
-    def _straight_in_from_here(self, plan: GraspPlan) -> bool:
-        """Is the hand already behind the fruit on the approach axis, pointing along it, with a
-        continuous straight path in? (Else it goes to the pre-grasp pose first.)"""
-        state = self.arm.state()
-        T = state.T_base_tcp
-        d = plan.G - T[:3, 3]
-        along = float(d @ plan.axis)
-        off_line = np.linalg.norm(d - along * plan.axis)
-        aligned = float(T[:3, 2] @ plan.axis) > np.cos(np.radians(5.0))
-        if not (aligned and off_line < self.config.on_axis and along >= 0.1):
-            return False
-        try:
-            check_linear_path(self.kin, self.cell.arm.workspace, state.q, plan.T_grasp)
-        except LimitError:
-            return False  # e.g. a wrist singularity on the way: take the pre-grasp route
-        return True
 
     def _grasp(self) -> float:
         g = self.gripper.grasp(force=self.config.grasp_force)

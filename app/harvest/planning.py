@@ -1,0 +1,113 @@
+"""Where the harvest loop looks from and how it will grasp: pure planning, no motion.
+
+:func:`observation_viewpoint` chooses the arm camera's pose (first on the grasp's approach
+axis, so the approach is then one straight motion; a retry from the side and above, past the
+leaves that hid the fruit). :func:`plan_pick` chooses the grasp — horizontal first, tilted down
+for low fruit — and a pre-grasp configuration from which the straight approach and the straight
+pull are continuous (IK branches differ: from some, the line in crosses a wrist singularity)
+and clear of the keep-out zones. :func:`straight_in` says whether the arm can go straight in
+from where it is.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from robot.grasp import GraspPlan, plan_grasp
+from robot.kinematics import Q_PARK, FR3Kinematics
+from robot.limits import LimitError, Workspace
+from robot.motion_checks import check_linear_path
+from robot.viewpoints import NoViewpoint, Viewpoint, approach_viewpoint, plan_viewpoint
+
+ELEVATIONS = (40.0, 30.0, 50.0, 20.0, 60.0)  # as in data collection: the learners' views
+RETRY_ELEVATIONS = (25.0, 10.0, 40.0)
+RETRY_AZIMUTHS = (30.0, -30.0, 45.0, -45.0)
+APPROACH_PITCHES_DEG = (0.0, 20.0, 35.0)
+IK_TOLERANCE = {"position_tolerance": 1e-4, "rotation_tolerance": 1e-3}  # 0.1 mm, 0.06°
+ON_AXIS = 0.02  # m: from this close to the approach line, go straight in
+SEEDS = (
+    Q_PARK,
+    np.array([0.0, -0.3, 0.0, -2.0, 0.0, 1.8, 0.785]),
+    np.array([0.5, -0.2, 0.0, -1.8, 0.0, 1.7, 0.0]),
+    np.array([-0.5, -0.2, 0.0, -1.8, 0.0, 1.7, 1.5]),
+)
+
+
+class PlanError(RuntimeError):
+    def __init__(self, message: str, *, unreachable: bool):
+        super().__init__(message)
+        self.unreachable = unreachable  # else a check refused it (keep-out, limits, path)
+
+
+def observation_viewpoint(
+    kin: FR3Kinematics,
+    target: np.ndarray,
+    T_flange_cam: np.ndarray,
+    q_now: np.ndarray,
+    *,
+    retry: int = 0,
+    first: str = "approach",
+) -> Viewpoint:
+    """Raises :class:`NoViewpoint` when no candidate is reachable."""
+    if retry == 0 and first == "approach":
+        try:
+            return approach_viewpoint(kin, target, T_flange_cam, q_now)
+        except NoViewpoint:
+            return plan_viewpoint(kin, target, T_flange_cam, q_now, elevations=ELEVATIONS)
+    if retry == 0:
+        return plan_viewpoint(kin, target, T_flange_cam, q_now, elevations=ELEVATIONS)
+    return plan_viewpoint(
+        kin,
+        target,
+        T_flange_cam,
+        q_now,
+        distance=0.30,
+        elevations=RETRY_ELEVATIONS,
+        azimuths=RETRY_AZIMUTHS,
+    )
+
+
+def plan_pick(kin, keepout, workspace: Workspace, G: np.ndarray, q_now: np.ndarray) -> GraspPlan:
+    """The grasp of the fruit at ``G`` with a checked pre-grasp configuration, or PlanError."""
+    why, unreachable = "no IK solution", True
+    for pitch in APPROACH_PITCHES_DEG:
+        try:
+            plan = plan_grasp(G, pitch_deg=pitch)
+        except ValueError as e:
+            raise PlanError(str(e), unreachable=True) from None
+        for seed in (q_now, *SEEDS):
+            ik = kin.ik(plan.T_pregrasp, seed, max_restarts=2, **IK_TOLERANCE)
+            if not ik.success:
+                why = f"pre-grasp pose out of reach: {ik.message}"
+                continue
+            grasp = kin.ik(plan.T_grasp, ik.q, **IK_TOLERANCE)
+            try:
+                check_linear_path(kin, workspace, ik.q, plan.T_grasp)
+                check_linear_path(kin, workspace, grasp.q, plan.T_detach)
+                for q in (ik.q, grasp.q):
+                    keepout.check_configuration(q, "grasp pose refused")
+            except LimitError as e:
+                why, unreachable = str(e), False
+                continue
+            return dataclasses.replace(plan, q_pregrasp=ik.q)
+    raise PlanError(why, unreachable=unreachable)
+
+
+def straight_in(
+    kin, workspace: Workspace, plan: GraspPlan, q: np.ndarray, T_base_tcp: np.ndarray
+) -> bool:
+    """Is the hand already behind the fruit on the approach axis, pointing along it, with a
+    continuous straight path in? (Else it goes to the pre-grasp configuration first.)"""
+    d = plan.G - T_base_tcp[:3, 3]
+    along = float(d @ plan.axis)
+    off_line = np.linalg.norm(d - along * plan.axis)
+    aligned = float(T_base_tcp[:3, 2] @ plan.axis) > np.cos(np.radians(5.0))
+    if not (aligned and off_line < ON_AXIS and along >= 0.1):
+        return False
+    try:
+        check_linear_path(kin, workspace, q, plan.T_grasp)
+    except LimitError:
+        return False  # e.g. a wrist singularity on the way: take the pre-grasp route
+    return True
