@@ -9,6 +9,10 @@ Message format: ``{"type": str, "time": unix seconds, "data": {...}}``. Types in
 ``telemetry`` (robot, harvest state, fruits, at the telemetry rate), ``arm.stopped``,
 ``arm.homing``, ``arm.homed``, ``arm.error``, ``model.training``, ``model.trained``,
 ``model.training_failed``; the harvest controller adds ``harvest.*``.
+
+In-process consumers (the 3D scene, the recorder) :meth:`EventBus.listen` instead: their
+callback gets ``(type, data)`` in the publisher's thread, so it must only take note and return
+(an exception in it is logged and never reaches the publisher).
 """
 
 from __future__ import annotations
@@ -19,6 +23,7 @@ import json
 import logging
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -86,6 +91,7 @@ class EventBus:
     def __init__(self, *, slow_after_s: float = 5.0):
         self.slow_after_s = slow_after_s
         self._subs: set[Subscription] = set()
+        self._listeners: list[Callable[[str, Any], None]] = []
         self._lock = threading.Lock()
         self.published = 0
 
@@ -104,11 +110,28 @@ class EventBus:
         with self._lock:
             self._subs.discard(sub)
 
+    def listen(self, callback: Callable[[str, Any], None]) -> None:
+        """Call ``callback(type, data)`` for every event but telemetry, in the publishing
+        thread (see the module docstring)."""
+        with self._lock:
+            self._listeners.append(callback)
+
+    def unlisten(self, callback: Callable[[str, Any], None]) -> None:
+        with self._lock:
+            if callback in self._listeners:
+                self._listeners.remove(callback)
+
     def publish(self, type: str, data: Any = None) -> None:
         """Send ``{"type", "time", "data"}`` to every subscriber; never blocks."""
         with self._lock:
             subs = list(self._subs)
+            listeners = list(self._listeners) if type != "telemetry" else []
         self.published += 1
+        for callback in listeners:
+            try:
+                callback(type, data)
+            except Exception:
+                log.exception("an event listener failed on %s", type)
         if not subs:
             return
         text = event_json(type, data)

@@ -1,0 +1,119 @@
+"""The viser scene without a cell: built from a made-up snapshot, checked as a client sees it
+(over viser's own websocket) — node names from app.scene_names, the plan, removal of a fruit
+that is gone, and the redraw rate."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from app import scene_names as N
+from app.scene import Scene3D, SceneSources
+from app.scene_data import TruthFeed
+from robot.kinematics import FR3Kinematics
+from tests.app import scene_fakes
+from tests.app.viser_client import count_updates, scene_nodes
+
+METHODS = ["analytical", "sphere_fit"]
+
+
+@pytest.fixture
+def scene():
+    state = {"snap": scene_fakes.snapshot(1), "q": scene_fakes.Q}
+    sources = SceneSources(
+        robot_q=lambda: state["q"],
+        snapshot=lambda: state["snap"],
+        methods=lambda: METHODS,
+        truth=TruthFeed(scene_fakes.truth),
+    )
+    s = Scene3D(FR3Kinematics(), sources, port=0, hz=15.0)
+    s.start()
+    s.state = state
+    yield s
+    s.stop()
+
+
+def expect(*paths: str) -> set[str]:
+    return {N.viser_name(p) for p in paths}
+
+
+def test_a_client_gets_every_node_of_the_scheme(scene):
+    time.sleep(0.5)
+    nodes = scene_nodes(scene.port)
+    want = expect(
+        N.WORLD,
+        N.ROBOT,
+        *(N.robot_link(f"link{i}") for i in range(8)),
+        N.robot_link("hand"),
+        N.camera("fix"),
+        N.camera_image("fix"),
+        N.camera("eih"),
+        N.camera_image("eih"),
+        N.TCP,
+        N.PREGRASP,
+        N.GRASP,
+    )
+    for f in (0, 1):
+        want |= expect(
+            N.fruit_surface(f, "fix"),
+            N.fruit_surface(f, "eih"),
+            N.fruit_cloud(f, "fix"),
+            N.fruit_cloud(f, "eih"),
+            N.fruit_truth(f),
+            N.fruit_label(f),
+            *(N.fruit_g(f, m) for m in METHODS),
+        )
+    missing = want - nodes.keys()
+    assert not missing, sorted(missing)
+    assert nodes[N.viser_name(N.camera_image("fix"))] == "CameraFrustumMessage"
+    assert nodes[N.viser_name(N.fruit_cloud(0, "fix"))] == "PointCloudMessage"
+    # a method that did not locate the fruit has no G node
+    assert N.viser_name(N.fruit_g(0, "eye_in_hand")) not in nodes
+
+
+def test_the_robot_follows_the_joints(scene):
+    from robot.kinematics import FR3Kinematics
+
+    time.sleep(0.3)
+    hand = scene._links["hand"]
+    T = FR3Kinematics().fk(scene_fakes.Q, "hand")
+    assert np.allclose(hand.position, T[:3, 3], atol=1e-6)
+
+
+def test_a_fruit_no_longer_seen_is_removed_and_a_plan_is_shown(scene):
+    time.sleep(0.3)
+    scene.state["snap"] = scene_fakes.snapshot(2, fruits=1)
+    T = np.eye(4)
+    T[:3, 3] = [0.5, 0.0, 0.5]
+    scene.on_event("harvest.plan", {"G": [0.5, 0, 0.5], "T_pregrasp": T, "T_grasp": T})
+    time.sleep(0.5)
+    nodes = scene_nodes(scene.port)
+    assert N.viser_name(N.fruit_g(0, "sphere_fit")) in nodes
+    assert not [n for n in nodes if n.startswith(N.viser_name(N.fruit(1)))]
+    assert np.allclose(scene._grasp.position, [0.5, 0.0, 0.5])
+    assert scene._grasp.visible and scene._pregrasp.visible
+
+
+def test_the_scene_redraws_at_10_hz_or_more(scene):
+    moving = threading.Event()
+
+    def move():  # the arm moves: every redraw has a new TCP pose to send
+        while not moving.is_set():
+            scene.state["q"] = scene_fakes.Q + 0.2 * np.sin(time.monotonic())
+            time.sleep(0.01)
+
+    mover = threading.Thread(target=move)
+    mover.start()
+    time.sleep(0.3)
+    seconds = 2.0
+    try:
+        n = count_updates(scene.port, N.viser_name(N.TCP), seconds=seconds)
+    finally:
+        moving.set()
+        mover.join()
+    assert scene.rate.hz >= 10, scene.rate.hz
+    # the TCP's pose is sent on every redraw (orientation and position: two messages)
+    assert n / 2 / seconds >= 10 * 0.8, n
