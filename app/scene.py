@@ -16,14 +16,13 @@ import logging
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from . import scene_names as N
 from .perception import RateMeter
-from .scene_data import TruthFeed, cameras_of, fruits_of, match_truth
+from .scene_data import SceneSources, cameras_of, fruits_of, match_truth
 
 log = logging.getLogger(__name__)
 
@@ -32,16 +31,6 @@ ROBOT_COLOUR = (225, 225, 228)
 HAND_COLOUR = (60, 60, 64)
 POINT_SIZE = 0.004  # m
 ERROR_LOG_INTERVAL_S = 10.0
-
-
-@dataclass
-class SceneSources:
-    """Where the scene reads from; every callable returns at once (None: nothing yet)."""
-
-    robot_q: Callable[[], np.ndarray | None]
-    snapshot: Callable[[], Any]  # a PerceptionSnapshot
-    methods: Callable[[], list[str]]
-    truth: TruthFeed | None = None  # simulated rig only
 
 
 def _pose(T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -64,7 +53,8 @@ class Scene3D:
     """The viser server and its update thread.
 
     Args:
-        kinematics: an :class:`robot.kinematics.FR3Kinematics` (link poses from joints).
+        kinematics: an :class:`robot.kinematics.FR3Kinematics` of the scene's own (its
+            scratch buffers are not shared across threads).
         sources: what to show (:class:`SceneSources`).
         host, port: where viser serves its page (port 0: any free one; a taken port makes
             viser try the next ones: :attr:`port` is the one bound).
@@ -178,11 +168,11 @@ class Scene3D:
 
     def update(self) -> None:
         """One redraw (the thread calls it; a test may too)."""
-        q = self.sources.robot_q()
+        robot = self.sources.robot()
         snap = self.sources.snapshot()
         with self.server.atomic():
-            if q is not None:
-                self._draw_robot(np.asarray(q, dtype=np.float64))
+            if robot is not None:
+                self._draw_robot(np.asarray(robot["q"], dtype=np.float64))
             if snap is not None and snap.seq != self._seq:
                 self._seq = snap.seq
                 self._draw_cameras(snap)

@@ -27,7 +27,7 @@ TRUTH_GATE_M = 0.06  # a true centre this near a fruit's estimate is that fruit'
 @dataclass(frozen=True)
 class CameraView:
     key: str  # "fix" | "eih"
-    T_base_cam: np.ndarray  # 4×4, from the calibration (and FK for the eye-in-hand camera)
+    T_base_cam: np.ndarray | None  # 4×4 from the calibration (and FK); None: not known
     intrinsics: Intrinsics
     color: np.ndarray  # uint8 H×W×3 RGB
     depth: np.ndarray  # float32 H×W, m
@@ -109,6 +109,17 @@ def match_truth(fruits: list[FruitView], truth: list[dict]) -> dict[int, np.ndar
         if d[i] < TRUTH_GATE_M:
             out[f.id] = centres[i]
     return out
+
+
+@dataclass
+class SceneSources:
+    """What the 3D scene and the recorder read; every callable returns at once (None:
+    nothing yet)."""
+
+    robot: Callable[[], dict | None]  # the telemetry's robot view: "q" (rad), "time_s", ...
+    snapshot: Callable[[], object]  # the newest PerceptionSnapshot
+    methods: Callable[[], list[str]]  # the enabled localisation methods
+    truth: TruthFeed | None = None  # the simulated rig's motion capture (sim only)
 
 
 class TruthFeed:

@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from app import scene_names as N
-from app.scene import Scene3D, SceneSources
-from app.scene_data import TruthFeed
+from app.scene import Scene3D
+from app.scene_data import SceneSources, TruthFeed
 from robot.kinematics import FR3Kinematics
 from tests.app import scene_fakes
 from tests.app.viser_client import count_updates, scene_nodes
@@ -24,7 +24,7 @@ METHODS = ["analytical", "sphere_fit"]
 def scene():
     state = {"snap": scene_fakes.snapshot(1), "q": scene_fakes.Q}
     sources = SceneSources(
-        robot_q=lambda: state["q"],
+        robot=lambda: {"q": state["q"], "time_s": time.monotonic()},
         snapshot=lambda: state["snap"],
         methods=lambda: METHODS,
         truth=TruthFeed(scene_fakes.truth),

@@ -1,0 +1,87 @@
+"""The rig's side of a command recording (:func:`app.recording.record_command`): a thread that
+reads the simulated rig's cameras and truth over the rig channel, on a connection of its own,
+while a command (``collect``, ``trial``, ``calibrate``) drives the cell.
+
+The command's cell is not shared, so its joints are not in these recordings; the fixed camera
+is placed by the scenario's nominal mounting, the eye-in-hand camera's image is shown without
+a pose, and the truth's fruit ids are the simulator's.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+
+import numpy as np
+
+from localisation.types import Intrinsics
+
+from .recorder import Recorder
+from .scene_data import CameraView
+
+log = logging.getLogger(__name__)
+
+RIG_CAMERAS = {"fix": "fixed", "eih": "eih"}
+
+
+class RigSampler:
+    def __init__(
+        self, recorder: Recorder, lock: threading.Lock, host: str, port: int, *, image_hz=2.0
+    ):
+        self.recorder, self.lock, self.host, self.port = recorder, lock, host, port
+        self.period = 1.0 / image_hz
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="rig-recorder", daemon=True)
+        self.frames = 0
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def stop(self, timeout: float = 10.0) -> None:
+        self._stop.set()
+        self._thread.join(timeout)
+
+    def _run(self) -> None:
+        from robot.sim.client import Mocap, RigChannel, RigUnavailable
+
+        channel = RigChannel(self.host, self.port, timeout=2.0)
+        hello, seqs, last_error = None, {}, None
+        try:
+            while not self._stop.wait(self.period):
+                try:
+                    if hello is None:
+                        hello = channel.hello()
+                        log.info("recording the rig at %s:%d", self.host, self.port)
+                    self._sample(channel, Mocap(channel), hello, seqs)
+                    last_error = None
+                except RigUnavailable as e:  # not started yet, or between two rigs of a trial
+                    hello, seqs = None, {}
+                    if str(e) != last_error:
+                        log.debug("rig not answering (recording waits): %s", e)
+                    last_error = str(e)
+        finally:
+            channel.close()
+
+    def _sample(self, channel, mocap, hello: dict, seqs: dict) -> None:
+        from robot.sim.scenario import Scenario
+        from robot.sim.world import nominal_extrinsics
+
+        T_fix, _ = nominal_extrinsics(Scenario.model_validate(hello["scenario"]))
+        views = []
+        for key, cam in RIG_CAMERAS.items():
+            header, colour, depth, _ = channel.frame(cam, after=seqs.get(key, 0), timeout=0.5)
+            if header.get("seq", 0) == seqs.get(key):
+                continue
+            seqs[key] = header.get("seq", 0)
+            k = Intrinsics(**hello["cameras"][cam])
+            T = T_fix if key == "fix" else None
+            views.append(CameraView(key, T, k, colour, depth, time.time(), np.zeros((0, 4)), []))
+        truth = mocap.fruits()
+        with self.lock:
+            for v in views:
+                self.recorder.at(v.stamp)
+                self.recorder.camera(v, image=True)
+                self.frames += 1
+            self.recorder.at(time.time())
+            self.recorder.truth({f["id"]: np.asarray(f["centre"]) for f in truth})
