@@ -74,6 +74,8 @@ class Runtime:
         self.telemetry: TelemetryLoop | None = None
         self.trainer: Trainer | None = None
         self.harvest: Any = None  # the harvest controller (None without a cell)
+        self.scene: Any = None  # app.scene.Scene3D, when the 3D scene is on
+        self.recording: Any = None  # app.recording.SessionRecording, when recording
         self.jobs: Any = None  # app.jobs.JobManager
         self.motion_lock = threading.Lock()
         self.session_id: int | None = None
@@ -156,6 +158,50 @@ class Runtime:
             self.jobs = JobManager(self, layout, detector)
             self.harvest = self.jobs.controller
             self._stack.callback(self.jobs.close)
+        self._start_viewers(s)
+
+    def _start_viewers(self, s: Settings) -> None:
+        """The 3D scene and the session recording: each in a thread of its own, reading what
+        the loops already have, told of events by the bus."""
+        if not (s.scene or s.record):
+            return
+        from robot.kinematics import FR3Kinematics
+
+        from .scene_data import SceneSources, TruthFeed
+
+        sources = SceneSources(
+            robot=lambda: self.telemetry.robot if self.telemetry else None,
+            snapshot=lambda: self.perception.latest if self.perception else None,
+            methods=lambda: list(self.methods.enabled_names),
+            truth=TruthFeed.for_rig(self.rig) if self.rig is not None else None,
+        )
+        if s.scene:
+            from .scene import Scene3D
+
+            self.scene = Scene3D(
+                FR3Kinematics(), sources, host=s.scene_host, port=s.scene_port, hz=s.scene_hz
+            )
+            self.scene.start()
+            self._stack.callback(self.scene.stop)
+            self.events.listen(self.scene.on_event)
+            self._stack.callback(self.events.unlisten, self.scene.on_event)
+        if s.record:
+            from .recorder import Recorder, session_file
+            from .recording import SessionRecording
+
+            recorder = Recorder(session_file(s.recordings_dir, self.session_id), name="serve")
+            self.recording = SessionRecording(
+                recorder,
+                FR3Kinematics(),
+                sources,
+                hz=s.record_hz,
+                image_hz=s.record_images_hz,
+                depth_hz=s.record_depth_hz,
+            )
+            self.recording.start()
+            self._stack.callback(self.recording.stop)
+            self.events.listen(self.recording.on_event)
+            self._stack.callback(self.events.unlisten, self.recording.on_event)
 
     def _layout(self, s: Settings):
         """Where the bin is and what to keep out of: the scenario's on the simulated rig,

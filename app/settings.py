@@ -86,6 +86,18 @@ class Settings(BaseSettings):
     perception_max_hz: float = Field(15.0, gt=0.0, le=100.0)
     telemetry_hz: float = Field(25.0, ge=1.0, le=200.0)
     ws_queue: int = Field(64, ge=1, le=10_000, description="messages buffered per WS client")
+    scene: bool = Field(True, description="serve the live 3D scene (viser) beside the API")
+    scene_host: str = Field(
+        "127.0.0.1", description="where viser listens: loopback only (it has no access control)"
+    )
+    scene_port: int = Field(
+        8080, ge=0, le=65535, description="viser's port (taken: the next free one; 0: any)"
+    )
+    scene_hz: float = Field(15.0, ge=1.0, le=60.0, description="3D scene redraws per second")
+    record: bool = Field(True, description="record the session to <recordings_dir>/*.rrd")
+    record_hz: float = Field(25.0, ge=1.0, le=200.0, description="robot samples recorded, Hz")
+    record_images_hz: float = Field(2.0, ge=0.0, le=30.0, description="colour images, Hz")
+    record_depth_hz: float = Field(0.5, ge=0.0, le=30.0, description="depth images, Hz")
 
     @field_validator("viewer_tokens", "operator_tokens", "cors_origins", "methods", mode="before")
     @classmethod
@@ -129,6 +141,16 @@ class Settings(BaseSettings):
             except LimitError as e:
                 raise ValueError(f"home_q: {e}") from None
         return q
+
+    @field_validator("scene_host")
+    @classmethod
+    def _scene_on_loopback(cls, host: str) -> str:
+        if not is_loopback(host):
+            raise ValueError(
+                f"scene_host {host!r} is reachable from other machines, but the 3D scene (viser) "
+                "has no access control: keep it on loopback (e.g. behind an authenticating proxy)"
+            )
+        return host
 
     @model_validator(mode="after")
     def _real_needs_hardware(self) -> Settings:

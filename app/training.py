@@ -29,6 +29,21 @@ log = logging.getLogger(__name__)
 NAME_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9._-]{0,199}$"  # a data set or file name, no path
 
 
+EVALUATION_SPLITS = 5  # seeded 80/20 splits for the MED shown beside a model (Table I)
+
+
+def held_out_med(obs, g, method: str, seed: int) -> dict | None:
+    """The learner's MED on held-out samples, as Table I measures it (mean over seeded 80/20
+    splits, in this thread); None for a data set too small to split."""
+    from localisation.evaluation import evaluate
+
+    if len(obs) < 10:
+        return None
+    r = evaluate(obs, g, methods=[method], splits=EVALUATION_SPLITS, seed=seed, n_jobs=1)
+    m = r["methods"][method]
+    return {"med_mm": m["med_mm"], "med_mm_sd": m["med_mm_sd"], "splits": EVALUATION_SPLITS}
+
+
 class DatasetNotFound(LookupError):
     pass
 
@@ -93,8 +108,9 @@ class Trainer:
         try:
             path = self.dataset_path(task.dataset)
             obs, g, meta = load_dataset(path)
+            held_out = held_out_med(obs, g, task.method, task.seed)
             learner = LearnedLocaliser(task.method, seed=task.seed).fit(obs, g)
-            extra = {"dataset": task.dataset, "dataset_path": str(path)}
+            extra = {"dataset": task.dataset, "dataset_path": str(path), "evaluation": held_out}
             folder = self._save(lambda d: save_learner(learner, d, extra=extra), task.method)
             dataset_id = self.store.upsert_dataset(
                 name=task.dataset,

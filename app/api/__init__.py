@@ -11,6 +11,7 @@ from . import (
     models,
     motion,
     recordings,
+    scene,
     status,
     ws,
 )
@@ -27,6 +28,7 @@ for module in (
     models,
     calibration,
     recordings,
+    scene,
     motion,
     ws,
 ):

@@ -6,6 +6,7 @@ import json
 
 from fastapi import APIRouter, HTTPException
 
+from localisation.evaluation import PAPER_MED_MM
 from localisation.learners import LEARNERS
 
 from ..training import DatasetNotFound
@@ -22,8 +23,15 @@ def learner(runtime, method: str) -> Learner:
         meta = json.loads((folder / "meta.json").read_text())
     except FileNotFoundError:
         return Learner(
-            method=method, trained=False, path=None, saved=None, dataset=None, n_samples=None
+            method=method,
+            trained=False,
+            path=None,
+            saved=None,
+            dataset=None,
+            n_samples=None,
+            paper_med_mm=PAPER_MED_MM.get(method),
         )
+    held_out = meta.get("evaluation") or {}
     return Learner(
         method=method,
         trained=True,
@@ -31,6 +39,10 @@ def learner(runtime, method: str) -> Learner:
         saved=meta.get("saved"),
         dataset=meta.get("dataset"),
         n_samples=(meta.get("training") or {}).get("n_samples"),
+        med_mm=held_out.get("med_mm"),
+        med_mm_sd=held_out.get("med_mm_sd"),
+        splits=held_out.get("splits"),
+        paper_med_mm=PAPER_MED_MM.get(method),
     )
 
 

@@ -186,6 +186,12 @@ class Learner(BaseModel):
     saved: str | None
     dataset: str | None
     n_samples: int | None
+    med_mm: float | None = Field(
+        None, description="held-out MED on its data set (seeded 80/20 splits), mm"
+    )
+    med_mm_sd: float | None = Field(None, description="spread of that MED across splits, mm")
+    splits: int | None = Field(None, description="how many splits the MED is the mean of")
+    paper_med_mm: float | None = Field(None, description="the paper's Table I MED, mm")
 
 
 class TrainingTask(BaseModel):
@@ -232,6 +238,17 @@ class Recording(BaseModel):
 
 class Recordings(BaseModel):
     recordings: list[Recording]
+
+
+class SceneInfo(BaseModel):
+    enabled: bool
+    port: int | None = Field(description="viser's port on this host (loopback)")
+    update_hz: float = Field(description="3D scene redraws per second")
+    clients: int
+    recording: str | None = Field(description="this session's recording (GET /recordings/NAME)")
+    method_colours: dict[str, list[int]] = Field(
+        description="RGB (0–255) of each enabled method's G, the same in the 3D scene"
+    )
 
 
 class Stopped(BaseModel):

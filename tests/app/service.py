@@ -27,6 +27,8 @@ def make_settings(tmp: Path, **overrides) -> Settings:
         "datasets_dir": tmp / "data",
         "models_dir": tmp / "models",
         "log_dir": tmp / "logs",
+        "scene": False,  # tests that want the 3D scene or a recording turn them on
+        "record": False,
         **overrides,
     }
     return Settings(_env_file=None, **values)
