@@ -19,13 +19,26 @@ from .commands import (
     datasets,
     detect,
     evaluate,
+    replay,
     serve,
     sim,
     train,
     trial,
 )
 
-COMMANDS = (serve, sim, calibrate, collect, evaluate, train, trial, detect, datasets, bench)
+COMMANDS = (
+    serve,
+    sim,
+    calibrate,
+    collect,
+    evaluate,
+    train,
+    trial,
+    detect,
+    datasets,
+    bench,
+    replay,
+)
 
 
 def build_parser() -> argparse.ArgumentParser:

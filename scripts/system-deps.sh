@@ -2,6 +2,8 @@
 # System libraries pickpoint needs beyond Python packages, installed with apt when missing:
 # - EGL with Mesa's software rasteriser (llvmpipe): MuJoCo renders the simulated cameras
 #   offscreen on the CPU (MUJOCO_GL=egl).
+# - Chromium and its WebDriver, headless: the dashboard's browser test
+#   (tests/app/test_dashboard_live.py) drives the real page with selenium.
 set -euo pipefail
 
 missing=()
@@ -9,6 +11,8 @@ ldconfig -p | grep -q 'libEGL.so.1' || missing+=(libegl1)
 ldconfig -p | grep -q 'libEGL_mesa.so.0' || missing+=(libegl-mesa0)
 compgen -G '/usr/lib/*/dri/swrast_dri.so' >/dev/null || missing+=(libgl1-mesa-dri)
 ldconfig -p | grep -q 'libOpenGL.so.0' || missing+=(libopengl0)
+command -v chromium >/dev/null || missing+=(chromium)
+command -v chromedriver >/dev/null || missing+=(chromium-driver)
 
 if [ ${#missing[@]} -eq 0 ]; then
     exit 0

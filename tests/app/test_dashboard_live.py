@@ -1,0 +1,308 @@
+"""The dashboard, the 3D scene and the recording on a live service over the simulated rig, as
+an operator uses them: headless Chromium opens the dashboard, sees both cameras change and the
+fruit rows appear, harvests one fruit with sphere_fit, sees the attempt's outcome, presses
+the emergency stop (Space); the browser counts the telemetry it gets while the job runs, a
+viser client counts the scene's updates; then the session's .rrd is verified and read back.
+
+Screenshots go to the test's temporary folder; their paths are printed (pytest -s shows them).
+The rig runs on its own loopback address (127.0.0.89:1389), apart from every other rig.
+"""
+
+from __future__ import annotations
+
+import shutil
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import httpx2 as httpx
+import numpy as np
+import pytest
+import uvicorn
+
+from app import scene_names as N
+from app.harvest.states import Outcome
+from app.main import create_app
+from tests.app.service import make_settings
+from tests.app.viser_client import count_updates, scene_nodes
+
+RIG_HOST, RIG_PORT = "127.0.0.89", 1389
+CHROMIUM, DRIVER = shutil.which("chromium"), shutil.which("chromedriver")
+pytestmark = pytest.mark.skipif(
+    not (CHROMIUM and DRIVER),
+    reason="headless Chromium is absent: apt-get install chromium chromium-driver "
+    "(scripts/system-deps.sh installs them)",
+)
+
+SIGNATURE_JS = """
+const img = document.getElementById(arguments[0]);
+if (!img || !img.naturalWidth) return null;
+const c = document.createElement('canvas'); c.width = 64; c.height = 48;
+const g = c.getContext('2d'); g.drawImage(img, 0, 0, 64, 48);
+const d = g.getImageData(0, 0, 64, 48).data; let h = 0;
+for (let i = 0; i < d.length; i += 4) h = (h * 31 + d[i] + 7 * d[i + 1] + 13 * d[i + 2]) >>> 0;
+return h;
+"""
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def rig(tmp_path_factory):
+    from robot.rig import sim_rig
+
+    log_file = tmp_path_factory.mktemp("rig") / "rig.log"
+    with sim_rig("default", host=RIG_HOST, port=RIG_PORT, log_file=log_file) as r:
+        yield r
+
+
+@pytest.fixture(scope="module")
+def service(rig, tmp_path_factory):
+    """``(url, app, server, thread)``: the service with the 3D scene and recording on."""
+    port = free_port()
+    s = make_settings(
+        tmp_path_factory.mktemp("dash"),
+        rig="sim",
+        rig_host=RIG_HOST,
+        rig_port=RIG_PORT,
+        port=port,
+        scene=True,
+        scene_port=0,
+        record=True,
+    )
+    app = create_app(s)
+    server = uvicorn.Server(uvicorn.Config(app, port=port, log_level="warning"))
+    thread = threading.Thread(target=server.run, daemon=True)
+    thread.start()
+    url = f"http://127.0.0.1:{port}"
+    deadline = time.monotonic() + 90
+    while time.monotonic() < deadline:
+        try:
+            if httpx.get(f"{url}/api/v1/fruits").status_code == 200:
+                break
+        except httpx.TransportError:
+            pass
+        time.sleep(0.3)
+    else:
+        pytest.fail("the service did not produce a perception result within 90 s")
+    yield url, app, server, thread
+    server.should_exit = True
+    thread.join(60)
+
+
+@pytest.fixture(scope="module")
+def shots(tmp_path_factory) -> Path:
+    return tmp_path_factory.mktemp("screenshots")
+
+
+def chrome(*, webgl: bool = False):
+    from selenium import webdriver
+    from selenium.webdriver.chrome.service import Service
+
+    opts = webdriver.ChromeOptions()
+    opts.binary_location = CHROMIUM
+    for arg in (
+        "--headless=new",
+        "--no-sandbox",
+        "--disable-gpu",
+        "--disable-background-networking",
+        "--disable-dev-shm-usage",
+        "--window-size=1600,1300",
+    ):
+        opts.add_argument(arg)
+    if not webgl:  # the 3D view renders on the CPU here: keep its cost out of the timings
+        opts.add_argument("--disable-3d-apis")
+    return webdriver.Chrome(service=Service(DRIVER), options=opts)
+
+
+@pytest.fixture(scope="module")
+def browser(service):
+    driver = chrome()
+    driver.get(service[0] + "/")
+    yield driver
+    driver.quit()
+
+
+def wait_for(predicate, timeout: float, what: str, period: float = 0.25):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        value = predicate()
+        if value:
+            return value
+        time.sleep(period)
+    pytest.fail(f"timed out after {timeout:.0f} s waiting for {what}")
+
+
+def snap(driver, shots: Path, name: str) -> None:
+    path = shots / f"{name}.png"
+    driver.save_screenshot(str(path))
+    print(f"\nscreenshot: {path}")
+
+
+def test_the_dashboard_shows_both_cameras_live_and_the_fruit(service, browser, shots):
+    d = browser
+    wait_for(lambda: d.execute_script("return pickpoint.stats.wsOpen"), 20, "the WebSocket")
+    for cam in ("cam-fixed", "cam-eih"):
+        first = wait_for(lambda c=cam: d.execute_script(SIGNATURE_JS, c), 30, f"{cam}'s image")
+        wait_for(
+            lambda c=cam, f=first: d.execute_script(SIGNATURE_JS, c) not in (None, f),
+            30,
+            f"{cam}'s image to change",
+        )
+    rows = wait_for(lambda: d.find_elements("css selector", "#fruits tbody tr"), 20, "fruit rows")
+    assert rows[0].get_attribute("data-fruit-id") is not None
+    assert " mm" not in rows[0].text and "," in rows[0].text  # C_fix as x, y, z in mm
+    header = d.find_element("css selector", "#fruits thead").text
+    assert "G sphere_fit" in header and "spread" in header
+    port = httpx.get(service[0] + "/api/v1/scene").json()["port"]
+    assert d.find_element("id", "scene").get_attribute("src").endswith(f":{port}/")
+    assert "ok" in d.find_element("id", "health").text
+    assert d.find_element("id", "estop").is_displayed()
+    snap(d, shots, "1-dashboard")
+
+
+def test_a_harvest_started_in_the_dashboard_shows_its_outcome_and_the_ui_keeps_up(
+    service, rig, browser, shots
+):
+    from selenium.webdriver.support.ui import Select
+
+    from robot.sim.client import Mocap
+
+    url, app, _, _ = service
+    d = browser
+    rig.channel.reset_fruit()
+    time.sleep(1.0)
+    truth = np.array(next(f["centre"] for f in Mocap(rig.channel).fruits() if f["id"] == 5))
+    seen = [f for f in httpx.get(url + "/api/v1/fruits").json()["fruits"] if f["c_fix"]]
+    fid = min(seen, key=lambda f: np.linalg.norm(np.subtract(f["c_fix"], truth)))["id"]
+    wait_for(
+        lambda: (
+            str(fid)
+            in [o.get_attribute("value") for o in Select(d.find_element("id", "fruit")).options]
+        ),
+        10,
+        f"fruit {fid} in the fruit list",
+    )
+    Select(d.find_element("id", "method")).select_by_value("sphere_fit")
+    Select(d.find_element("id", "fruit")).select_by_value(str(fid))
+    d.find_element("id", "start").click()
+    wait_for(lambda: app.state.runtime.jobs.running, 10, "the job to start")
+
+    # while the job runs: what the browser receives, what a viser client receives
+    scene = app.state.runtime.scene
+    viser_updates: list[int] = []
+    counter = threading.Thread(
+        target=lambda: viser_updates.append(
+            count_updates(scene.port, N.viser_name(N.TCP), seconds=5.0)
+        )
+    )
+    s0 = d.execute_script("return {t: performance.now(), ...pickpoint.stats}")
+    counter.start()
+    time.sleep(5.0)
+    s1 = d.execute_script("return {t: performance.now(), ...pickpoint.stats}")
+    counter.join(30)
+    seconds = (s1["t"] - s0["t"]) / 1000
+    telemetry_hz = (s1["telemetry"] - s0["telemetry"]) / seconds
+    redraw_hz = (s1["renders"] - s0["renders"]) / seconds
+    scene_hz = scene.rate.hz
+    viser_hz = viser_updates[0] / 2 / 5.0  # orientation + position per redraw of a moving TCP
+    print(
+        f"\nUI during the job: telemetry {telemetry_hz:.1f} Hz, dashboard redraws "
+        f"{redraw_hz:.1f} Hz; 3D scene redraws {scene_hz:.1f} Hz, TCP updates at a viser "
+        f"client {viser_hz:.1f} Hz"
+    )
+    assert s1["telemetry"] > s0["telemetry"] and s1["renders"] >= s0["renders"]
+    assert telemetry_hz >= 10 and redraw_hz >= 10, (telemetry_hz, redraw_hz)
+    assert scene_hz >= 10 and viser_hz >= 8, (scene_hz, viser_hz)
+    snap(d, shots, "2-harvesting")
+
+    row = wait_for(
+        lambda: d.find_elements("css selector", "#attempts tbody tr[data-outcome]"),
+        300,
+        "the attempt's outcome in the dashboard",
+        period=1.0,
+    )[0]
+    outcome = row.get_attribute("data-outcome")
+    assert outcome in {o.value for o in Outcome}
+    print(f"\nattempt outcome shown: {outcome} ({row.text})")
+    wait_for(lambda: not app.state.runtime.jobs.running, 120, "the job to end", period=1.0)
+    wait_for(
+        lambda: d.find_element("id", "job").get_attribute("data-status") == "done", 10, "job done"
+    )
+    assert (
+        int(d.find_element("id", "n-picked").text) + int(d.find_element("id", "n-failed").text) >= 1
+    )
+    snap(d, shots, "3-outcome")
+
+
+def test_space_is_the_emergency_stop(browser, shots):
+    from selenium.webdriver.common.keys import Keys
+
+    d = browser
+    d.find_element("tag name", "body").send_keys(Keys.SPACE)
+    wait_for(lambda: "arm.stopped" in d.find_element("id", "events").text, 10, "the stop's event")
+    assert "EMERGENCY STOP: ok" in d.find_element("id", "toast").text
+    snap(d, shots, "4-stopped")
+
+
+def test_a_viser_client_finds_the_live_scene(service, shots):
+    app = service[1]
+    port = app.state.runtime.scene.port
+    nodes = scene_nodes(port)
+    want = {
+        N.viser_name(p)
+        for p in (
+            N.robot_link("link0"),
+            N.robot_link("link7"),
+            N.robot_link("hand"),
+            N.camera_image("fix"),
+            N.camera_image("eih"),
+            N.TCP,
+            N.PREGRASP,
+            N.GRASP,
+        )
+    }
+    assert not want - nodes.keys(), sorted(want - nodes.keys())
+    fruit_g = [n for n in nodes if "/G/sphere_fit" in n]
+    truth = [n for n in nodes if n.endswith("/truth")]
+    assert fruit_g and truth, sorted(nodes)
+    d = chrome(webgl=True)  # one picture of the 3D scene itself
+    try:
+        d.get(f"http://127.0.0.1:{port}/")
+        time.sleep(8.0)
+        snap(d, shots, "5-scene")
+    finally:
+        d.quit()
+
+
+def test_the_session_recording_verifies_and_holds_the_harvest(service):
+    from rerun.chunk import RrdReader
+
+    _, app, server, thread = service
+    path = app.state.runtime.recording.path
+    server.should_exit = True  # the service's end closes the recording
+    thread.join(60)
+    rerun = Path(sys.executable).with_name("rerun")
+    r = subprocess.run([str(rerun), "rrd", "verify", str(path)], capture_output=True, text=True)
+    assert r.returncode == 0, r.stdout + r.stderr
+    entities, timelines, logs = set(), set(), []
+    for chunk in RrdReader(path).stream():
+        entities.add(chunk.entity_path.lstrip("/"))
+        timelines |= set(chunk.timeline_names)
+        if chunk.entity_path.lstrip("/") == N.HARVEST_LOG:
+            logs.append(str(chunk.to_record_batch()))
+    assert {"capture_time", "perception_seq", "robot_time"} <= timelines
+    assert {N.camera_rgb("fix"), N.camera_rgb("eih"), N.camera_depth("fix"), N.TCP} <= entities
+    assert {N.robot_link("link4"), N.PREGRASP, N.joint_series(3)} <= entities
+    assert [e for e in entities if e.endswith("/G/sphere_fit")]
+    assert [e for e in entities if e.endswith("/truth")]
+    text = " ".join(logs)
+    assert "attempt with sphere_fit" in text and "EMERGENCY STOP" in text
+    print(f"\nrecording: {path} ({path.stat().st_size / 1e6:.1f} MB)")
