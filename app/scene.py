@@ -223,42 +223,42 @@ class Scene3D:
             nodes = self._fruit_nodes.setdefault(f.id, {})
             if not nodes:
                 nodes["frame"] = s.add_frame(N.viser_name(N.fruit(f.id)), show_axes=False)
-            wanted: dict[str, tuple[Callable[..., Any], dict]] = {}
+            # path → (how to add it, what to add it with, what to update when it exists)
+            wanted: dict[str, tuple[Callable[..., Any], dict, dict]] = {}
             for key, c in f.surface.items():
                 colour = N.SURFACE_COLOURS[key]
                 wanted[N.fruit_surface(f.id, key)] = (
                     s.add_icosphere,
                     {"radius": 0.006, "color": colour, "position": c},
+                    {"position": c},
                 )
             for key, cloud in f.clouds.items():
+                points = cloud.astype(np.float32)
                 wanted[N.fruit_cloud(f.id, key)] = (
                     s.add_point_cloud,
-                    {
-                        "points": cloud.astype(np.float32),
-                        "colors": N.SURFACE_COLOURS[key],
-                        "point_size": POINT_SIZE,
-                    },
+                    {"points": points, "colors": N.SURFACE_COLOURS[key], "point_size": POINT_SIZE},
+                    {"points": points},
                 )
             for m, g in f.g.items():
                 colour = N.method_colour(m, methods)
                 wanted[N.fruit_g(f.id, m)] = (
                     s.add_icosphere,
                     {"radius": 0.005, "color": colour, "position": g},
+                    {"position": g},
                 )
             if f.id in truth:
+                t = truth[f.id]
                 wanted[N.fruit_truth(f.id)] = (
                     s.add_icosphere,
-                    {
-                        "radius": 0.04,
-                        "color": N.TRUTH_COLOUR,
-                        "wireframe": True,
-                        "position": truth[f.id],
-                    },
+                    {"radius": 0.04, "color": N.TRUTH_COLOUR, "wireframe": True, "position": t},
+                    {"position": t},
                 )
             if f.centre is not None:
+                above = f.centre + [0.0, 0.0, 0.06]
                 wanted[N.fruit_label(f.id)] = (
                     s.add_label,
-                    {"text": f"#{f.id}", "position": f.centre + [0.0, 0.0, 0.06]},
+                    {"text": f"#{f.id}", "position": above},
+                    {"position": above},
                 )
             self._sync(nodes, wanted)
         for fid in list(self._fruit_nodes):
@@ -266,13 +266,18 @@ class Scene3D:
                 self._fruit_nodes.pop(fid)["frame"].remove()
 
     @staticmethod
-    def _sync(nodes: dict[str, Any], wanted: dict[str, tuple[Callable[..., Any], dict]]) -> None:
-        """Add every wanted node anew (viser replaces a node of the same name in place) and
-        remove the fruit's nodes no longer wanted (a method that stopped locating it)."""
+    def _sync(nodes: dict[str, Any], wanted: dict[str, tuple[Callable[..., Any], dict, dict]]):
+        """Update the fruit's nodes that exist, add the new ones, and remove those no longer
+        wanted (e.g. a method that stopped locating it)."""
         for path in [p for p in nodes if p != "frame" and p not in wanted]:
             nodes.pop(path).remove()
-        for path, (add, kwargs) in wanted.items():
-            nodes[path] = add(N.viser_name(path), **kwargs)
+        for path, (add, kwargs, update) in wanted.items():
+            handle = nodes.get(path)
+            if handle is None:
+                nodes[path] = add(N.viser_name(path), **kwargs)
+            else:
+                for name, value in update.items():
+                    setattr(handle, name, value)
 
     def _draw_plan(self, plan: dict | None) -> None:
         self._plan_drawn = plan

@@ -75,8 +75,9 @@ function drawOverlay(canvasId, boxKey) {
   for (const f of fruits) {
     const b = f[boxKey];
     if (!b) continue;
-    g.strokeStyle = "#facc15"; g.fillStyle = "#facc15";
-    g.fillText(`#${f.id}`, b[0] + 2, Math.max(20, b[1] - 6));
+    const x = b[0], y = Math.min(c.height - 4, b[3] + 20), w = g.measureText(`#${f.id}`).width + 6;
+    g.fillStyle = "rgba(17,24,39,.8)"; g.fillRect(x, y - 18, w, 22);
+    g.fillStyle = "#facc15"; g.fillText(`#${f.id}`, x + 3, y);
   }
 }
 
@@ -197,7 +198,7 @@ async function loadMethods() {
   const f = await api("/fruits").catch(() => null);
   if (!f) return setTimeout(loadMethods, 2000);  // no perception yet
   methods = f.methods;
-  $("method").innerHTML = methods.map((m) => `<option>${esc(m)}</option>`).join("");
+  $("method").innerHTML = methods.map((m) => `<option value="${esc(m)}">${esc(m)}</option>`).join("");
   if (methods.includes("sphere_fit")) $("method").value = "sphere_fit";
 }
 

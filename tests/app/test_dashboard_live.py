@@ -222,6 +222,14 @@ def test_a_harvest_started_in_the_dashboard_shows_its_outcome_and_the_ui_keeps_u
     assert telemetry_hz >= 10 and redraw_hz >= 10, (telemetry_hz, redraw_hz)
     assert scene_hz >= 10 and viser_hz >= 8, (scene_hz, viser_hz)
     snap(d, shots, "2-harvesting")
+    # while the eye-in-hand camera looks at the fruit, a viser client sees its G per method
+    g_nodes = wait_for(
+        lambda: [n for n in scene_nodes(scene.port, seconds=1.5) if n.endswith("/G/sphere_fit")],
+        120,
+        "a fruit's G by sphere_fit in the 3D scene",
+        period=0.0,
+    )
+    print(f"\n3D scene during the job: {g_nodes}")
 
     row = wait_for(
         lambda: d.find_elements("css selector", "#attempts tbody tr[data-outcome]"),
@@ -270,9 +278,9 @@ def test_a_viser_client_finds_the_live_scene(service, shots):
         )
     }
     assert not want - nodes.keys(), sorted(want - nodes.keys())
-    fruit_g = [n for n in nodes if "/G/sphere_fit" in n]
+    surface = [n for n in nodes if n.endswith("/surface_fix")]
     truth = [n for n in nodes if n.endswith("/truth")]
-    assert fruit_g and truth, sorted(nodes)
+    assert surface and truth, [n for n in sorted(nodes) if n.startswith("/world/fruits")]
     d = chrome(webgl=True)  # one picture of the 3D scene itself
     try:
         d.get(f"http://127.0.0.1:{port}/")
