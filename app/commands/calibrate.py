@@ -6,6 +6,7 @@ import argparse
 import logging
 from pathlib import Path
 
+from .recording_args import add_record_arg, recording
 from .sim import add_scenario_args
 
 log = logging.getLogger(__name__)
@@ -37,6 +38,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", type=Path, required=True, help="calibration file to write (JSON)")
     p.add_argument("--host", help="rig address (default: the scenario's)")
     p.add_argument("--port", type=int, help="rig channel port (default: the scenario's)")
+    add_record_arg(p)
     p.set_defaults(func=run)
 
 
@@ -71,20 +73,23 @@ def run(args: argparse.Namespace) -> int:
             )
             return 2
 
-    def progress(msg: str) -> None:
-        print(f"calibrate: {msg}", flush=True)
+    with recording(args, f"calibrate-{args.target}") as rec:
 
-    try:
-        with sim_rig(args.scenario, seed=args.seed, host=args.host, port=args.port) as rig:
-            if args.target == "eye-in-hand":
-                record, truth = run_eye_in_hand(rig, poses=args.poses, progress=progress)
-            else:
-                record, truth = run_fixed(
-                    rig, eih, placements=args.placements, views=args.views, progress=progress
-                )
-    except (ScenarioError, CalibrationError) as e:
-        print(f"pickpoint calibrate: {e}")
-        return 2
+        def progress(msg: str) -> None:
+            print(f"calibrate: {msg}", flush=True)
+            rec.text(f"calibrate: {msg}")
+
+        try:
+            with sim_rig(args.scenario, seed=args.seed, host=args.host, port=args.port) as rig:
+                if args.target == "eye-in-hand":
+                    record, truth = run_eye_in_hand(rig, poses=args.poses, progress=progress)
+                else:
+                    record, truth = run_fixed(
+                        rig, eih, placements=args.placements, views=args.views, progress=progress
+                    )
+        except (ScenarioError, CalibrationError) as e:
+            print(f"pickpoint calibrate: {e}")
+            return 2
     path = record.save(args.out)
     r = record.residuals
     print(f"calibrate: {record.transform_name} by {record.method} written to {path}")

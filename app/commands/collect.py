@@ -6,6 +6,7 @@ import argparse
 import logging
 from pathlib import Path
 
+from .recording_args import add_record_arg, recording
 from .sim import add_scenario_args
 
 log = logging.getLogger(__name__)
@@ -45,6 +46,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--host", help="rig address (default: the scenario's)")
     p.add_argument("--port", type=int, help="rig channel port (default: the scenario's)")
+    add_record_arg(p)
     p.set_defaults(func=run)
 
 
@@ -70,24 +72,27 @@ def run(args: argparse.Namespace) -> int:
         print(f"pickpoint collect: {e}")
         return 2
 
-    def progress(done: int, total: int) -> None:
-        print(f"collect: {done}/{total} samples", flush=True)
+    with recording(args, "collect") as rec:
 
-    try:
-        out = collect(
-            args.out,
-            poses=args.poses,
-            scenario=args.scenario,
-            seed=args.seed,
-            host=args.host,
-            port=args.port,
-            detector=detector,
-            progress=progress,
-            calibration_dir=args.calibration,
-            viewpoint=args.viewpoint,
-        )
-    except ScenarioError as e:
-        print(f"pickpoint collect: {e}")
-        return 2
+        def progress(done: int, total: int) -> None:
+            print(f"collect: {done}/{total} samples", flush=True)
+            rec.text(f"collect: {done}/{total} samples")
+
+        try:
+            out = collect(
+                args.out,
+                poses=args.poses,
+                scenario=args.scenario,
+                seed=args.seed,
+                host=args.host,
+                port=args.port,
+                detector=detector,
+                progress=progress,
+                calibration_dir=args.calibration,
+                viewpoint=args.viewpoint,
+            )
+        except ScenarioError as e:
+            print(f"pickpoint collect: {e}")
+            return 2
     print(f"collect: data set written to {out}")
     return 0

@@ -6,6 +6,7 @@ import argparse
 import json
 from pathlib import Path
 
+from .recording_args import add_record_arg, recording
 from .sim import add_scenario_args
 
 
@@ -36,6 +37,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--report", type=Path, metavar="OUT.md", help="also a Markdown table")
     p.add_argument("--host", help="rig address (default: the scenario's)")
     p.add_argument("--port", type=int, help="rig channel port (default: the scenario's)")
+    add_record_arg(p)
     p.set_defaults(func=run)
 
 
@@ -49,25 +51,28 @@ def run(args: argparse.Namespace) -> int:
         print("pickpoint trial: --positions and --attempts must be at least 1")
         return 2
 
-    def progress(msg: str) -> None:
-        print(f"trial: {msg}", flush=True)
+    with recording(args, "trial") as rec:
 
-    try:
-        result = run_trial(
-            methods=[m for m in args.methods.split(",") if m],
-            positions=args.positions,
-            attempts=args.attempts,
-            scenario=args.scenario,
-            seed=args.seed,
-            models_dir=args.models,
-            calibration_dir=args.calibration,
-            host=args.host,
-            port=args.port,
-            progress=progress,
-        )
-    except (UnknownMethod, ScenarioError) as e:
-        print(f"pickpoint trial: {e}")
-        return 2
+        def progress(msg: str) -> None:
+            print(f"trial: {msg}", flush=True)
+            rec.text(f"trial: {msg}")
+
+        try:
+            result = run_trial(
+                methods=[m for m in args.methods.split(",") if m],
+                positions=args.positions,
+                attempts=args.attempts,
+                scenario=args.scenario,
+                seed=args.seed,
+                models_dir=args.models,
+                calibration_dir=args.calibration,
+                host=args.host,
+                port=args.port,
+                progress=progress,
+            )
+        except (UnknownMethod, ScenarioError) as e:
+            print(f"pickpoint trial: {e}")
+            return 2
     from .bench import machine
 
     result["machine"] = machine()

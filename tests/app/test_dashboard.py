@@ -62,3 +62,15 @@ def test_the_3d_scene_stays_on_loopback(tmp_path):
     with pytest.raises(ValidationError, match="no access control"):
         make_settings(tmp_path, scene_host="0.0.0.0")
     assert make_settings(tmp_path, scene_host="127.0.0.2").scene_host == "127.0.0.2"
+
+
+def test_replay_opens_the_file_in_this_environments_rerun_viewer(tmp_path, capsys):
+    from app.cli import main
+    from app.commands.replay import viewer_command
+
+    cmd = viewer_command(tmp_path / "a.rrd", web=True, port=9999)
+    assert Path(cmd[0]).name == "rerun" and cmd[-1].endswith("a.rrd") and "9999" in cmd
+    assert main(["replay", str(tmp_path / "missing.rrd")]) == 2
+    (tmp_path / "x.txt").write_text("no")
+    assert main(["replay", str(tmp_path / "x.txt")]) == 2
+    assert "not a rerun recording" in capsys.readouterr().out

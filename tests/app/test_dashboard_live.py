@@ -47,6 +47,12 @@ for (let i = 0; i < d.length; i += 4) h = (h * 31 + d[i] + 7 * d[i + 1] + 13 * d
 return h;
 """
 
+# rows of a table as [data attribute, text] (read at once: the tables are redrawn live)
+ROWS_JS = """
+return [...document.querySelectorAll(arguments[0] + ' tbody tr')]
+  .map(r => [r.dataset[arguments[1]] ?? null, r.innerText]);
+"""
+
 
 def free_port() -> int:
     with socket.socket() as s:
@@ -156,9 +162,10 @@ def test_the_dashboard_shows_both_cameras_live_and_the_fruit(service, browser, s
             30,
             f"{cam}'s image to change",
         )
-    rows = wait_for(lambda: d.find_elements("css selector", "#fruits tbody tr"), 20, "fruit rows")
-    assert rows[0].get_attribute("data-fruit-id") is not None
-    assert " mm" not in rows[0].text and "," in rows[0].text  # C_fix as x, y, z in mm
+    rows = wait_for(lambda: d.execute_script(ROWS_JS, "#fruits", "fruitId"), 20, "fruit rows")
+    fruit_id, text = rows[0]
+    assert fruit_id is not None and text.startswith(f"#{fruit_id}")
+    assert "," in text  # C_fix as x, y, z in mm
     header = d.find_element("css selector", "#fruits thead").text
     assert "G sphere_fit" in header and "spread" in header
     port = httpx.get(service[0] + "/api/v1/scene").json()["port"]
@@ -231,15 +238,14 @@ def test_a_harvest_started_in_the_dashboard_shows_its_outcome_and_the_ui_keeps_u
     )
     print(f"\n3D scene during the job: {g_nodes}")
 
-    row = wait_for(
-        lambda: d.find_elements("css selector", "#attempts tbody tr[data-outcome]"),
+    outcome, text = wait_for(
+        lambda: d.execute_script(ROWS_JS, "#attempts", "outcome"),
         300,
         "the attempt's outcome in the dashboard",
         period=1.0,
     )[0]
-    outcome = row.get_attribute("data-outcome")
     assert outcome in {o.value for o in Outcome}
-    print(f"\nattempt outcome shown: {outcome} ({row.text})")
+    print(f"\nattempt outcome shown: {outcome} ({text})")
     wait_for(lambda: not app.state.runtime.jobs.running, 120, "the job to end", period=1.0)
     wait_for(
         lambda: d.find_element("id", "job").get_attribute("data-status") == "done", 10, "job done"
@@ -314,3 +320,23 @@ def test_the_session_recording_verifies_and_holds_the_harvest(service):
     text = " ".join(logs)
     assert "attempt with sphere_fit" in text and "EMERGENCY STOP" in text
     print(f"\nrecording: {path} ({path.stat().st_size / 1e6:.1f} MB)")
+
+
+def test_a_command_recording_holds_the_rigs_cameras_truth_and_progress(rig, tmp_path):
+    """What collect/trial/calibrate --record write, beside a run on this rig."""
+    from rerun.chunk import RrdReader
+
+    from app.recording import record_command
+
+    with record_command("collect", RIG_HOST, RIG_PORT, tmp_path) as rec:
+        rec.text("collect: 1/2 samples")
+        time.sleep(3.0)
+    entities = {c.entity_path.lstrip("/") for c in RrdReader(rec.path).stream()}
+    assert {N.camera_rgb("fix"), N.camera_rgb("eih"), N.camera("fix"), N.EVENTS_LOG} <= entities
+    assert [e for e in entities if e.endswith("/truth")]
+    r = subprocess.run(
+        [str(Path(sys.executable).with_name("rerun")), "rrd", "verify", str(rec.path)],
+        capture_output=True,
+        text=True,
+    )
+    assert r.returncode == 0, r.stdout + r.stderr

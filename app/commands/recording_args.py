@@ -1,0 +1,44 @@
+"""``--record/--no-record`` for the commands that drive the rig (collect, trial, calibrate): a
+rerun recording of the rig's cameras, truth and the command's progress beside the run."""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+from collections.abc import Iterator
+from pathlib import Path
+
+
+def add_record_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--record",
+        action=argparse.BooleanOptionalAction,
+        default=False,
+        help="record the rig's cameras, truth and progress to recordings/<time>-<command>.rrd "
+        "(open it with pickpoint replay)",
+    )
+    p.add_argument("--recordings", type=Path, default=Path("recordings"), help=argparse.SUPPRESS)
+
+
+class _NoRecording:
+    path = None
+
+    def text(self, text: str, *, level: str = "INFO") -> None:
+        pass
+
+
+@contextlib.contextmanager
+def recording(args: argparse.Namespace, command: str) -> Iterator:
+    """The command's recording when ``--record`` (its ``text`` takes progress messages), else
+    an object whose ``text`` does nothing."""
+    if not args.record:
+        yield _NoRecording()
+        return
+    from app.recording import record_command
+    from robot.sim.scenario import load_scenario
+
+    sc = load_scenario(args.scenario, seed=args.seed)
+    host, port = args.host or sc.robot.host, args.port or sc.robot.rig_port
+    with record_command(command, host, port, args.recordings) as rec:
+        print(f"{command}: recording to {rec.path}", flush=True)
+        yield rec
