@@ -84,7 +84,8 @@ def service(rig, tmp_path_factory):
         record=True,
     )
     app = create_app(s)
-    server = uvicorn.Server(uvicorn.Config(app, port=port, log_level="warning"))
+    config = uvicorn.Config(app, port=port, log_level="warning", timeout_graceful_shutdown=5)
+    server = uvicorn.Server(config)
     thread = threading.Thread(target=server.run, daemon=True)
     thread.start()
     url = f"http://127.0.0.1:{port}"
@@ -296,13 +297,15 @@ def test_a_viser_client_finds_the_live_scene(service, shots):
         d.quit()
 
 
-def test_the_session_recording_verifies_and_holds_the_harvest(service):
+def test_the_session_recording_verifies_and_holds_the_harvest(service, browser):
     from rerun.chunk import RrdReader
 
     _, app, server, thread = service
     path = app.state.runtime.recording.path
+    browser.get("about:blank")  # its streams and WebSocket end
     server.should_exit = True  # the service's end closes the recording
     thread.join(60)
+    assert not thread.is_alive(), "the service did not stop within 60 s"
     rerun = Path(sys.executable).with_name("rerun")
     r = subprocess.run([str(rerun), "rrd", "verify", str(path)], capture_output=True, text=True)
     assert r.returncode == 0, r.stdout + r.stderr
