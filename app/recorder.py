@@ -35,6 +35,7 @@ CAPTURE_TIME = "capture_time"
 PERCEPTION_SEQ = "perception_seq"
 ROBOT_TIME = "robot_time"
 TIMELINES = (CAPTURE_TIME, PERCEPTION_SEQ, ROBOT_TIME)
+MAX_CLOUD_POINTS = 300  # per fruit and camera: enough to see the cloud, small on disk
 
 
 def blueprint():
@@ -184,10 +185,15 @@ class Recorder:
             self.rec.log(N.camera_depth(key), rr.DepthImage(mm, meter=1000.0))
 
     def fruits(
-        self, fruits: list[FruitView], methods: list[str], truth: Mapping[int, np.ndarray]
+        self,
+        fruits: list[FruitView],
+        methods: list[str],
+        truth: Mapping[int, np.ndarray],
+        *,
+        clouds: bool = True,
     ) -> None:
-        """Every fruit's surface points, clouds, G per method and truth; fruits gone are
-        cleared."""
+        """Every fruit's surface points, G per method and truth, and with ``clouds`` its point
+        clouds (at most MAX_CLOUD_POINTS each); fruits gone are cleared."""
         import rerun as rr
 
         ids = {f.id for f in fruits}
@@ -203,7 +209,8 @@ class Recorder:
                     N.fruit_surface(f.id, key),
                     rr.Points3D([c], radii=0.005, colors=[colour], labels=[label]),
                 )
-            for key, cloud in f.clouds.items():
+            for key, cloud in f.clouds.items() if clouds else ():
+                cloud = cloud[:: max(1, -(-len(cloud) // MAX_CLOUD_POINTS))]
                 self.rec.log(
                     N.fruit_cloud(f.id, key),
                     rr.Points3D(cloud, radii=0.002, colors=[N.SURFACE_COLOURS[key]]),

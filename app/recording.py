@@ -3,7 +3,8 @@ service (or a command) already has, so recording never slows the loops.
 
 - :class:`SessionRecording` (the service, and any command with a cell): joints and link poses at
   ``hz`` from the telemetry's robot view, each new perception snapshot (camera poses, colour and
-  boxes at most ``image_hz``, depth at most ``depth_hz``, fruits, G, truth, timings), and every
+  boxes and the fruit clouds at most ``image_hz``, depth at most ``depth_hz``, fruits, G,
+  truth, timings), and every
   event (harvest state, plans, attempts, stops) as it happens. Flushed every second.
 - :func:`record_command` (``collect``, ``trial``, ``calibrate``): the rig's own cameras and
   truth over the rig channel, and the command's progress messages, into
@@ -66,7 +67,7 @@ class SessionRecording:
         *,
         hz: float = 25.0,
         image_hz: float = 2.0,
-        depth_hz: float = 0.5,
+        depth_hz: float = 0.1,
     ):
         self.recorder, self.kin, self.sources = recorder, kinematics, sources
         self.period = 1.0 / hz
@@ -143,19 +144,20 @@ class SessionRecording:
     def _snapshot(self, snap) -> None:
         rec, t = self.recorder, snap.capture_started
         rec.at(t, seq=snap.seq)
+        any_image = False
         for key, view in cameras_of(snap).items():
             image = t - self._image_at.get(key, -np.inf) >= self.image_period
             depth = t - self._depth_at.get(key, -np.inf) >= self.depth_period
             rec.camera(view, image=image, depth=depth)
             if image:
                 self._image_at[key] = t
+                any_image = True
             if depth:
                 self._depth_at[key] = t
         fruits = fruits_of(snap)
         truth = self.sources.truth
-        rec.fruits(
-            fruits, self.sources.methods(), match_truth(fruits, truth.fruits()) if truth else {}
-        )
+        matched = match_truth(fruits, truth.fruits()) if truth else {}
+        rec.fruits(fruits, self.sources.methods(), matched, clouds=any_image)  # clouds: image rate
         rec.timings(snap.perception.timings_ms)
 
 

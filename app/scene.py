@@ -114,6 +114,8 @@ class Scene3D:
 
         s = self.server.scene
         s.set_up_direction("+z")
+        self.server.initial_camera.position = (1.7, -1.3, 1.3)  # the cell from the front left
+        self.server.initial_camera.look_at = (0.45, 0.0, 0.4)
         s.add_grid(N.viser_name(N.GRID), width=3.0, height=3.0, cell_size=0.1, section_size=0.5)
         s.add_frame(N.viser_name(N.WORLD), show_axes=True, axes_length=0.15, axes_radius=0.004)
         s.add_frame(N.viser_name(N.ROBOT), show_axes=False)

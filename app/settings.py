@@ -96,8 +96,12 @@ class Settings(BaseSettings):
     scene_hz: float = Field(15.0, ge=1.0, le=60.0, description="3D scene redraws per second")
     record: bool = Field(True, description="record the session to <recordings_dir>/*.rrd")
     record_hz: float = Field(25.0, ge=1.0, le=200.0, description="robot samples recorded, Hz")
-    record_images_hz: float = Field(2.0, ge=0.0, le=30.0, description="colour images, Hz")
-    record_depth_hz: float = Field(0.5, ge=0.0, le=30.0, description="depth images, Hz")
+    record_images_hz: float = Field(
+        2.0, ge=0.0, le=30.0, description="colour images (JPEG), boxes and fruit clouds, Hz"
+    )
+    record_depth_hz: float = Field(
+        0.1, ge=0.0, le=30.0, description="depth images, Hz (each 0.6 MB per camera)"
+    )
 
     @field_validator("viewer_tokens", "operator_tokens", "cors_origins", "methods", mode="before")
     @classmethod
