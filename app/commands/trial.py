@@ -6,6 +6,7 @@ import argparse
 import json
 from pathlib import Path
 
+from .recording_args import add_record_arg, recording
 from .sim import add_calibration_arg, add_rig_args, add_scenario_args
 
 
@@ -30,6 +31,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--json", type=Path, required=True, metavar="OUT", help="results (JSON)")
     p.add_argument("--report", type=Path, metavar="OUT.md", help="also a Markdown table")
     add_rig_args(p)
+    add_record_arg(p)
     p.set_defaults(func=run)
 
 
@@ -43,26 +45,29 @@ def run(args: argparse.Namespace) -> int:
         print("pickpoint trial: --positions and --attempts must be at least 1")
         return 2
 
-    def progress(msg: str) -> None:
-        print(f"trial: {msg}", flush=True)
+    with recording(args, "trial") as rec:
 
-    try:
-        result = run_trial(
-            methods=[m for m in args.methods.split(",") if m],
-            positions=args.positions,
-            attempts=args.attempts,
-            scenario=args.scenario,
-            seed=args.seed,
-            models_dir=args.models,
-            calibration_dir=args.calibration,
-            host=args.host,
-            port=args.port,
-            progress=progress,
-            checkpoint=lambda partial: write_atomic(args.json, json.dumps(partial, indent=1)),
-        )
-    except (UnknownMethod, ScenarioError) as e:
-        print(f"pickpoint trial: {e}")
-        return 2
+        def progress(msg: str) -> None:
+            print(f"trial: {msg}", flush=True)
+            rec.text(f"trial: {msg}")
+
+        try:
+            result = run_trial(
+                methods=[m for m in args.methods.split(",") if m],
+                positions=args.positions,
+                attempts=args.attempts,
+                scenario=args.scenario,
+                seed=args.seed,
+                models_dir=args.models,
+                calibration_dir=args.calibration,
+                host=args.host,
+                port=args.port,
+                progress=progress,
+                checkpoint=lambda partial: write_atomic(args.json, json.dumps(partial, indent=1)),
+            )
+        except (UnknownMethod, ScenarioError) as e:
+            print(f"pickpoint trial: {e}")
+            return 2
     from .bench import machine
 
     result["machine"] = machine()
