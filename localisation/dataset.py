@@ -20,12 +20,14 @@ sample readable.
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from . import geometry as g
 from .observation import Observation
 
 XYZ = ("x", "y", "z")
@@ -164,3 +166,37 @@ def _atomic_write(path: Path, write) -> None:
     with tmp.open("wb") as f:
         write(f)
     tmp.replace(path)
+
+
+def with_extrinsics(
+    obs: Observation,
+    T_base_fix_was: np.ndarray,
+    T_base_fix: np.ndarray,
+    T_flange_eih_was: np.ndarray,
+    T_flange_eih: np.ndarray,
+) -> Observation:
+    """``obs`` as it would have been perceived with other camera extrinsics: the same images,
+    detections and depths, with every point and pose re-expressed through the new fixed-camera
+    pose and hand-eye transform (exact: a surface point is the camera-frame point times the
+    camera pose, and the arm camera's pose is FK times the hand-eye transform)."""
+    A_fix = T_base_fix @ g.invert(T_base_fix_was)  # base → base, fixed camera
+    T_eih_new = obs.T_base_eih @ g.invert(T_flange_eih_was) @ T_flange_eih
+    A_eih = T_eih_new @ g.invert(obs.T_base_eih)
+
+    def move(A, p):
+        return None if p is None else g.transform_points(A, np.asarray(p))
+
+    def turn(A, v):
+        return None if v is None else A[:3, :3] @ np.asarray(v)
+
+    return dataclasses.replace(
+        obs,
+        c_fix=move(A_fix, obs.c_fix),
+        c_eih=move(A_eih, obs.c_eih),
+        T_base_fix=A_fix @ obs.T_base_fix,
+        T_base_eih=T_eih_new,
+        ray_fix=turn(A_fix, obs.ray_fix),
+        ray_eih=turn(A_eih, obs.ray_eih),
+        cloud_fix=move(A_fix, obs.cloud_fix),
+        cloud_eih=move(A_eih, obs.cloud_eih),
+    )

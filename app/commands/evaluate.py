@@ -7,6 +7,25 @@ import json
 from pathlib import Path
 
 
+def _reexpress(obs, meta: dict, target: str):
+    """The observations under other extrinsics (see localisation.dataset.with_extrinsics)."""
+    import numpy as np
+
+    from localisation.dataset import with_extrinsics
+    from robot.calibration.record import Calibration, load_calibration
+    from robot.sim.scenario import load_scenario
+    from robot.sim.world import nominal_extrinsics
+
+    was_fix = np.array(meta["T_base_fix_calibration"])
+    was_eih = np.array(meta["T_flange_eih_calibration"])
+    T_fix, T_eih = nominal_extrinsics(load_scenario(meta["scenario"]))
+    cal = Calibration(T_fix, T_eih, "scenario nominal (uncalibrated)")
+    if target != "nominal":
+        cal = load_calibration(Path(target), cal)
+    moved = [with_extrinsics(o, was_fix, cal.T_base_fix, was_eih, cal.T_flange_eih) for o in obs]
+    return moved, {**meta, "calibration": f"{cal.source} (re-expressed from {meta['calibration']})"}
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "evaluate",
@@ -24,6 +43,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--splits", type=int, default=20, help="seeded 80/20 splits (default 20)")
     p.add_argument("--methods", help="comma-separated subset of methods (default: all)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--as-calibrated",
+        metavar="nominal|DIR",
+        help="score the data as if it had been perceived with other extrinsics: the "
+        "scenario's nominal mounting, or the newest calibrations in DIR (the same images and "
+        "detections; every point and camera pose re-expressed)",
+    )
     p.set_defaults(func=run)
 
 
@@ -38,6 +64,12 @@ def run(args: argparse.Namespace) -> int:
         print(f"pickpoint evaluate: {e}")
         return 2
     methods = args.methods.split(",") if args.methods else list(METHODS)
+    if args.as_calibrated:
+        try:
+            obs, meta = _reexpress(obs, meta, args.as_calibrated)
+        except (KeyError, ValueError) as e:
+            print(f"pickpoint evaluate: --as-calibrated: {e}")
+            return 2
 
     def progress(k: int, n: int) -> None:
         print(f"evaluate: split {k}/{n}", flush=True)
