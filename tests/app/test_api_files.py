@@ -83,28 +83,32 @@ def write_dataset(folder, n=30, seed=0):
 
 def test_training_through_the_api_serves_the_model_at_once(tmp_path):
     write_dataset(tmp_path / "data" / "synthetic")
-    with offline_client(tmp_path, operator_tokens=[OPERATOR], methods="analytical,lr") as c:
+    with offline_client(tmp_path, operator_tokens=[OPERATOR], methods="analytical,bagging_lr") as c:
         auth = bearer(OPERATOR)
         before = c.get("/api/v1/models", headers=auth).json()
-        assert not next(m for m in before["learners"] if m["method"] == "lr")["trained"]
+        assert not next(m for m in before["learners"] if m["method"] == "bagging_lr")["trained"]
         r = c.post(
-            "/api/v1/models/train", json={"method": "lr", "dataset": "synthetic"}, headers=auth
+            "/api/v1/models/train",
+            json={"method": "bagging_lr", "dataset": "synthetic"},
+            headers=auth,
         )
         assert r.status_code == 202, r.text
         task = r.json()["id"]
-        for _ in range(100):
+        for _ in range(600):
             tasks = c.get("/api/v1/models", headers=auth).json()["tasks"]
             if tasks[0]["status"] in ("done", "failed"):
                 break
             time.sleep(0.1)
         assert tasks[0]["id"] == task and tasks[0]["status"] == "done", tasks
         assert tasks[0]["n_samples"] == 30
-        lr = next(
+        learner = next(
             m
             for m in c.get("/api/v1/models", headers=auth).json()["learners"]
-            if m["method"] == "lr"
+            if m["method"] == "bagging_lr"
         )
-        assert lr["trained"] and lr["dataset"] == "synthetic" and lr["n_samples"] == 30
+        assert (
+            learner["trained"] and learner["dataset"] == "synthetic" and learner["n_samples"] == 30
+        )
         o = random_observation(np.random.default_rng(99))
         obs = {
             "c_fix": o.c_fix.tolist(),
@@ -112,7 +116,9 @@ def test_training_through_the_api_serves_the_model_at_once(tmp_path):
             "T_base_fix": o.T_base_fix.tolist(),
             "T_base_eih": o.T_base_eih.tolist(),
         }
-        r = c.post("/api/v1/localise", json={"method": "lr", "observations": [obs]}, headers=auth)
+        r = c.post(
+            "/api/v1/localise", json={"method": "bagging_lr", "observations": [obs]}, headers=auth
+        )
         g = np.array(r.json()["results"][0]["g"])
         assert np.linalg.norm(g - (o.c_fix + o.radius * o.T_base_fix[:3, 2])) < 0.01
         bad = {"method": "lr", "dataset": "../data"}

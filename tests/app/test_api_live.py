@@ -215,7 +215,9 @@ def test_a_harvest_job_picks_a_fruit_and_its_attempt_is_recorded(service, rig):
     assert r.status_code == 202, r.text
     job = _wait_job(base, r.json()["id"])
     assert job["status"] == "done", job
-    assert job["attempts"][-1]["outcome"] == "picked", job["attempts"]
+    assert job["attempts"][-1]["outcome"] == "picked", [
+        (a["outcome"], a["detail"].get("why")) for a in job["attempts"]
+    ]
     assert job["attempts"][-1]["error_mm"] < 10  # against the mocap centre (sim)
     busy = httpx.post(base + "/api/v1/harvest/jobs", json={"method": "magic"})
     assert busy.status_code == 422 and "unknown method" in busy.text

@@ -109,7 +109,7 @@ def test_non_finite_numbers_are_refused(client):
 
 def test_untrained_learner_is_a_409_that_says_how_to_train(client):
     o = as_json(random_observation(np.random.default_rng(0)))
-    r = client.post(URL, json={"method": "adaboost", "observations": [o]})
+    r = client.post(URL, json={"method": "gb", "observations": [o]})
     assert r.status_code == 409
     assert "has not been trained" in r.json()["detail"]
     assert "/api/v1/models/train" in r.json()["detail"]

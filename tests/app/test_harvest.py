@@ -51,8 +51,11 @@ def test_pick_one_fruit_into_the_bin(rig, controller):
     centre = np.array(next(f["centre"] for f in mocap.fruits() if f["id"] == 5))
     attempts = controller.pick(target, "sphere_fit")
     assert attempts[-1].outcome is Outcome.PICKED, [(a.outcome, a.detail) for a in attempts]
-    time.sleep(1.0)
-    fruit = next(f for f in mocap.fruits() if f["id"] == 5)
+    end = time.monotonic() + 10  # the fruit falls into the bin (the sim may be slow)
+    while not (fruit := next(f for f in mocap.fruits() if f["id"] == 5))["in_bin"]:
+        if time.monotonic() > end:
+            break
+        time.sleep(0.2)
     assert not fruit["attached"] and fruit["in_bin"]
     assert np.linalg.norm(np.array(attempts[-1].g) - centre) < 0.01  # G on the tree
     assert attempts[-1].cycle_time_s is not None and attempts[-1].cycle_time_s < 15
