@@ -8,19 +8,27 @@ refusal raises :class:`robot.keepout.KeepOutError` and counts it in ``refusals``
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 from . import limits
-from .arm import MotionRefused
+from .arm import MotionRefused, MotionStopped
 from .keepout import KeepOut, KeepOutError
 from .motion_checks import LINEAR_PATH_SAMPLES, check_tcp_target, interpolate
 
 
 class GuardedArm:
-    def __init__(self, arm, keepout: KeepOut):
-        self.arm, self.keepout = arm, keepout
+    """``stopped`` (optional) says the cell is emergency-stopped: then no motion starts."""
+
+    def __init__(self, arm, keepout: KeepOut, stopped: Callable[[], bool] = lambda: False):
+        self.arm, self.keepout, self.stopped = arm, keepout, stopped
         self.kinematics = arm.kinematics
         self.refusals: list[str] = []
+
+    def _not_stopped(self) -> None:
+        if self.stopped():
+            raise MotionStopped("the cell is stopped: no motion until the operator resumes")
 
     def __getattr__(self, name: str):  # state, wait, wait_settled, stop, recover, …
         return getattr(self.arm, name)
@@ -30,6 +38,7 @@ class GuardedArm:
         raise e
 
     def move_joints(self, q: np.ndarray, **kw) -> np.ndarray:
+        self._not_stopped()
         try:
             self.keepout.check_joint_path(self.arm.state().q, q)
         except KeepOutError as e:
@@ -50,6 +59,7 @@ class GuardedArm:
         return self.move_joints(ik.q, **kw)
 
     def move_linear(self, T_base_tcp: np.ndarray, **kw) -> np.ndarray:
+        self._not_stopped()
         T0 = self.arm.state().T_base_tcp
         try:
             self.keepout.check_tcp_path(

@@ -8,7 +8,9 @@ const mm = (v) => (v == null ? "–" : v.map((x) => Math.round(x * 1000)).join("
 const esc = (s) => String(s).replace(/[&<>"]/g, (c) => ({ "&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;" })[c]);
 
 // What the browser received and drew, for people (the rates line) and tests.
-const stats = { telemetry: 0, events: 0, renders: 0, since: performance.now(), wsOpen: false };
+// telemetry/renders: the shown rate's window (reset every 10 s); the totals only grow
+const stats = { telemetry: 0, events: 0, renders: 0, since: performance.now(), wsOpen: false,
+                telemetryTotal: 0, rendersTotal: 0 };
 window.pickpoint = { stats };
 
 let token = sessionStorage.getItem(TOKEN_KEY) || "";
@@ -100,7 +102,7 @@ function connect() {
 
 function onMessage(msg) {
   if (msg.type === "telemetry") {
-    stats.telemetry++;
+    stats.telemetry++; stats.telemetryTotal++;
     const d = msg.data;
     fruits = d.fruits || [];
     $("harvest-state").textContent = d.harvest.state;
@@ -135,7 +137,7 @@ function scheduleRender() {
   if (renderPending) return;
   renderPending = true;
   requestAnimationFrame(() => {
-    renderPending = false; stats.renders++;
+    renderPending = false; stats.renders++; stats.rendersTotal++;
     drawOverlay("ovl-fixed", "box_fix"); drawOverlay("ovl-eih", "box_eih");
     const now = performance.now();
     if (now - lastTable > 200) { lastTable = now; renderFruits(); }

@@ -77,7 +77,9 @@ class HarvestController:
     ):
         self.cell, self.detector, self.localisers = cell, detector, localisers
         self.layout, self.config = layout, config or HarvestConfig()
-        self.arm = GuardedArm(cell.arm, KeepOut(layout.keep_out, cell.kinematics))
+        self.arm = GuardedArm(
+            cell.arm, KeepOut(layout.keep_out, cell.kinematics), stopped=lambda: self._stop.is_set()
+        )
         self.gripper, self.kin = cell.gripper, cell.kinematics
         self.on_event = on_event or (lambda kind, data: None)
         self._state = State.IDLE
@@ -94,6 +96,13 @@ class HarvestController:
     @property
     def state(self) -> State:
         return self._state
+
+    def _step(self, state: State) -> None:
+        """The next step of an attempt, unless the operator stopped the cell meanwhile (a stop
+        between two motions halts nothing that moves, so the attempt must end here)."""
+        if self._stop.is_set():
+            raise MotionStopped(f"stopped by the operator before {state}")
+        self._set(state)
 
     def _set(self, state: State) -> None:
         check_transition(self._state, state)
@@ -243,30 +252,30 @@ class HarvestController:
 
         plan = None
         try:
-            self._set(State.OBSERVING)
+            self._step(State.OBSERVING)
             self._observe(target, retry)
             mark("observe")
-            self._set(State.PERCEIVING)
+            self._step(State.PERCEIVING)
             fruit = self._perceive(target, method)
             mark("perceive")
-            self._set(State.LOCALISING)
+            self._step(State.LOCALISING)
             result = self.localisers[method].locate(fruit.observation)
             if isinstance(result, NotLocated):
                 raise _Abort(Outcome.NOT_LOCATED, result.reason)
             a.g = np.asarray(result.g).tolist()
-            self._set(State.PLANNING)
+            self._step(State.PLANNING)
             plan = self._plan(np.asarray(result.g))
-            self._set(State.APPROACHING)
+            self._step(State.APPROACHING)
             self._approach(plan)
             mark("approach")
-            self._set(State.GRASPING)
+            self._step(State.GRASPING)
             width = self._grasp()
             a.extra["grasp_width_m"] = width
             mark("grasp")
-            self._set(State.DETACHING)
+            self._step(State.DETACHING)
             self._detach(plan)
             mark("detach")
-            self._set(State.PLACING)
+            self._step(State.PLACING)
             self._place()
             mark("place")
             a.outcome = Outcome.PICKED

@@ -217,8 +217,8 @@ def test_a_harvest_started_in_the_dashboard_shows_its_outcome_and_the_ui_keeps_u
     s1 = d.execute_script("return {t: performance.now(), ...pickpoint.stats}")
     counter.join(30)
     seconds = (s1["t"] - s0["t"]) / 1000
-    telemetry_hz = (s1["telemetry"] - s0["telemetry"]) / seconds
-    redraw_hz = (s1["renders"] - s0["renders"]) / seconds
+    telemetry_hz = (s1["telemetryTotal"] - s0["telemetryTotal"]) / seconds
+    redraw_hz = (s1["rendersTotal"] - s0["rendersTotal"]) / seconds
     scene_hz = scene.rate.hz
     viser_hz = viser_updates[0] / 2 / 5.0  # orientation + position per redraw of a moving TCP
     print(
@@ -226,7 +226,6 @@ def test_a_harvest_started_in_the_dashboard_shows_its_outcome_and_the_ui_keeps_u
         f"{redraw_hz:.1f} Hz; 3D scene redraws {scene_hz:.1f} Hz, TCP updates at a viser "
         f"client {viser_hz:.1f} Hz"
     )
-    assert s1["telemetry"] > s0["telemetry"] and s1["renders"] >= s0["renders"]
     assert telemetry_hz >= 10 and redraw_hz >= 10, (telemetry_hz, redraw_hz)
     assert scene_hz >= 10 and viser_hz >= 8, (scene_hz, viser_hz)
     snap(d, shots, "2-harvesting")
