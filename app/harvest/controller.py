@@ -411,6 +411,8 @@ class HarvestController:
 
     def _place(self) -> None:
         self.arm.move_to_pose(self.bin_pose(), dynamics_factor=self.config.carry_factor)
+        # released while still swinging, a fruit can fly past the bin (seen on a loaded machine)
+        self.arm.wait_settled(tolerance_rad=0.02, timeout=2.0)
         if self.gripper.width() < HOLDING_MIN_WIDTH:
             raise _Abort(Outcome.DROPPED, "the hand was empty over the bin")
         self.gripper.open()

@@ -22,6 +22,7 @@ import httpx2 as httpx
 import numpy as np
 import pytest
 import uvicorn
+from selenium.common.exceptions import TimeoutException
 
 from app import scene_names as N
 from app.harvest.states import Outcome
@@ -291,7 +292,10 @@ def test_a_viser_client_finds_the_live_scene(service, shots):
     try:
         d.get(f"http://127.0.0.1:{port}/")
         time.sleep(8.0)
-        snap(d, shots, "5-scene")
+        try:  # an artefact only: software WebGL can take longer than the driver waits
+            snap(d, shots, "5-scene")
+        except TimeoutException as e:
+            print(f"\nno screenshot of the 3D scene (the renderer was too slow): {e.msg}")
     finally:
         d.quit()
 
