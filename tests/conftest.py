@@ -10,6 +10,13 @@ import os
 from pathlib import Path
 
 import pytest
+from hypothesis import settings
+
+# Property tests check correctness, not speed: hypothesis's default 200 ms per example fails
+# them on a loaded machine (the suite's rig shares its two cores). Timing is measured in
+# benchmarks instead.
+settings.register_profile("pickpoint", deadline=None)
+settings.load_profile("pickpoint")
 
 ROOT = Path(__file__).resolve().parents[1]
 REAL_DATA = Path(
