@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import socket
 from pathlib import Path
 
 import numpy as np
@@ -15,6 +16,13 @@ from localisation.observation import Observation
 
 OPERATOR = "operator-token-0123456789"
 VIEWER = "viewer-token-0123456789"
+
+
+def free_port() -> int:
+    """A TCP port free on loopback now (for a live server in a test)."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
 
 
 def make_settings(tmp: Path, **overrides) -> Settings:

@@ -8,7 +8,6 @@ shared rig or a developer's.
 from __future__ import annotations
 
 import json
-import socket
 import threading
 import time
 
@@ -30,15 +29,9 @@ from schemathesis.specs.openapi.checks import (
 from websockets.sync.client import connect
 
 from app.main import create_app
-from tests.app.service import make_settings
+from tests.app.service import free_port, make_settings
 
 RIG_HOST, RIG_PORT = "127.0.0.88", 1388
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 @pytest.fixture(scope="module")

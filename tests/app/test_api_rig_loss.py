@@ -12,8 +12,7 @@ import uvicorn
 
 from app.main import create_app
 from robot.rig import sim_rig
-from tests.app.service import make_settings
-from tests.app.test_api_live import free_port
+from tests.app.service import free_port, make_settings
 
 HOST, PORT = "127.0.0.90", 1390
 

@@ -11,7 +11,6 @@ The rig runs on its own loopback address (127.0.0.89:1389), apart from every oth
 from __future__ import annotations
 
 import shutil
-import socket
 import subprocess
 import sys
 import threading
@@ -27,7 +26,7 @@ from selenium.common.exceptions import TimeoutException
 from app import scene_names as N
 from app.harvest.states import Outcome
 from app.main import create_app
-from tests.app.service import make_settings
+from tests.app.service import free_port, make_settings
 from tests.app.viser_client import count_updates, scene_nodes
 
 RIG_HOST, RIG_PORT = "127.0.0.89", 1389
@@ -53,12 +52,6 @@ ROWS_JS = """
 return [...document.querySelectorAll(arguments[0] + ' tbody tr')]
   .map(r => [r.dataset[arguments[1]] ?? null, r.innerText]);
 """
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 @pytest.fixture(scope="module")
