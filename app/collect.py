@@ -100,6 +100,7 @@ def collect(
                         revisit=world,
                         viewpoint=viewpoint,
                     )
+                    cell.arm.move_joints(Q_PARK)  # left parked, as every command leaves it
             world += 1
             if world > 4 * poses:
                 raise RuntimeError(f"gave up after {world} worlds with {writer.count} samples")

@@ -10,6 +10,7 @@ The rig runs on its own loopback address (127.0.0.89:1389), apart from every oth
 
 from __future__ import annotations
 
+import os
 import shutil
 import subprocess
 import sys
@@ -281,6 +282,8 @@ def test_a_viser_client_finds_the_live_scene(service, shots):
     surface = [n for n in nodes if n.endswith("/surface_fix")]
     truth = [n for n in nodes if n.endswith("/truth")]
     assert surface and truth, [n for n in sorted(nodes) if n.startswith("/world/fruits")]
+    if not os.environ.get("PICKPOINT_SCENE_SCREENSHOT"):
+        return  # software WebGL takes up to two minutes for one picture: an opt-in artefact
     d = chrome(webgl=True)  # one picture of the 3D scene itself
     try:
         d.get(f"http://127.0.0.1:{port}/")

@@ -45,6 +45,7 @@ def _target_for(ctl, mocap, fruit_id):
 
 def test_pick_one_fruit_into_the_bin(rig, controller):
     mocap = Mocap(rig.channel)  # the test reads truth to check; the controller does not
+    controller.scan()  # parked first: from an earlier test's pose, the way out can sweep fruit
     rig.channel.reset_fruit()
     controller.gripper.open()
     target = _target_for(controller, mocap, 5)  # the free fruit low on the right
@@ -56,7 +57,7 @@ def test_pick_one_fruit_into_the_bin(rig, controller):
         if time.monotonic() > end:
             break
         time.sleep(0.2)
-    assert not fruit["attached"] and fruit["in_bin"]
+    assert not fruit["attached"] and fruit["in_bin"], (fruit, attempts)
     assert np.linalg.norm(np.array(attempts[-1].g) - centre) < 0.01  # G on the tree
     assert attempts[-1].cycle_time_s is not None and attempts[-1].cycle_time_s < 15
     kinds = [k for k, _ in controller.events]
