@@ -49,17 +49,22 @@ def approach_rotation(axis: np.ndarray) -> np.ndarray:
     return np.column_stack([np.cross(y, z), y, z])
 
 
-def plan_grasp(G: np.ndarray, *, standoff: float = STANDOFF, pitch_deg: float = 0.0) -> GraspPlan:
+def plan_grasp(
+    G: np.ndarray, *, standoff: float = STANDOFF, pitch_deg: float = 0.0, yaw_deg: float = 0.0
+) -> GraspPlan:
     """The grasp of a fruit at G; ``pitch_deg`` tilts the approach down from the horizontal
-    (for fruit hanging low, where a horizontal hand cannot reach the pre-grasp pose)."""
+    (for fruit hanging low, where a horizontal hand cannot reach the pre-grasp pose), and
+    ``yaw_deg`` turns it about the vertical away from the line from the base (to come past a
+    branch that blocked the first way in)."""
     G = np.asarray(G, dtype=np.float64)
     if G.shape != (3,) or not np.all(np.isfinite(G)):
         raise ValueError(f"G must be a finite 3-vector, got {G!r}")
     horizontal = np.array([G[0], G[1], 0.0])
     if np.linalg.norm(horizontal) < 0.2:
         raise ValueError("G is within 0.2 m of the robot's base axis: no horizontal approach")
-    p = np.radians(pitch_deg)
-    axis = np.cos(p) * horizontal / np.linalg.norm(horizontal) + np.array([0.0, 0.0, -np.sin(p)])
+    p, y = np.radians(pitch_deg), np.radians(yaw_deg)
+    horizontal = g.rotvec_to_matrix([0.0, 0.0, y]) @ (horizontal / np.linalg.norm(horizontal))
+    axis = np.cos(p) * horizontal + np.array([0.0, 0.0, -np.sin(p)])
     R = approach_rotation(axis)
     up = np.array([0.0, 0.0, 1.0])
     detach = G - PULL_BACK * axis + PULL_UP * up

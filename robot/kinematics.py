@@ -107,12 +107,15 @@ class FR3Kinematics:
         )
         self.data = self.model.createData()
         self._frame_ids = {name: self.model.getFrameId(name) for name in FRAMES}
-        # The URDF's limits must be the documented ones, or one of the two is wrong.
+        # The URDF's limits must be the documented ones, or one of the two is wrong; IK then
+        # works within the tighter ranges the arm reaches (see robot.limits).
         if not (
-            np.allclose(self.model.lowerPositionLimit, limits.Q_MIN)
-            and np.allclose(self.model.upperPositionLimit, limits.Q_MAX)
+            np.allclose(self.model.lowerPositionLimit, limits.SYSTEM_Q_MIN)
+            and np.allclose(self.model.upperPositionLimit, limits.SYSTEM_Q_MAX)
         ):
             raise ValueError("URDF joint limits differ from robot.limits (Franka's documentation)")
+        self.model.lowerPositionLimit = limits.Q_MIN.copy()
+        self.model.upperPositionLimit = limits.Q_MAX.copy()
 
     @property
     def T_flange_tcp(self) -> np.ndarray:

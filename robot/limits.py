@@ -13,8 +13,15 @@ import numpy as np
 
 N_JOINTS = 7
 
-Q_MIN = np.array([-2.9007, -1.8361, -2.9007, -3.0770, -2.8763, 0.4398, -3.0508])
-Q_MAX = np.array([2.9007, 1.8361, 2.9007, -0.1169, 2.8763, 4.6216, 3.0508])
+# The "system" limits of facts.md, which the FR3's URDF carries.
+SYSTEM_Q_MIN = np.array([-2.9007, -1.8361, -2.9007, -3.0770, -2.8763, 0.4398, -3.0508])
+SYSTEM_Q_MAX = np.array([2.9007, 1.8361, 2.9007, -0.1169, 2.8763, 4.6216, 3.0508])
+# The joint ranges the arm actually reaches: the FR3 model that franky-sim drives (its
+# assets/fr3.xml) stops every joint inside the system limits, joint 6 at 4.5169 rad instead of
+# 4.6216. A target between the two was accepted and then not reached (the arm camera looked
+# 5° off its viewpoint). Every check and IK use these, the tighter of the two.
+Q_MIN = np.array([-2.7437, -1.7837, -2.9007, -3.0421, -2.8065, 0.5445, -3.0159])
+Q_MAX = np.array([2.7437, 1.7837, 2.9007, -0.1518, 2.8065, 4.5169, 3.0159])
 DQ_MAX = np.array([2.62, 2.62, 2.62, 2.62, 5.26, 4.18, 5.26])  # rad/s
 
 CARTESIAN_MAX_VELOCITY = 3.0  # m/s

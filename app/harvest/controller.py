@@ -53,6 +53,7 @@ class HarvestConfig:
     approach_factor: float = 0.8  # for the straight motions near the tree
     target_gate: float = 0.06  # m: the eye-in-hand fruit must be this near the target
     detach_tolerance: float = 0.01  # m the TCP may lag the pull target (else the stem held)
+    approach_tolerance: float = 0.02  # m the hand may stop short of G (else it was blocked)
     bin_clearance: float = 0.18  # m above the bin's rim for the release
     radius: float = DEFAULT_RADIUS
     observe: str = "approach"  # first view: "approach" (on the grasp axis) or "above"
@@ -90,6 +91,7 @@ class HarvestController:
         self.attempts: list[Attempt] = []
         self.scan_frame = None  # the fixed camera's view at the last scan
         self.last_plan: GraspPlan | None = None
+        self._blocked: list[np.ndarray] = []  # approach axes blocked at this target
 
     # ------------------------------------------------------------------ state
 
@@ -229,8 +231,15 @@ class HarvestController:
             self._stop.clear()
             self._set(State.SCANNING)
         out = []
+        self._blocked = []
+        side_view = False
         for retry in (0, 1):
-            a = self._attempt(target, method, retry)
+            a = self._attempt(target, method, retry, side_view)
+            # a retry looks again where the fruit was located, from the same kind of view; a
+            # fruit the arm camera did not see is looked for from the side and above instead
+            if a.g is not None:
+                target = np.asarray(a.g, dtype=float)
+            side_view = a.g is None
             out.append(a)
             if a.outcome not in RETRYABLE:
                 break
@@ -240,7 +249,7 @@ class HarvestController:
 
     # ------------------------------------------------------------------ one attempt
 
-    def _attempt(self, target: np.ndarray, method: str, retry: int) -> Attempt:
+    def _attempt(self, target: np.ndarray, method: str, retry: int, side_view: bool) -> Attempt:
         a = Attempt(target=target.tolist(), method=method, retry=retry, started_wall=time.time())
         t_robot0, t_wall0 = self.arm.state().time_s, time.monotonic()
         phase = [t_robot0]
@@ -253,7 +262,7 @@ class HarvestController:
         plan = None
         try:
             self._step(State.OBSERVING)
-            self._observe(target, retry)
+            self._observe(target, side_view)
             mark("observe")
             self._step(State.PERCEIVING)
             fruit = self._perceive(target, method)
@@ -317,14 +326,14 @@ class HarvestController:
         self.on_event("attempt", a.as_json())
         return a
 
-    def _observe(self, target: np.ndarray, retry: int) -> None:
+    def _observe(self, target: np.ndarray, side_view: bool) -> None:
         try:
             vp = observation_viewpoint(
                 self.kin,
                 target,
                 self.cell.calibration.T_flange_eih,
                 self.arm.state().q,
-                retry=retry,
+                retry=int(side_view),
                 first=self.config.observe,
             )
         except NoViewpoint as e:
@@ -360,7 +369,12 @@ class HarvestController:
     def _plan(self, G: np.ndarray) -> GraspPlan:
         try:
             plan = plan_pick(
-                self.kin, self.arm.keepout, self.cell.arm.workspace, G, self.arm.state().q
+                self.kin,
+                self.arm.keepout,
+                self.cell.arm.workspace,
+                G,
+                self.arm.state().q,
+                avoid=self._blocked,
             )
         except PlanError as e:
             raise _Abort(Outcome.UNREACHABLE if e.unreachable else Outcome.REFUSED, str(e)) from e
@@ -378,6 +392,10 @@ class HarvestController:
         self.arm.wait_settled(
             tolerance_rad=5e-3, timeout=0.5
         )  # the closing hand tolerates a tremor
+        short = np.linalg.norm(self.arm.state().T_base_tcp[:3, 3] - plan.G)
+        if short > self.config.approach_tolerance:  # a branch held the hand back
+            self._blocked.append(plan.axis)
+            raise _Abort(Outcome.BLOCKED, f"the hand stopped {short * 1e3:.0f} mm short of G")
 
     def _grasp(self) -> float:
         g = self.gripper.grasp(force=self.config.grasp_force)

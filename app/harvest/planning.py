@@ -12,10 +12,12 @@ from where it is.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Sequence
 
 import numpy as np
 
 from robot.grasp import GraspPlan, plan_grasp
+from robot.keepout import KeepOutError
 from robot.kinematics import Q_PARK, FR3Kinematics
 from robot.limits import LimitError, Workspace
 from robot.motion_checks import check_linear_path
@@ -25,6 +27,8 @@ ELEVATIONS = (40.0, 30.0, 50.0, 20.0, 60.0)  # as in data collection: the learne
 RETRY_ELEVATIONS = (25.0, 10.0, 40.0)
 RETRY_AZIMUTHS = (30.0, -30.0, 45.0, -45.0)
 APPROACH_PITCHES_DEG = (0.0, 20.0, 35.0)
+APPROACH_YAWS_DEG = (0.0, 25.0, -25.0)  # turned about the vertical, away from the base line
+AVOID_WITHIN_DEG = 12.0  # an approach this close to a blocked one is not tried again
 IK_TOLERANCE = {"position_tolerance": 1e-4, "rotation_tolerance": 1e-3}  # 0.1 mm, 0.06°
 ON_AXIS = 0.02  # m: from this close to the approach line, go straight in
 SEEDS = (
@@ -69,14 +73,30 @@ def observation_viewpoint(
     )
 
 
-def plan_pick(kin, keepout, workspace: Workspace, G: np.ndarray, q_now: np.ndarray) -> GraspPlan:
-    """The grasp of the fruit at ``G`` with a checked pre-grasp configuration, or PlanError."""
-    why, unreachable = "no IK solution", True
-    for pitch in APPROACH_PITCHES_DEG:
+def plan_pick(
+    kin,
+    keepout,
+    workspace: Workspace,
+    G: np.ndarray,
+    q_now: np.ndarray,
+    *,
+    avoid: Sequence[np.ndarray] = (),
+) -> GraspPlan:
+    """The grasp of the fruit at ``G`` with a checked pre-grasp configuration, or PlanError.
+
+    Approaches come from the robot's side: horizontal, straight from the base or turned 25° to
+    either side, then tilted down. ``avoid`` holds approach axes that were blocked (the hand
+    stopped short of the fruit): those and any within 12° of them are skipped."""
+    why, unreachable, kept_out = "no IK solution", True, None
+    cos_avoid = np.cos(np.radians(AVOID_WITHIN_DEG))
+    for yaw, pitch in _approaches():
         try:
-            plan = plan_grasp(G, pitch_deg=pitch)
+            plan = plan_grasp(G, pitch_deg=pitch, yaw_deg=yaw)
         except ValueError as e:
             raise PlanError(str(e), unreachable=True) from None
+        if any(float(plan.axis @ a) > cos_avoid for a in avoid):
+            why, unreachable = "every way in left was blocked before", False
+            continue
         for seed in (q_now, *SEEDS):
             ik = kin.ik(plan.T_pregrasp, seed, max_restarts=2, **IK_TOLERANCE)
             if not ik.success:
@@ -90,9 +110,17 @@ def plan_pick(kin, keepout, workspace: Workspace, G: np.ndarray, q_now: np.ndarr
                     keepout.check_configuration(q, "grasp pose refused")
             except LimitError as e:
                 why, unreachable = str(e), False
+                if isinstance(e, KeepOutError):
+                    kept_out = kept_out or why
                 continue
             return dataclasses.replace(plan, q_pregrasp=ik.q)
-    raise PlanError(why, unreachable=unreachable)
+    raise PlanError(kept_out or why, unreachable=unreachable)  # the tree matters most
+
+
+def _approaches() -> list[tuple[float, float]]:
+    """Horizontal first, turned to either side before tilting down: a hand tilted down over a
+    low fruit brings its palm to the branch the fruit hangs from."""
+    return [(yaw, pitch) for pitch in APPROACH_PITCHES_DEG for yaw in APPROACH_YAWS_DEG]
 
 
 def straight_in(

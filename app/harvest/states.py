@@ -53,6 +53,7 @@ class Outcome(StrEnum):
     NOT_LOCATED = "not_located"  # the method refused (e.g. too few cloud points)
     UNREACHABLE = "unreachable"  # no observation pose, or G outside the arm's reach
     REFUSED = "refused"  # a planned motion failed the limit, workspace or keep-out check
+    BLOCKED = "blocked"  # the straight approach stopped short of G: something in the way
     MISSED_GRASP = "missed_grasp"  # the hand closed on nothing
     NOT_DETACHED = "not_detached"  # the stem held: the arm could not pull back
     DROPPED = "dropped"  # held after the grasp, empty before the bin
@@ -68,6 +69,7 @@ RETRYABLE = frozenset(
         Outcome.NO_DETECTION,
         Outcome.SINGLE_CAMERA,
         Outcome.NOT_LOCATED,
+        Outcome.BLOCKED,  # retried along another approach axis
         Outcome.MISSED_GRASP,
         Outcome.NOT_DETACHED,
     }

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from app.harvest.planning import PlanError, plan_pick, straight_in
+from robot.grasp import plan_grasp
 from robot.keepout import Cylinder, KeepOut
 from robot.kinematics import Q_PARK, FR3Kinematics
 from robot.limits import Workspace
@@ -38,3 +39,23 @@ def test_straight_in_only_from_the_approach_line(kin):
     T_off = T.copy()
     T_off[:3, 3] += [0.0, 0.05, 0.0]
     assert not straight_in(kin, Workspace(), plan, plan.q_pregrasp, T_off)
+
+
+def test_a_blocked_approach_is_not_tried_again(kin):
+    G = np.array([0.55, -0.1, 0.5])
+    first = plan_pick(kin, KeepOut([], kin), Workspace(), G, Q_PARK)
+    second = plan_pick(kin, KeepOut([], kin), Workspace(), G, Q_PARK, avoid=[first.axis])
+    assert np.degrees(np.arccos(np.clip(first.axis @ second.axis, -1, 1))) > 12.0
+    assert np.allclose(second.T_grasp[:3, 3], G)  # still a grasp at G
+    with pytest.raises(PlanError, match="blocked"):
+        every = [
+            plan_grasp(G, pitch_deg=p, yaw_deg=y).axis for p in (0, 20, 35) for y in (0, 25, -25)
+        ]
+        plan_pick(kin, KeepOut([], kin), Workspace(), G, Q_PARK, avoid=every)
+
+
+def test_a_turned_approach_turns_about_the_vertical():
+    G = np.array([0.5, 0.0, 0.5])
+    plan = plan_grasp(G, yaw_deg=25.0)
+    assert np.allclose(plan.axis, [np.cos(np.radians(25)), np.sin(np.radians(25)), 0.0])
+    assert np.allclose(plan.T_pregrasp[:3, 3], G - 0.15 * plan.axis)

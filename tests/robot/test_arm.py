@@ -207,7 +207,7 @@ def assert_refused(arm: FrankyArm, call, match: str) -> None:
 def test_joint_target_above_joint_4_limit_is_refused(home):
     q = Q_HOME.copy()
     q[3] = -0.05
-    assert_refused(home, lambda: home.move_joints(q), r"joint 4 .* upper limit -0\.1169")
+    assert_refused(home, lambda: home.move_joints(q), r"joint 4 .* upper limit -0\.1518")
 
 
 @pytest.mark.parametrize(
