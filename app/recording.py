@@ -6,8 +6,8 @@ service (or a command) already has, so recording never slows the loops.
   boxes and the fruit clouds at most ``image_hz``, depth at most ``depth_hz``, fruits, G,
   truth, timings), and every
   event (harvest state, plans, attempts, stops) as it happens. Flushed every second.
-- :func:`record_command` (``collect``, ``trial``, ``calibrate``): the rig's own cameras and
-  truth over the rig channel, and the command's progress messages, into
+- :func:`record_command` (``collect``, ``trial``, ``calibrate``): the arm's joints, the rig's
+  own cameras and truth over the rig channel, and the command's progress messages, into
   ``<recordings>/<command>-<time>.rrd``; the command's logic is untouched.
 """
 
@@ -174,7 +174,7 @@ def record_command(
     start after this is entered (the command starts it); frames are taken once it answers."""
     from .rig_recording import RigSampler
 
-    recorder = Recorder(command_file(folder, command), name=command, robot_meshes=False)
+    recorder = Recorder(command_file(folder, command), name=command)
     lock = threading.Lock()
     sampler = RigSampler(recorder, lock, host, port, image_hz=image_hz)
     sampler.start()

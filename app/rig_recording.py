@@ -2,9 +2,9 @@
 reads the simulated rig's cameras and truth over the rig channel, on a connection of its own,
 while a command (``collect``, ``trial``, ``calibrate``) drives the cell.
 
-The command's cell is not shared, so its joints are not in these recordings; the fixed camera
-is placed by the scenario's nominal mounting, the eye-in-hand camera's image is shown without
-a pose, and the truth's fruit ids are the simulator's.
+The command's cell is not shared: the joints come from the rig (``joints``, what the robot
+reports) at ``joint_hz``, the cameras are placed by the scenario's nominal mounting (the arm
+camera on the flange at those joints), and the truth's fruit ids are the simulator's.
 """
 
 from __future__ import annotations
@@ -27,10 +27,21 @@ RIG_CAMERAS = {"fix": "fixed", "eih": "eih"}
 
 class RigSampler:
     def __init__(
-        self, recorder: Recorder, lock: threading.Lock, host: str, port: int, *, image_hz=2.0
+        self,
+        recorder: Recorder,
+        lock: threading.Lock,
+        host: str,
+        port: int,
+        *,
+        image_hz=2.0,
+        joint_hz=10.0,
     ):
+        from robot.kinematics import FR3Kinematics
+
         self.recorder, self.lock, self.host, self.port = recorder, lock, host, port
-        self.period = 1.0 / image_hz
+        self.period, self.image_period = 1.0 / joint_hz, 1.0 / image_hz
+        self.kin = FR3Kinematics()
+        self.joint_samples = 0
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="rig-recorder", daemon=True)
         self.frames = 0
@@ -46,14 +57,17 @@ class RigSampler:
         from robot.sim.client import Mocap, RigChannel, RigUnavailable
 
         channel = RigChannel(self.host, self.port, timeout=2.0)
-        hello, seqs, last_error = None, {}, None
+        hello, seqs, last_error, images_at = None, {}, None, -np.inf
         try:
             while not self._stop.wait(self.period):
                 try:
                     if hello is None:
                         hello = channel.hello()
                         log.info("recording the rig at %s:%d", self.host, self.port)
-                    self._sample(channel, Mocap(channel), hello, seqs)
+                    q = self._joints(channel)
+                    if time.monotonic() - images_at >= self.image_period:
+                        images_at = time.monotonic()
+                        self._sample(channel, Mocap(channel), hello, seqs, q)
                     last_error = None
                 except RigUnavailable as e:  # not started yet, or between two rigs of a trial
                     hello, seqs = None, {}
@@ -63,11 +77,23 @@ class RigSampler:
         finally:
             channel.close()
 
-    def _sample(self, channel, mocap, hello: dict, seqs: dict) -> None:
+    def _joints(self, channel) -> np.ndarray:
+        j = channel.joints()
+        q = np.asarray(j["q"], dtype=np.float64)
+        poses = self.kin.link_poses(q)
+        poses["hand"] = self.kin.fk(q, "hand")
+        with self.lock:
+            self.recorder.at(time.time(), robot_time=j["sim_time"])
+            self.recorder.robot(poses, q, self.kin.fk(q, "tcp"))
+        self.joint_samples += 1
+        return q
+
+    def _sample(self, channel, mocap, hello: dict, seqs: dict, q: np.ndarray) -> None:
         from robot.sim.scenario import Scenario
         from robot.sim.world import nominal_extrinsics
 
-        T_fix, _ = nominal_extrinsics(Scenario.model_validate(hello["scenario"]))
+        T_fix, T_flange_eih = nominal_extrinsics(Scenario.model_validate(hello["scenario"]))
+        T_eih = self.kin.fk(q, "flange") @ T_flange_eih
         views = []
         for key, cam in RIG_CAMERAS.items():
             header, colour, depth, _ = channel.frame(cam, after=seqs.get(key, 0), timeout=0.5)
@@ -75,7 +101,7 @@ class RigSampler:
                 continue
             seqs[key] = header.get("seq", 0)
             k = Intrinsics(**hello["cameras"][cam])
-            T = T_fix if key == "fix" else None
+            T = T_fix if key == "fix" else T_eih
             views.append(CameraView(key, T, k, colour, depth, time.time(), np.zeros((0, 4)), []))
         truth = mocap.fruits()
         with self.lock:

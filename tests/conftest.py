@@ -24,6 +24,18 @@ REAL_DATA = Path(
 )
 
 
+@pytest.fixture(scope="session", autouse=True)
+def _recordings_elsewhere(tmp_path_factory):
+    """Commands record by default: in the tests, into a temporary folder, not the checkout."""
+    old = os.environ.get("PICKPOINT_RECORDINGS_DIR")
+    os.environ["PICKPOINT_RECORDINGS_DIR"] = str(tmp_path_factory.mktemp("recordings"))
+    yield
+    if old is None:
+        os.environ.pop("PICKPOINT_RECORDINGS_DIR", None)
+    else:
+        os.environ["PICKPOINT_RECORDINGS_DIR"] = old
+
+
 @pytest.fixture
 def real_file():
     """Path to a file in the real reference data, skipping the test when it is absent."""

@@ -1,10 +1,12 @@
 """``--record/--no-record`` for the commands that drive the rig (collect, trial, calibrate): a
-rerun recording of the rig's cameras, truth and the command's progress beside the run."""
+rerun recording of the arm, the rig's cameras, truth and the command's progress beside the run
+(on by default, as every session of the service is)."""
 
 from __future__ import annotations
 
 import argparse
 import contextlib
+import os
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -13,11 +15,17 @@ def add_record_arg(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--record",
         action=argparse.BooleanOptionalAction,
-        default=False,
-        help="record the rig's cameras, truth and progress to recordings/<time>-<command>.rrd "
-        "(open it with pickpoint replay)",
+        default=True,
+        help="record the arm, the rig's cameras, truth and progress to "
+        "<recordings>/<time>-<command>.rrd (default: on; open it with pickpoint replay)",
     )
-    p.add_argument("--recordings", type=Path, default=Path("recordings"), help=argparse.SUPPRESS)
+    p.add_argument(
+        "--recordings",
+        type=Path,
+        default=Path(os.environ.get("PICKPOINT_RECORDINGS_DIR", "recordings")),
+        help="folder of the recordings (default: $PICKPOINT_RECORDINGS_DIR, the service's "
+        "setting, or ./recordings)",
+    )
 
 
 class _NoRecording:
@@ -29,8 +37,8 @@ class _NoRecording:
 
 @contextlib.contextmanager
 def recording(args: argparse.Namespace, command: str) -> Iterator:
-    """The command's recording when ``--record`` (its ``text`` takes progress messages), else
-    an object whose ``text`` does nothing."""
+    """The command's recording unless ``--no-record`` (its ``text`` takes progress messages),
+    else an object whose ``text`` does nothing."""
     if not args.record:
         yield _NoRecording()
         return

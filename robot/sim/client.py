@@ -67,6 +67,10 @@ class RigChannel:
         )
         return header, blobs["color"], blobs["depth"], blobs.get("instances")
 
+    def joints(self) -> dict:
+        """``q`` (7 joint positions, rad), ``gripper_width`` (m) and ``sim_time`` (s)."""
+        return self.request("joints")[0]
+
     def place_board(self, T_base_board: np.ndarray | None) -> None:
         """Have the rig put the calibration board at ``T_base_board`` (``None``: stow it), as
         an operator would place it on a real cell. Calibration must not use this pose."""

@@ -18,6 +18,8 @@ JSON, ``{"ok": true, ...fields, "blobs": [{"name", "dtype", "shape"}, ...]}`` or
 ``truth``          motion-capture truth: fruit centres (with the scenario's mocap noise),
                    attached / held / in-bin state. For collection and evaluation only.
 ``contacts``       contacts between the robot and the world (names, normal force, N)
+``joints``         the arm's joint positions (rad) and the hand's width (m), as the robot
+                   itself reports them (for recordings of commands that hold the arm)
 ``true_extrinsics``  the cameras' true mounting. For evaluation only.
 ``shutdown``       stop the rig process
 =================  ====================================================================

@@ -33,7 +33,7 @@ from .franky_fixes import STABLE_KV, patch_gripper_stop
 from .protocol import MessageReader, send_message
 from .render_worker import FrameSlots, StateBuffer, camera_intrinsics, start_worker
 from .scenario import Scenario
-from .scene import BOARD_STOWED, CAMERAS, SceneIndex, build_scene
+from .scene import BOARD_STOWED, CAMERAS, ROBOT_PREFIX, SceneIndex, build_scene
 from .truth import fruit_truth, robot_contacts
 from .world import generate_world, true_extrinsics
 
@@ -112,6 +112,14 @@ class Rig:
             self._stem_force = np.zeros(len(self.world.fruits))
             self._neq = self.model.neq
             self._break_force = self.scenario.fruit.stem_break_force
+            self._arm_qpos = [
+                self.model.jnt_qposadr[self.model.joint(f"{ROBOT_PREFIX}{name}").id]
+                for name in [
+                    *(f"fr3_joint{i}" for i in range(1, 8)),
+                    "finger_joint1",
+                    "finger_joint2",
+                ]
+            ]
             self._fruit_qpos0 = {
                 a: self.data.qpos[a : a + 7].copy() for a in self.index.fruit_joint_qpos
             }
@@ -339,6 +347,11 @@ class Rig:
         if cmd == "true_extrinsics":
             T_fix, T_eih = true_extrinsics(self.scenario)
             return {"T_base_fix": T_fix.tolist(), "T_flange_eih": T_eih.tolist()}, {}
+        if cmd == "joints":
+            with self.lock:
+                q = self.data.qpos[self._arm_qpos].tolist()
+                sim_time = float(self.data.time)
+            return {"q": q[:7], "gripper_width": q[7] + q[8], "sim_time": sim_time}, {}
         if cmd == "reset_fruit":
             return self.reset_fruit(), {}
         if cmd == "place_board":

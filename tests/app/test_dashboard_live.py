@@ -325,7 +325,7 @@ def test_the_session_recording_verifies_and_holds_the_harvest(service, browser):
 
 
 def test_a_command_recording_holds_the_rigs_cameras_truth_and_progress(rig, tmp_path):
-    """What collect/trial/calibrate --record write, beside a run on this rig."""
+    """What collect/trial/calibrate record (by default), beside a run on this rig."""
     from rerun.chunk import RrdReader
 
     from app.recording import record_command
@@ -336,6 +336,9 @@ def test_a_command_recording_holds_the_rigs_cameras_truth_and_progress(rig, tmp_
     entities = {c.entity_path.lstrip("/") for c in RrdReader(rec.path).stream()}
     assert {N.camera_rgb("fix"), N.camera_rgb("eih"), N.camera("fix"), N.EVENTS_LOG} <= entities
     assert [e for e in entities if e.endswith("/truth")]
+    # the arm, from the joints the rig reports: its links, the TCP, the arm camera on it
+    want = {N.joint_series(0), N.joint_series(6), N.robot_link("link7"), N.TCP, N.camera("eih")}
+    assert {p.lstrip("/") for p in want} <= entities, sorted(want - entities)
     r = subprocess.run(
         [str(Path(sys.executable).with_name("rerun")), "rrd", "verify", str(rec.path)],
         capture_output=True,
