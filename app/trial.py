@@ -26,8 +26,9 @@ from robot.sim.client import Mocap
 
 from .cell import Cell
 from .collect import default_detector
-from .harvest.controller import HarvestConfig, HarvestController
+from .harvest.controller import HarvestController
 from .harvest.layout import CellLayout
+from .harvest.phases import HarvestConfig
 from .harvest.states import Outcome
 
 log = logging.getLogger(__name__)

@@ -17,55 +17,29 @@ import logging
 import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
 
 import numpy as np
 
-from localisation import geometry as g
 from localisation.association import rough_centre
 from localisation.detection import Detector
 from localisation.localisers import Localiser, NotLocated
-from localisation.observation import DEFAULT_RADIUS
-from localisation.pipeline import FruitEstimate, perceive
+from localisation.pipeline import perceive
 from robot.arm import ArmConnectionError, ArmError, MotionStopped, ReflexError
-from robot.grasp import GraspPlan, approach_rotation
-from robot.gripper import HOLDING_MIN_WIDTH, GripperError, GripperStopped
+from robot.grasp import GraspPlan
+from robot.gripper import GripperError, GripperStopped
 from robot.guarded import GuardedArm
 from robot.keepout import KeepOut
 from robot.kinematics import Q_PARK
 from robot.limits import LimitError
-from robot.viewpoints import NoViewpoint
 
 from .layout import CellLayout
-from .planning import PlanError, observation_viewpoint, plan_pick, straight_in
+from .phases import Abort, AttemptPhases, HarvestConfig
 from .states import RETRYABLE, Attempt, Outcome, State, check_transition
 
 log = logging.getLogger(__name__)
 
-TWIST_DEG = 35.0  # wrist twist about the approach axis when a straight pull does not detach
 
-
-@dataclass(frozen=True)
-class HarvestConfig:
-    grasp_force: float = 40.0  # N
-    transit_factor: float = 1.0  # franky dynamics factor for joint motions (FR3's limits)
-    carry_factor: float = 1.0  # joint motions with a fruit in the hand
-    approach_factor: float = 0.8  # for the straight motions near the tree
-    target_gate: float = 0.06  # m: the eye-in-hand fruit must be this near the target
-    detach_tolerance: float = 0.01  # m the TCP may lag the pull target (else the stem held)
-    approach_tolerance: float = 0.02  # m the hand may stop short of G (else it was blocked)
-    bin_clearance: float = 0.18  # m above the bin's rim for the release
-    radius: float = DEFAULT_RADIUS
-    observe: str = "approach"  # first view: "approach" (on the grasp axis) or "above"
-
-
-class _Abort(Exception):
-    def __init__(self, outcome: Outcome, detail: str):
-        super().__init__(detail)
-        self.outcome, self.detail = outcome, detail
-
-
-class HarvestController:
+class HarvestController(AttemptPhases):
     def __init__(
         self,
         cell,
@@ -270,7 +244,7 @@ class HarvestController:
             self._step(State.LOCALISING)
             result = self.localisers[method].locate(fruit.observation)
             if isinstance(result, NotLocated):
-                raise _Abort(Outcome.NOT_LOCATED, result.reason)
+                raise Abort(Outcome.NOT_LOCATED, result.reason)
             a.g = np.asarray(result.g).tolist()
             self._step(State.PLANNING)
             plan = self._plan(np.asarray(result.g))
@@ -290,7 +264,7 @@ class HarvestController:
             a.outcome = Outcome.PICKED
             a.cycle_time_s = self.arm.state().time_s - t_robot0
             a.wall_time_s = time.monotonic() - t_wall0
-        except _Abort as e:
+        except Abort as e:
             a.outcome, a.detail = e.outcome, e.detail
         except (MotionStopped, GripperStopped) as e:
             a.outcome, a.detail = Outcome.STOPPED, str(e)
@@ -325,130 +299,6 @@ class HarvestController:
         self.attempts.append(a)
         self.on_event("attempt", a.as_json())
         return a
-
-    def _observe(self, target: np.ndarray, side_view: bool) -> None:
-        try:
-            vp = observation_viewpoint(
-                self.kin,
-                target,
-                self.cell.calibration.T_flange_eih,
-                self.arm.state().q,
-                retry=int(side_view),
-                first=self.config.observe,
-            )
-        except NoViewpoint as e:
-            raise _Abort(Outcome.UNREACHABLE, str(e)) from None
-        self.arm.move_joints(vp.q, dynamics_factor=self.config.transit_factor)
-        self.arm.wait_settled()
-
-    def _perceive(self, target: np.ndarray, method: str) -> FruitEstimate:
-        if self.scan_frame is None:
-            raise RuntimeError("scan() before the first attempt: no fixed-camera view")
-        frames = {"fix": self.scan_frame, **self.cell.capture(cameras=("eih",))}
-        r, gate = self.config.radius, self.config.target_gate
-        seen = perceive(frames, self.detector, radius=r, gate=gate)
-
-        def dist(f: FruitEstimate, cam: str) -> float:
-            s = getattr(f, cam)
-            return (
-                np.inf if s is None else float(np.linalg.norm(rough_centre(s.surface, r) - target))
-            )
-
-        near_eih = [f for f in seen.fruits if dist(f, "eih") < gate]
-        if not near_eih:
-            if any(dist(f, "fix") < gate for f in seen.fruits):
-                raise _Abort(Outcome.SINGLE_CAMERA, "only the fixed camera sees the target")
-            n = len(seen.detections.get("eih", []))
-            raise _Abort(Outcome.NO_DETECTION, f"no fruit at the target ({n} eye-in-hand boxes)")
-        fruit = min(near_eih, key=lambda f: dist(f, "eih"))
-        needs = getattr(self.localisers[method], "cameras", ("fix", "eih"))
-        if "fix" in needs and fruit.fix is None:
-            raise _Abort(Outcome.SINGLE_CAMERA, "only the eye-in-hand camera sees the target")
-        return fruit
-
-    def _plan(self, G: np.ndarray) -> GraspPlan:
-        try:
-            plan = plan_pick(
-                self.kin,
-                self.arm.keepout,
-                self.cell.arm.workspace,
-                G,
-                self.arm.state().q,
-                avoid=self._blocked,
-            )
-        except PlanError as e:
-            raise _Abort(Outcome.UNREACHABLE if e.unreachable else Outcome.REFUSED, str(e)) from e
-        self.last_plan = plan
-        self.on_event("plan", plan.as_json())
-        return plan
-
-    def _approach(self, plan: GraspPlan) -> None:
-        if self.gripper.width() < 0.075:
-            self.gripper.open()
-        state = self.arm.state()
-        if not straight_in(self.kin, self.cell.arm.workspace, plan, state.q, state.T_base_tcp):
-            self.arm.move_joints(plan.q_pregrasp, dynamics_factor=self.config.transit_factor)
-        self.arm.move_linear(plan.T_grasp, dynamics_factor=self.config.approach_factor)
-        self.arm.wait_settled(
-            tolerance_rad=5e-3, timeout=0.5
-        )  # the closing hand tolerates a tremor
-        short = np.linalg.norm(self.arm.state().T_base_tcp[:3, 3] - plan.G)
-        if short > self.config.approach_tolerance:  # a branch held the hand back
-            self._blocked.append(plan.axis)
-            raise _Abort(Outcome.BLOCKED, f"the hand stopped {short * 1e3:.0f} mm short of G")
-
-    def _grasp(self) -> float:
-        g = self.gripper.grasp(force=self.config.grasp_force)
-        if not g.grasped:
-            raise _Abort(Outcome.MISSED_GRASP, f"the hand closed to {g.width_m * 1e3:.1f} mm")
-        return g.width_m
-
-    def _detach(self, plan: GraspPlan) -> None:
-        """Pull straight back and up; if the stem holds (the TCP lags the pull), twist the wrist
-        about the approach axis and pull again."""
-        for twist_deg in (0.0, TWIST_DEG):
-            T = plan.T_detach.copy()
-            T[:3, :3] = g.rotvec_to_matrix(np.radians(twist_deg) * plan.axis) @ T[:3, :3]
-            self.arm.move_linear(T, dynamics_factor=self.config.approach_factor)
-            self.arm.wait_settled(timeout=1.0)
-            lag = np.linalg.norm(self.arm.state().T_base_tcp[:3, 3] - T[:3, 3])
-            if self.gripper.width() < HOLDING_MIN_WIDTH:
-                raise _Abort(Outcome.NOT_DETACHED, "the fruit slipped out of the hand pulling")
-            # (a fruit that slips out after the stem broke is on the ground: judged at the bin)
-            if lag <= self.config.detach_tolerance:
-                return
-            log.info("the stem held (TCP %.0f mm behind the pull): twisting", lag * 1e3)
-        raise _Abort(Outcome.NOT_DETACHED, f"the stem held: the TCP lags {lag * 1e3:.0f} mm")
-
-    def bin_pose(self) -> np.ndarray:
-        b = self.layout.bin_centre
-        T = np.eye(4)
-        T[:3, :3] = approach_rotation(np.array([b[0], b[1], 0.0]) / np.hypot(*b))
-        T[:3, 3] = [b[0], b[1], self.layout.bin_top + self.config.bin_clearance]
-        return T
-
-    def _place(self) -> None:
-        self.arm.move_to_pose(self.bin_pose(), dynamics_factor=self.config.carry_factor)
-        # released while still swinging, a fruit can fly past the bin (seen on a loaded machine)
-        self.arm.wait_settled(tolerance_rad=0.02, timeout=2.0)
-        if self.gripper.width() < HOLDING_MIN_WIDTH:
-            raise _Abort(Outcome.DROPPED, "the hand was empty over the bin")
-        self.gripper.open()
-
-    # ------------------------------------------------------------------ recovery
-
-    def _back_off(self, plan: GraspPlan | None) -> None:
-        """After a failed attempt near the tree: open the hand, pull straight back out."""
-        try:
-            if self.gripper.width() < 0.075:
-                self.gripper.open()
-            T = self.arm.state().T_base_tcp
-            if plan is not None and np.linalg.norm(T[:3, 3] - plan.G) < 0.2:
-                back = T.copy()
-                back[:3, 3] -= 0.12 * plan.axis
-                self.arm.move_linear(back, dynamics_factor=self.config.approach_factor)
-        except (LimitError, ArmError, GripperError) as e:
-            log.warning("backing off after a failed attempt: %s", e)
 
     def _recover_reflex(self, plan: GraspPlan | None) -> None:
         self._set(State.FAULT)
