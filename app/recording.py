@@ -25,6 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
+from robot.visual import arm_poses
+
 from . import scene_names as N
 from .recorder import Recorder
 from .scene_data import SceneSources, cameras_of, fruits_of, match_truth
@@ -122,8 +124,7 @@ class SessionRecording:
             self._robot_t = robot.get("time_s")
             q = np.asarray(robot["q"], dtype=np.float64)
             rec.at(time.time(), robot_time=self._robot_t)
-            poses = self.kin.link_poses(q)
-            poses["hand"] = self.kin.fk(q, "hand")
+            poses = arm_poses(self.kin, q, robot.get("gripper_width"))
             rec.robot(poses, q, self.kin.fk(q, "tcp"))
             self.samples += 1
         snap = self.sources.snapshot()

@@ -16,6 +16,7 @@ import time
 import numpy as np
 
 from localisation.types import Intrinsics
+from robot.visual import arm_poses
 
 from .recorder import Recorder
 from .scene_data import CameraView
@@ -80,8 +81,7 @@ class RigSampler:
     def _joints(self, channel) -> np.ndarray:
         j = channel.joints()
         q = np.asarray(j["q"], dtype=np.float64)
-        poses = self.kin.link_poses(q)
-        poses["hand"] = self.kin.fk(q, "hand")
+        poses = arm_poses(self.kin, q, j["gripper_width"])
         with self.lock:
             self.recorder.at(time.time(), robot_time=j["sim_time"])
             self.recorder.robot(poses, q, self.kin.fk(q, "tcp"))

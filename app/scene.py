@@ -20,6 +20,8 @@ from typing import Any
 
 import numpy as np
 
+from robot.visual import arm_poses
+
 from . import scene_names as N
 from .perception import RateMeter
 from .scene_data import SceneSources, cameras_of, fruits_of, match_truth
@@ -110,7 +112,7 @@ class Scene3D:
     # ------------------------------------------------------------------ building
 
     def _build_static(self) -> None:
-        from robot.visual import fr3_link_meshes
+        from robot.visual import FINGERS, fr3_link_meshes
 
         s = self.server.scene
         s.set_up_direction("+z")
@@ -120,7 +122,7 @@ class Scene3D:
         s.add_frame(N.viser_name(N.WORLD), show_axes=True, axes_length=0.15, axes_radius=0.004)
         s.add_frame(N.viser_name(N.ROBOT), show_axes=False)
         for m in fr3_link_meshes():
-            colour = HAND_COLOUR if m.link == "hand" else ROBOT_COLOUR
+            colour = HAND_COLOUR if m.link in ("hand", *FINGERS) else ROBOT_COLOUR
             self._links[m.link] = s.add_mesh_simple(
                 N.viser_name(N.robot_link(m.link)), m.vertices, m.faces, color=colour
             )
@@ -174,7 +176,9 @@ class Scene3D:
         snap = self.sources.snapshot()
         with self.server.atomic():
             if robot is not None:
-                self._draw_robot(np.asarray(robot["q"], dtype=np.float64))
+                self._draw_robot(
+                    np.asarray(robot["q"], dtype=np.float64), robot.get("gripper_width")
+                )
             if snap is not None and snap.seq != self._seq:
                 self._seq = snap.seq
                 self._draw_cameras(snap)
@@ -183,9 +187,8 @@ class Scene3D:
                 self._draw_plan(self._plan)
         self.rate.tick()
 
-    def _draw_robot(self, q: np.ndarray) -> None:
-        poses = self.kin.link_poses(q)
-        poses["hand"] = self.kin.fk(q, "hand")
+    def _draw_robot(self, q: np.ndarray, gripper_width: float | None = None) -> None:
+        poses = arm_poses(self.kin, q, gripper_width)
         for link, handle in self._links.items():
             if link in poses:
                 handle.wxyz, handle.position = _pose(poses[link])

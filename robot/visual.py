@@ -22,6 +22,10 @@ log = logging.getLogger(__name__)
 
 URDF_PREFIX = "fr3_"
 HAND_PARTS = tuple(f"hand_{i}_vis.obj" for i in range(5))  # no OBJ of hand_vis.dae as one
+FINGER_PARTS = ("finger_0_vis.obj", "finger_1_vis.obj")  # nor of finger_vis.dae
+FINGERS = ("leftfinger", "rightfinger")
+FINGER_BASE_Z = 0.0584  # m: the finger joints' origin on the hand's z axis (the URDF's)
+OPEN_WIDTH = 0.08  # m: drawn when the hand's width is not known
 
 
 @dataclass(frozen=True)
@@ -55,15 +59,13 @@ def _origin(el: ET.Element | None) -> np.ndarray:
 
 
 def visual_files(urdf: Path | None = None) -> dict[str, list[tuple[Path, np.ndarray]]]:
-    """Link → ``[(mesh file, T_link_mesh)]`` from the URDF's ``<visual>`` elements (fingers
-    left out: their pose follows the gripper, which the views do not track)."""
+    """Link → ``[(mesh file, T_link_mesh)]`` from the URDF's ``<visual>`` elements (the two
+    fingers as ``leftfinger`` and ``rightfinger``: :func:`arm_poses` places them)."""
     urdf = urdf or visual_urdf_path()
     root = ET.parse(urdf).getroot()
     out: dict[str, list[tuple[Path, np.ndarray]]] = {}
     for link in root.iter("link"):
         name = link.get("name", "").removeprefix(URDF_PREFIX)
-        if "finger" in name:
-            continue
         for visual in link.iter("visual"):
             mesh = visual.find("geometry/mesh")
             if mesh is None:
@@ -73,8 +75,9 @@ def visual_files(urdf: Path | None = None) -> dict[str, list[tuple[Path, np.ndar
             obj = src.with_suffix(".obj")
             if obj.is_file():
                 files = [obj]
-            elif name == "hand":
-                files = [src.parent / p for p in HAND_PARTS if (src.parent / p).is_file()]
+            elif name == "hand" or name in FINGERS:
+                parts = HAND_PARTS if name == "hand" else FINGER_PARTS
+                files = [src.parent / p for p in parts if (src.parent / p).is_file()]
             else:
                 log.warning("no OBJ for %s's visual %s: the link is left out", name, src.name)
                 continue
@@ -115,3 +118,19 @@ def fr3_link_meshes() -> tuple[LinkMesh, ...]:
         )
     log.info("FR3 visual meshes: %d faces in %d links", sum(len(m.faces) for m in out), len(out))
     return tuple(out)
+
+
+def arm_poses(kinematics, q: np.ndarray, gripper_width: float | None = None) -> dict:
+    """``T_base_link`` of every link :func:`fr3_link_meshes` draws: the arm's links at ``q``,
+    the hand, and each finger ``gripper_width / 2`` out from the hand's axis (open when the
+    width is not known)."""
+    poses = kinematics.link_poses(q)
+    T_hand = kinematics.fk(q, "hand")
+    poses["hand"] = T_hand
+    half = (OPEN_WIDTH if gripper_width is None else float(gripper_width)) / 2
+    for name, turn in zip(FINGERS, (0.0, np.pi), strict=True):
+        c, s = np.cos(turn), np.sin(turn)
+        T = np.array([[c, -s, 0, 0], [s, c, 0, 0], [0, 0, 1, FINGER_BASE_Z], [0, 0, 0, 1.0]])
+        T[:3, 3] += T[:3, :3] @ np.array([0.0, half, 0.0])  # along the joint's axis (its y)
+        poses[name] = T_hand @ T
+    return poses

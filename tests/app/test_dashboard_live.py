@@ -271,6 +271,8 @@ def test_a_viser_client_finds_the_live_scene(service, shots):
             N.robot_link("link0"),
             N.robot_link("link7"),
             N.robot_link("hand"),
+            N.robot_link("leftfinger"),
+            N.robot_link("rightfinger"),
             N.camera_image("fix"),
             N.camera_image("eih"),
             N.TCP,

@@ -22,9 +22,13 @@ METHODS = ["analytical", "sphere_fit"]
 
 @pytest.fixture
 def scene():
-    state = {"snap": scene_fakes.snapshot(1), "q": scene_fakes.Q}
+    state = {"snap": scene_fakes.snapshot(1), "q": scene_fakes.Q, "width": 0.03}
     sources = SceneSources(
-        robot=lambda: {"q": state["q"], "time_s": time.monotonic()},
+        robot=lambda: {
+            "q": state["q"],
+            "gripper_width": state["width"],
+            "time_s": time.monotonic(),
+        },
         snapshot=lambda: state["snap"],
         methods=lambda: METHODS,
         truth=TruthFeed(scene_fakes.truth),
@@ -81,6 +85,18 @@ def test_the_robot_follows_the_joints(scene):
     hand = scene._links["hand"]
     T = FR3Kinematics().fk(scene_fakes.Q, "hand")
     assert np.allclose(hand.position, T[:3, 3], atol=1e-6)
+
+
+def test_the_fingers_open_to_the_hands_width(scene):
+    def gap() -> float:
+        left, right = scene._links["leftfinger"], scene._links["rightfinger"]
+        return float(np.linalg.norm(np.subtract(left.position, right.position)))
+
+    time.sleep(0.3)
+    assert abs(gap() - 0.03) < 1e-6  # finger frames sit on the joint axis, width apart
+    scene.state["width"] = 0.07
+    time.sleep(0.3)
+    assert abs(gap() - 0.07) < 1e-6
 
 
 def test_a_fruit_no_longer_seen_is_removed_and_a_plan_is_shown(scene):
