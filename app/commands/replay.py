@@ -13,7 +13,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "replay",
         help="open a session recording (.rrd) in the rerun viewer",
         description="Open FILE (a recording from recordings/, written by pickpoint serve, "
-        "collect, trial or calibrate with --record) in the rerun viewer: the native viewer, "
+        "collect, trial or calibrate) in the rerun viewer: the native viewer, "
         "or with --web the web viewer served on this machine.",
     )
     p.add_argument("file", type=Path, help="the .rrd file")
