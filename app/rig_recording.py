@@ -19,6 +19,7 @@ from localisation.types import Intrinsics
 from robot.visual import arm_poses
 
 from .recorder import Recorder
+from .recording import FLUSH_EVERY_S
 from .scene_data import CameraView
 
 log = logging.getLogger(__name__)
@@ -59,6 +60,7 @@ class RigSampler:
 
         channel = RigChannel(self.host, self.port, timeout=2.0)
         hello, seqs, last_error, images_at = None, {}, None, -np.inf
+        flushed_at = time.monotonic()
         try:
             while not self._stop.wait(self.period):
                 try:
@@ -69,6 +71,10 @@ class RigSampler:
                     if time.monotonic() - images_at >= self.image_period:
                         images_at = time.monotonic()
                         self._sample(channel, Mocap(channel), hello, seqs, q)
+                    if time.monotonic() - flushed_at >= FLUSH_EVERY_S:  # a crash loses ≤ 1 s
+                        flushed_at = time.monotonic()
+                        with self.lock:
+                            self.recorder.flush()
                     last_error = None
                 except RigUnavailable as e:  # not started yet, or between two rigs of a trial
                     hello, seqs = None, {}
