@@ -324,7 +324,7 @@ def test_the_session_recording_verifies_and_holds_the_harvest(service, browser):
     assert [e for e in entities if e.endswith("/G/sphere_fit")]
     assert [e for e in entities if e.endswith("/truth")]
     text = " ".join(logs)
-    assert "attempt with sphere_fit" in text and "EMERGENCY STOP" in text
+    assert "attempt with analytical" in text and "EMERGENCY STOP" in text
     print(f"\nrecording: {path} ({path.stat().st_size / 1e6:.1f} MB)")
 
 
