@@ -43,7 +43,6 @@ class RigSampler:
         self.recorder, self.lock, self.host, self.port = recorder, lock, host, port
         self.period, self.image_period = 1.0 / joint_hz, 1.0 / image_hz
         self.kin = FR3Kinematics()
-        self.joint_samples = 0
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="rig-recorder", daemon=True)
         self.frames = 0
@@ -66,11 +65,12 @@ class RigSampler:
                 try:
                     if hello is None:
                         hello = channel.hello()
+                        mounts = _nominal_mounts(hello)
                         log.info("recording the rig at %s:%d", self.host, self.port)
                     q = self._joints(channel)
                     if time.monotonic() - images_at >= self.image_period:
                         images_at = time.monotonic()
-                        self._sample(channel, Mocap(channel), hello, seqs, q)
+                        self._sample(channel, Mocap(channel), hello, mounts, seqs, q)
                     if time.monotonic() - flushed_at >= FLUSH_EVERY_S:  # a crash loses ≤ 1 s
                         flushed_at = time.monotonic()
                         with self.lock:
@@ -91,14 +91,10 @@ class RigSampler:
         with self.lock:
             self.recorder.at(time.time(), robot_time=j["sim_time"])
             self.recorder.robot(poses, q, self.kin.fk(q, "tcp"))
-        self.joint_samples += 1
         return q
 
-    def _sample(self, channel, mocap, hello: dict, seqs: dict, q: np.ndarray) -> None:
-        from robot.sim.scenario import Scenario
-        from robot.sim.world import nominal_extrinsics
-
-        T_fix, T_flange_eih = nominal_extrinsics(Scenario.model_validate(hello["scenario"]))
+    def _sample(self, channel, mocap, hello: dict, mounts, seqs: dict, q: np.ndarray) -> None:
+        T_fix, T_flange_eih = mounts
         T_eih = self.kin.fk(q, "flange") @ T_flange_eih
         views = []
         for key, cam in RIG_CAMERAS.items():
@@ -117,3 +113,11 @@ class RigSampler:
                 self.frames += 1
             self.recorder.at(time.time())
             self.recorder.truth({f["id"]: np.asarray(f["centre"]) for f in truth})
+
+
+def _nominal_mounts(hello: dict) -> tuple[np.ndarray, np.ndarray]:
+    """``(T_base_fix, T_flange_eih)`` as the rig's scenario nominally mounts the cameras."""
+    from robot.sim.scenario import Scenario
+    from robot.sim.world import nominal_extrinsics
+
+    return nominal_extrinsics(Scenario.model_validate(hello["scenario"]))
