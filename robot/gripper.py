@@ -30,6 +30,7 @@ log = logging.getLogger(__name__)
 
 HOLDING_MIN_WIDTH = 0.005  # m; fingers closed on nothing end below this (franky-sim: 1.6 mm)
 COMMAND_MARGIN_S = 3.0  # s allowed beyond travel / speed before a command is given up on
+WALL_BACKSTOP = 10.0  # × that, in wall time, if the hand's clock stands still
 POLL_S = 0.02  # s between checks of a running command (for stop() and the timeout)
 
 
@@ -231,21 +232,26 @@ class FrankyGripper:
     def _run(self, action: str, start: Any, speed: float) -> None:
         """Start an asynchronous command and wait for it, watching for stop() and a timeout.
 
-        (franky-sim 1.0.4 never answers a command that stop() cut short; then this raises
-        GripperStopped, but franky's gripper takes no further command: see the tests' fixture.)
+        The time allowed (travel at ``speed`` plus :data:`COMMAND_MARGIN_S`) runs on the hand's
+        own clock, so that a simulated hand running slower than real time on a loaded machine
+        is not given up on; :data:`WALL_BACKSTOP` times it bounds the wall time too (a hand
+        whose clock stands still). A command that runs out of time is stopped, so that the
+        hand does not carry on and the next command is not queued behind it.
         """
         epoch = self._stop_epoch
         log.info("gripper: %s", action)
-        future = self._call(action, start)
         timeout = limits.HAND_MAX_WIDTH / speed + COMMAND_MARGIN_S
-        deadline = time.monotonic() + timeout
+        hand_deadline = self.state().time_s + timeout
+        wall_deadline = time.monotonic() + WALL_BACKSTOP * timeout
+        future = self._call(action, start)
         while True:
             done = self._call(action, lambda g: future.wait(POLL_S))
             if epoch != self._stop_epoch:
                 raise GripperStopped(f"{action} was stopped by stop()")
             if done:
                 break
-            if time.monotonic() > deadline:
+            if self.state().time_s > hand_deadline or time.monotonic() > wall_deadline:
+                self._call("stopping after a timeout", lambda g: g.stop())
                 raise GripperError(f"{action} did not finish within {timeout:.1f} s")
         ok = self._call(action, lambda g: future.get())
         if not ok:

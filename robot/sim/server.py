@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
-from .franky_fixes import STABLE_KV, patch_gripper_stop
+from .franky_fixes import STABLE_KV, patch_gripper_aborts
 from .protocol import MessageReader, send_message
 from .render_worker import FrameSlots, StateBuffer, camera_intrinsics, start_worker
 from .scenario import Scenario
@@ -75,7 +75,7 @@ class Rig:
         self.scenario = scenario
         self.world = generate_world(scenario)
         self.intrinsics = camera_intrinsics(scenario)
-        patch_gripper_stop()
+        patch_gripper_aborts()
         self.sim = MujocoSimulator()
         self.robot = self.sim.add_robot(
             initial_q=scenario.robot.initial_q, initial_hand_width=0.08, kv=STABLE_KV

@@ -42,8 +42,8 @@ import sys
 import xml.etree.ElementTree as ET
 import franky_sim
 from franky_sim.mujoco_simulator import MujocoSimulator
-from robot.sim.franky_fixes import STABLE_KV, patch_gripper_stop
-patch_gripper_stop()
+from robot.sim.franky_fixes import STABLE_KV, patch_gripper_aborts
+patch_gripper_aborts()
 sim = MujocoSimulator()
 sim.add_robot(kv=STABLE_KV)
 if len(sys.argv) > 2:  # a fixed 20 x 30 x 20 mm block (30 mm along base y) at argv[2]

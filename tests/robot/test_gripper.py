@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from robot import limits
-from robot.arm import FrankyArm
+from robot.arm import FrankyArm, call_with_timeout
 from robot.gripper import FrankyGripper, Gripper, GripperError, GripperStopped
 from robot.kinematics import Q_HOME, FR3Kinematics
 
@@ -79,6 +79,44 @@ def test_stop_interrupts_a_move(gripper):
     time.sleep(0.3)
     assert gripper.width() == pytest.approx(width, abs=0.001)  # and stays
     assert gripper.open() > limits.HAND_MAX_WIDTH - 0.003  # and takes the next command
+
+
+def test_a_command_out_of_time_is_stopped_and_the_hand_takes_the_next(gripper, monkeypatch):
+    gripper.open()
+    travel_s = limits.HAND_MAX_WIDTH / limits.HAND_MAX_SPEED
+    monkeypatch.setattr("robot.gripper.COMMAND_MARGIN_S", 0.1 - travel_s)  # 0.1 s allowed
+    t0 = time.monotonic()
+    with pytest.raises(GripperError, match=r"did not finish within 0\.1 s"):
+        gripper.move(0.0)  # ~0.9 s of travel
+    assert time.monotonic() - t0 < 2.0
+    width = gripper.width()
+    time.sleep(0.3)
+    assert gripper.width() == pytest.approx(width, abs=0.001)  # stopped, not still closing
+    monkeypatch.undo()
+    # the next command must not wait for the one given up on (franky queues each command
+    # behind the previous one's answer): bounded here so that a regression fails, not hangs
+    opened = call_with_timeout(gripper.open, 10.0)
+    assert opened > limits.HAND_MAX_WIDTH - 0.003
+
+
+def test_a_command_interrupted_by_a_newer_one_is_answered(gripper):
+    gripper.open()
+    raised: list[BaseException] = []
+
+    def close():
+        try:
+            gripper.move(0.0)
+        except BaseException as e:
+            raised.append(e)
+
+    mover = threading.Thread(target=close)
+    mover.start()
+    time.sleep(0.15)
+    assert call_with_timeout(lambda: gripper.move(0.06), 10.0) == pytest.approx(0.06, abs=0.003)
+    mover.join(2.0)
+    assert not mover.is_alive(), "the interrupted move was never answered"
+    assert raised and isinstance(raised[0], GripperError), raised  # aborted, and said so
+    assert call_with_timeout(gripper.open, 10.0) > limits.HAND_MAX_WIDTH - 0.003
 
 
 def test_grasp_on_nothing_is_not_grasped_and_force_is_clipped(rig):
