@@ -55,7 +55,7 @@ class RigSampler:
         self._thread.join(timeout)
 
     def _run(self) -> None:
-        from robot.sim.client import Mocap, RigChannel, RigUnavailable
+        from robot.sim.client import Mocap, RigChannel, RigError, RigUnavailable
 
         channel = RigChannel(self.host, self.port, timeout=2.0)
         hello, seqs, last_error, images_at = None, {}, None, -np.inf
@@ -80,6 +80,10 @@ class RigSampler:
                     hello, seqs = None, {}
                     if str(e) != last_error:
                         log.debug("rig not answering (recording waits): %s", e)
+                    last_error = str(e)
+                except RigError as e:  # e.g. no new frame in time on a loaded machine
+                    if str(e) != last_error:
+                        log.warning("recording skipped a sample (it goes on): %s", e)
                     last_error = str(e)
         finally:
             channel.close()

@@ -103,6 +103,40 @@ def plan_viewpoint(
     return best[1]
 
 
+def line_of_sight_viewpoint(
+    kin: FR3Kinematics,
+    target: np.ndarray,
+    T_flange_cam: np.ndarray,
+    eye: np.ndarray,
+    q_now: np.ndarray,
+    *,
+    distance: float = 0.30,
+    workspace: limits.Workspace | None = None,
+) -> Viewpoint:
+    """The observation pose on the line from another camera's ``eye`` (e.g. the calibrated
+    fixed camera's centre) to ``target``, ``distance`` from the target. Whatever hides the
+    fruit from a camera on that line, nearer the fruit, would hide it from ``eye`` too: a fruit
+    the other camera sees, this view sees (unless the arm's own reach forbids it).
+
+    Raises:
+        NoViewpoint: as :func:`plan_viewpoint`.
+    """
+    v = np.asarray(target, float) - np.asarray(eye, float)
+    v /= np.linalg.norm(v)
+    elevation = float(np.degrees(np.arcsin(-v[2])))
+    azimuth = float(np.degrees(np.arctan2(v[1], v[0])))
+    return plan_viewpoint(
+        kin,
+        target,
+        T_flange_cam,
+        q_now,
+        distance=distance,
+        elevations=(elevation,),
+        azimuths=(azimuth,),
+        workspace=workspace,
+    )
+
+
 OBSERVE_STANDOFF = 0.30  # m from the fruit to the TCP on the approach axis
 
 

@@ -230,17 +230,12 @@ class HarvestController(AttemptPhases):
 
         def mark(name: str) -> None:
             now = self.arm.state().time_s
-            a.timings_s[name] = now - phase[0]
+            a.timings_s[name] = a.timings_s.get(name, 0.0) + now - phase[0]
             phase[0] = now
 
         plan = None
         try:
-            self._step(State.OBSERVING)
-            self._observe(target, side_view)
-            mark("observe")
-            self._step(State.PERCEIVING)
-            fruit = self._perceive(target, method)
-            mark("perceive")
+            fruit, a.extra["views"] = self._look(target, method, side_view, mark)
             self._step(State.LOCALISING)
             result = self.localisers[method].locate(fruit.observation)
             if isinstance(result, NotLocated):

@@ -5,7 +5,7 @@ backing off after a failure.
 moves the arm for one fruit and decides each phase's outcome; the controller (states, jobs, the
 operator, the stop) mixes it in and provides what it uses: ``arm`` (the guarded arm),
 ``gripper``, ``kin``, ``cell``, ``detector``, ``localisers``, ``layout``, ``config``,
-``on_event``, ``scan_frame``, ``last_plan`` and ``_blocked``. A phase that fails raises
+``on_event``, ``_step``, ``scan_frame``, ``last_plan`` and ``_blocked``. A phase that fails raises
 :class:`Abort` with the attempt's outcome.
 """
 
@@ -26,12 +26,13 @@ from robot.gripper import HOLDING_MIN_WIDTH, GripperError
 from robot.limits import LimitError
 from robot.viewpoints import NoViewpoint
 
-from .planning import PlanError, observation_viewpoint, plan_pick, straight_in
-from .states import Outcome
+from .planning import PlanError, observation_views, plan_pick, straight_in
+from .states import Outcome, State
 
 log = logging.getLogger(__name__)
 
 TWIST_DEG = 35.0  # wrist twist about the approach axis when a straight pull does not detach
+OPEN_WIDTH = 0.075  # m: a hand this wide (of 80 mm) clears a 70 mm orange; else open it first
 
 
 @dataclass(frozen=True)
@@ -46,6 +47,7 @@ class HarvestConfig:
     bin_clearance: float = 0.18  # m above the bin's rim for the release
     radius: float = DEFAULT_RADIUS
     observe: str = "approach"  # first view: "approach" (on the grasp axis) or "above"
+    max_views: int = 3  # views an attempt looks from before it gives the target up as unseen
 
 
 class Abort(Exception):
@@ -56,23 +58,52 @@ class Abort(Exception):
         self.outcome, self.detail = outcome, detail
 
 
+class NotSeen(Abort):
+    """The arm camera does not see the target from this view (another view may)."""
+
+
 class AttemptPhases:
     """See the module docstring."""
 
-    def _observe(self, target: np.ndarray, side_view: bool) -> None:
-        try:
-            vp = observation_viewpoint(
-                self.kin,
-                target,
-                self.cell.calibration.T_flange_eih,
-                self.arm.state().q,
-                retry=int(side_view),
-                first=self.config.observe,
-            )
-        except NoViewpoint as e:
-            raise Abort(Outcome.UNREACHABLE, str(e)) from None
-        self.arm.move_joints(vp.q, dynamics_factor=self.config.transit_factor)
-        self.arm.wait_settled()
+    def _look(
+        self, target: np.ndarray, method: str, side_view: bool, mark
+    ) -> tuple[FruitEstimate, int]:
+        """Observe and perceive until the arm camera sees the target: from each of
+        :func:`observation_views` in turn (up to ``config.max_views``); returns the fruit and
+        the views it took. ``mark(phase)`` adds the robot time since the last mark to a
+        phase."""
+        views = observation_views(
+            self.kin,
+            target,
+            self.cell.calibration.T_flange_eih,
+            self.cell.calibration.T_base_fix[:3, 3],
+            side_view=side_view,
+            first=self.config.observe,
+        )[: self.config.max_views]
+        unseen: Abort | None = None
+        for n, plan_view in enumerate(views):
+            if self.state is not State.OBSERVING:  # (a view that cannot be planned stays)
+                self._step(State.OBSERVING)
+            try:
+                vp = plan_view(self.arm.state().q)
+                self.arm.keepout.check_configuration(vp.q, "observation pose refused")
+            except (NoViewpoint, LimitError) as e:
+                log.info("view %d of %s: %s", n + 1, np.round(target, 3).tolist(), e)
+                continue
+            self.arm.move_joints(vp.q, dynamics_factor=self.config.transit_factor)
+            self.arm.wait_settled()
+            mark("observe")
+            self._step(State.PERCEIVING)
+            try:
+                fruit = self._perceive(target, method)
+            except NotSeen as e:
+                log.info("view %d: %s; looking from elsewhere", n + 1, e.detail)
+                unseen = e
+                continue
+            finally:
+                mark("perceive")
+            return fruit, n + 1
+        raise unseen or Abort(Outcome.UNREACHABLE, "no observation pose reaches the target")
 
     def _perceive(self, target: np.ndarray, method: str) -> FruitEstimate:
         if self.scan_frame is None:
@@ -90,9 +121,9 @@ class AttemptPhases:
         near_eih = [f for f in seen.fruits if dist(f, "eih") < gate]
         if not near_eih:
             if any(dist(f, "fix") < gate for f in seen.fruits):
-                raise Abort(Outcome.SINGLE_CAMERA, "only the fixed camera sees the target")
+                raise NotSeen(Outcome.SINGLE_CAMERA, "only the fixed camera sees the target")
             n = len(seen.detections.get("eih", []))
-            raise Abort(Outcome.NO_DETECTION, f"no fruit at the target ({n} eye-in-hand boxes)")
+            raise NotSeen(Outcome.NO_DETECTION, f"no fruit at the target ({n} eye-in-hand boxes)")
         fruit = min(near_eih, key=lambda f: dist(f, "eih"))
         needs = getattr(self.localisers[method], "cameras", ("fix", "eih"))
         if "fix" in needs and fruit.fix is None:
@@ -116,8 +147,7 @@ class AttemptPhases:
         return plan
 
     def _approach(self, plan: GraspPlan) -> None:
-        if self.gripper.width() < 0.075:
-            self.gripper.open()
+        self._open_hand()
         state = self.arm.state()
         if not straight_in(self.kin, self.cell.arm.workspace, plan, state.q, state.T_base_tcp):
             self.arm.move_joints(plan.q_pregrasp, dynamics_factor=self.config.transit_factor)
@@ -168,13 +198,16 @@ class AttemptPhases:
             raise Abort(Outcome.DROPPED, "the hand was empty over the bin")
         self.gripper.open()
 
+    def _open_hand(self) -> None:
+        if self.gripper.width() < OPEN_WIDTH:
+            self.gripper.open()
+
     # ------------------------------------------------------------------ recovery
 
     def _back_off(self, plan: GraspPlan | None) -> None:
         """After a failed attempt near the tree: open the hand, pull straight back out."""
         try:
-            if self.gripper.width() < 0.075:
-                self.gripper.open()
+            self._open_hand()
             T = self.arm.state().T_base_tcp
             if plan is not None and np.linalg.norm(T[:3, 3] - plan.G) < 0.2:
                 back = T.copy()

@@ -2,7 +2,8 @@
 
 :func:`observation_viewpoint` chooses the arm camera's pose (first on the grasp's approach
 axis, so the approach is then one straight motion; a retry from the side and above, past the
-leaves that hid the fruit). :func:`plan_pick` chooses the grasp — horizontal first, tilted down
+leaves that hid the fruit); :func:`observation_views` orders the views to look from until the
+arm camera sees the fruit. :func:`plan_pick` chooses the grasp — horizontal first, tilted down
 for low fruit — and a pre-grasp configuration from which the straight approach and the straight
 pull are continuous (IK branches differ: from some, the line in crosses a wrist singularity)
 and clear of the keep-out zones. :func:`straight_in` says whether the arm can go straight in
@@ -12,7 +13,7 @@ from where it is.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -21,7 +22,13 @@ from robot.keepout import KeepOutError
 from robot.kinematics import Q_PARK, FR3Kinematics
 from robot.limits import LimitError, Workspace
 from robot.motion_checks import check_linear_path
-from robot.viewpoints import NoViewpoint, Viewpoint, approach_viewpoint, plan_viewpoint
+from robot.viewpoints import (
+    NoViewpoint,
+    Viewpoint,
+    approach_viewpoint,
+    line_of_sight_viewpoint,
+    plan_viewpoint,
+)
 
 ELEVATIONS = (40.0, 30.0, 50.0, 20.0, 60.0)  # as in data collection: the learners' views
 RETRY_ELEVATIONS = (25.0, 10.0, 40.0)
@@ -71,6 +78,27 @@ def observation_viewpoint(
         elevations=RETRY_ELEVATIONS,
         azimuths=RETRY_AZIMUTHS,
     )
+
+
+def observation_views(
+    kin: FR3Kinematics,
+    target: np.ndarray,
+    T_flange_cam: np.ndarray,
+    fixed_eye: np.ndarray,
+    *,
+    side_view: bool = False,
+    first: str = "approach",
+) -> list[Callable[[np.ndarray], Viewpoint]]:
+    """The views to look for a fruit from, in order, each a planner of the current
+    configuration (raising :class:`NoViewpoint`): the first view (on the grasp axis, unless
+    ``side_view``), then along the fixed camera's line of sight (``fixed_eye``: its calibrated
+    centre; it saw the fruit, so a camera on that line sees it too), then from the side."""
+    views = [
+        lambda q: observation_viewpoint(kin, target, T_flange_cam, q, first=first),
+        lambda q: line_of_sight_viewpoint(kin, target, T_flange_cam, fixed_eye, q),
+        lambda q: observation_viewpoint(kin, target, T_flange_cam, q, retry=1),
+    ]
+    return views[1:] if side_view else views
 
 
 def plan_pick(

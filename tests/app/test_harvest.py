@@ -84,13 +84,16 @@ def test_emergency_stop_halts_within_100_ms(rig, controller):
         time.sleep(0.0005)
     wall_s, robot_s = time.perf_counter() - t0, s.time_s - robot_t0
     print(f"emergency stop: at rest {robot_s * 1e3:.0f} ms robot time, {wall_s * 1e3:.0f} ms wall")
-    # the robot's own clock is the physical measure (the simulator may run slower than real
-    # time on a loaded machine; wall time is then longer, and bounded loosely)
-    assert robot_s < 0.1, f"{robot_s * 1e3:.0f} ms (robot time) from the stop call to rest"
-    assert wall_s < 0.3, f"{wall_s * 1e3:.0f} ms (wall) from the stop call to rest"
-    time.sleep(0.3)
-    assert controller.state is State.STOPPED and job.is_alive()  # waiting for the operator
-    controller.home()
+    try:
+        # the robot's own clock is the physical measure (the simulator runs slower than real
+        # time on a loaded machine: CI saw 78 ms robot time in 337 ms wall), so wall time is
+        # bounded loosely
+        assert robot_s < 0.1, f"{robot_s * 1e3:.0f} ms (robot time) from the stop call to rest"
+        assert wall_s < 1.0, f"{wall_s * 1e3:.0f} ms (wall) from the stop call to rest"
+        time.sleep(0.3)
+        assert controller.state is State.STOPPED and job.is_alive()  # waiting for the operator
+    finally:
+        controller.home()  # the next tests move the arm
     job.join(60)
     assert not job.is_alive() and controller.state is State.IDLE
     assert any(k == "stop" for k, _ in controller.events)

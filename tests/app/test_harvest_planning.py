@@ -59,3 +59,40 @@ def test_a_turned_approach_turns_about_the_vertical():
     plan = plan_grasp(G, yaw_deg=25.0)
     assert np.allclose(plan.axis, [np.cos(np.radians(25)), np.sin(np.radians(25)), 0.0])
     assert np.allclose(plan.T_pregrasp[:3, 3], G - 0.15 * plan.axis)
+
+
+def test_the_line_of_sight_view_looks_along_the_fixed_cameras_ray(kin):
+    from localisation import geometry as g
+    from robot.sim.scenario import load_scenario
+    from robot.sim.world import nominal_extrinsics
+    from robot.viewpoints import line_of_sight_viewpoint
+
+    T_base_fix, T_flange_eih = nominal_extrinsics(load_scenario("default"))
+    eye, target = T_base_fix[:3, 3], np.array([0.55, 0.10, 0.70])
+    vp = line_of_sight_viewpoint(kin, target, T_flange_eih, eye, Q_PARK)
+    ray = (target - eye) / np.linalg.norm(target - eye)
+    cam = vp.T_base_cam[:3, 3]
+    assert np.linalg.norm(cam - (target - 0.30 * ray)) < 1e-6  # on the ray, 0.30 m short
+    assert vp.T_base_cam[:3, 2] @ ray > np.cos(np.radians(0.1))  # looking along it
+    # what the arm reaches is that camera pose, through the hand-eye transform
+    T_cam = kin.fk(vp.q) @ g.invert(kin.T_flange_tcp) @ T_flange_eih
+    assert np.linalg.norm(T_cam[:3, 3] - cam) < 1e-3
+
+
+def test_views_are_tried_on_axis_then_along_the_fixed_cameras_ray_then_from_the_side(kin):
+    from app.harvest.planning import observation_views
+    from robot.sim.scenario import load_scenario
+    from robot.sim.world import nominal_extrinsics
+    from robot.viewpoints import approach_viewpoint
+
+    T_base_fix, T_flange_eih = nominal_extrinsics(load_scenario("default"))
+    target = np.array([0.55, 0.10, 0.70])
+    views = observation_views(kin, target, T_flange_eih, T_base_fix[:3, 3])
+    first = views[0](Q_PARK)
+    assert np.allclose(first.q, approach_viewpoint(kin, target, T_flange_eih, Q_PARK).q)
+    poses = [v(Q_PARK).T_base_cam for v in views]
+    assert len(poses) == 3 and all(
+        np.linalg.norm(poses[i][:3, 3] - poses[i + 1][:3, 3]) > 0.05 for i in range(2)
+    )
+    side = observation_views(kin, target, T_flange_eih, T_base_fix[:3, 3], side_view=True)
+    assert len(side) == 2 and np.allclose(side[0](Q_PARK).T_base_cam, poses[1])
