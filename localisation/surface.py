@@ -8,6 +8,12 @@ is the box's pixels inside the inscribed ellipse whose depth lies within the fru
 extent behind the surface point: background behind the fruit and occluders in front are left
 out.
 
+Given the colour image, both use only the box's pixels of a ripe orange's colour (a hue between
+red and yellow-orange, strongly saturated: :func:`fruit_colour_mask`). A leaf over the box
+centre is green, a branch grey-brown: without this gate the centre depth, and then the whole
+cloud, can lie on the leaf in front of the fruit (seen in the harvest trial: a sphere fit 37 mm
+short). A box with too few such pixels (an unripe fruit, odd light) is used ungated.
+
 Missing or implausible depth gives a :class:`NoSurfacePoint` with a reason, never NaN or 0.
 """
 
@@ -42,6 +48,10 @@ class SurfaceConfig:
         min_size, max_size: plausible metric width of a fruit's box.
         front_margin: cloud points may lie this far in front of the surface point (noise).
         max_radius: deepest cloud point behind the surface point is ``2 · max_radius``.
+        max_hue_deg, min_saturation, min_value: a fruit-coloured pixel's HSV hue (from red,
+            0°), saturation and value (0–1).
+        min_colour_fraction: of the box that must be fruit-coloured for the colour gate to
+            apply.
     """
 
     patch_fraction: float = 0.12
@@ -54,6 +64,10 @@ class SurfaceConfig:
     max_size: float = 0.25
     front_margin: float = 0.012
     max_radius: float = 0.06
+    max_hue_deg: float = 50.0
+    min_saturation: float = 0.6
+    min_value: float = 0.08
+    min_colour_fraction: float = 0.1
 
 
 @dataclass(frozen=True)
@@ -95,8 +109,10 @@ def surface_point(
     intrinsics: Intrinsics,
     T_base_cam: np.ndarray,
     config: SurfaceConfig = SurfaceConfig(),
+    color: np.ndarray | None = None,
 ) -> SurfacePoint | NoSurfacePoint:
-    """The surface point and point cloud of ``detection`` from an aligned depth image."""
+    """The surface point and point cloud of ``detection`` from an aligned depth image (and,
+    when given, the ``uint8 (H, W, 3)`` RGB image it is aligned to: the colour gate)."""
     h, w = depth.shape
     if (w, h) != (intrinsics.width, intrinsics.height):
         raise ValueError(f"depth is {w}×{h}, intrinsics {intrinsics.width}×{intrinsics.height}")
@@ -107,9 +123,15 @@ def surface_point(
         return NoSurfacePoint(NoDepthReason.BAD_BOX, f"box {detection.bbox_xyxy} is empty here")
     u, v = detection.centre
     side = min(x1 - x0, y1 - y0)
-    d, n = _robust_depth(depth, u, v, side * config.patch_fraction, config.min_patch_pixels)
+    box = depth[by0:by1, bx0:bx1]
+    if color is not None:
+        fruit = fruit_colour_mask(color[by0:by1, bx0:bx1], config)
+        if fruit.mean() >= config.min_colour_fraction:
+            box = np.where(fruit, box, 0.0)
+    bu, bv = u - bx0, v - by0  # the centre in the box's pixels
+    d, n = _robust_depth(box, bu, bv, side * config.patch_fraction, config.min_patch_pixels)
     if d is None:
-        d, n = _robust_depth(depth, u, v, side * config.inner_fraction, 1)
+        d, n = _robust_depth(box, bu, bv, side * config.inner_fraction, 1)
         area = (2 * side * config.inner_fraction) ** 2
         if d is None or n < config.min_valid_fraction * area:
             return NoSurfacePoint(
@@ -129,7 +151,7 @@ def surface_point(
         )
     p_cam = g.deproject(intrinsics, np.array([u, v]), d)
     T = np.asarray(T_base_cam, dtype=np.float64)
-    cloud = _cloud(depth, intrinsics, (bx0, by0, bx1, by1), detection, d, config)
+    cloud = _cloud(box, intrinsics, (bx0, by0, bx1, by1), detection, d, config)
     return SurfacePoint(
         uv=(float(u), float(v)),
         depth=float(d),
@@ -144,8 +166,29 @@ def surface_point(
 def frame_surface_point(
     detection: Detection, frame: RGBDFrame, config: SurfaceConfig = SurfaceConfig()
 ) -> SurfacePoint | NoSurfacePoint:
-    """:func:`surface_point` from a whole frame (its depth, intrinsics and calibrated pose)."""
-    return surface_point(detection, frame.depth, frame.intrinsics, frame.T_base_cam, config)
+    """:func:`surface_point` from a whole frame (its depth, colour, intrinsics and calibrated
+    pose)."""
+    return surface_point(
+        detection, frame.depth, frame.intrinsics, frame.T_base_cam, config, frame.color
+    )
+
+
+def fruit_colour_mask(rgb: np.ndarray, config: SurfaceConfig = SurfaceConfig()) -> np.ndarray:
+    """Which pixels of a ``uint8 (..., 3)`` RGB image have a ripe orange's colour: red the
+    largest channel, green above blue (hue 0–60°), hue at most ``max_hue_deg``, saturation and
+    value above their minima."""
+    c = rgb.astype(np.float32) / 255.0
+    r, gr, b = c[..., 0], c[..., 1], c[..., 2]
+    hi, lo = c.max(axis=-1), c.min(axis=-1)
+    chroma = hi - lo
+    hue = 60.0 * (gr - b) / np.maximum(chroma, 1e-6)
+    return (
+        (r >= hi)
+        & (gr >= b)
+        & (hue <= config.max_hue_deg)
+        & (chroma >= config.min_saturation * np.maximum(hi, 1e-6))
+        & (hi >= config.min_value)
+    )
 
 
 def _robust_depth(depth, u, v, half, min_pixels) -> tuple[float | None, int]:
@@ -160,9 +203,9 @@ def _robust_depth(depth, u, v, half, min_pixels) -> tuple[float | None, int]:
     return float(np.median(valid)), int(valid.size)
 
 
-def _cloud(depth, intrinsics, box, det: Detection, d_surface: float, config) -> np.ndarray:
+def _cloud(patch, intrinsics, box, det: Detection, d_surface: float, config) -> np.ndarray:
+    """The cloud from ``patch``, the (gated) depth of the pixels in ``box``."""
     bx0, by0, bx1, by1 = box
-    patch = depth[by0:by1, bx0:bx1]
     vs, us = np.mgrid[by0:by1, bx0:bx1]
     x0, y0, x1, y1 = det.bbox_xyxy
     cu, cv = (x0 + x1) / 2, (y0 + y1) / 2

@@ -86,3 +86,32 @@ def test_depth_of_the_wrong_size_is_refused():
         surface_point(
             Detection((0, 0, 9, 9), 1, 0, "o"), np.ones((10, 10), np.float32), K, np.eye(4)
         )
+
+
+FRUIT_RGB, LEAF_RGB, BARK_RGB = (242, 115, 13), (41, 107, 31), (92, 64, 41)  # the sim's colours
+
+
+def test_fruit_colour_is_orange_not_leaf_or_bark():
+    from localisation.surface import fruit_colour_mask
+
+    shades = [tuple(int(c * k) for c in FRUIT_RGB) for k in (1.0, 0.6, 0.3)]  # lit to shaded
+    px = np.array([[*shades, LEAF_RGB, BARK_RGB, (250, 250, 250), (20, 20, 20)]], np.uint8)
+    assert fruit_colour_mask(px).tolist() == [[True, True, True, False, False, False, False]]
+
+
+def test_a_leaf_over_the_box_centre_is_left_out_by_its_colour():
+    c = np.array([0.0, 0.0, 0.6])
+    depth, det = sphere_depth(c, 0.035)
+    color = np.zeros((*depth.shape, 3), np.uint8)
+    color[depth < 2.0] = FRUIT_RGB
+    x0, y0, x1, y1 = (int(v) for v in det.bbox_xyxy)
+    band = slice(y0 + (y1 - y0) // 3, y0 + 2 * (y1 - y0) // 3)  # a leaf across the middle
+    depth[band, x0:x1], color[band, x0:x1] = 0.55, LEAF_RGB
+    fooled = surface_point(det, depth, K, np.eye(4))
+    assert abs(fooled.depth - 0.55) < 1e-3  # by depth alone, the surface is the leaf's
+    sp = surface_point(det, depth, K, np.eye(4), color=color)
+    assert isinstance(sp, SurfacePoint)
+    # the fruit beside the leaf: off the centre, so up to a centimetre behind its front
+    assert 0 <= sp.depth - (0.6 - 0.035) < 0.01, sp.depth
+    dist = np.linalg.norm(sp.cloud_base - c, axis=1)
+    assert len(dist) > 100 and np.abs(dist - 0.035).max() < 1e-3  # only the fruit
