@@ -19,6 +19,11 @@ from localisation import geometry as g
 from . import limits
 from .kinematics import FR3Kinematics
 
+VIEW_DISTANCE = 0.40  # m, camera to fruit centre for a second look (see below)
+# A camera 0.30 m from a fruit's centre has its front 0.265 m away: nearer than the D415's
+# minimum range (0.28 m at 640×480, robot.cameras.noise), so no depth and no surface point: why
+# the harvest loop's side views at 0.30 m never saw a fruit.
+
 
 @dataclass(frozen=True)
 class Viewpoint:
@@ -110,7 +115,7 @@ def line_of_sight_viewpoint(
     eye: np.ndarray,
     q_now: np.ndarray,
     *,
-    distance: float = 0.30,
+    distance: float = VIEW_DISTANCE,
     workspace: limits.Workspace | None = None,
 ) -> Viewpoint:
     """The observation pose on the line from another camera's ``eye`` (e.g. the calibrated

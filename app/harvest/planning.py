@@ -23,6 +23,7 @@ from robot.kinematics import Q_PARK, FR3Kinematics
 from robot.limits import LimitError, Workspace
 from robot.motion_checks import check_linear_path
 from robot.viewpoints import (
+    VIEW_DISTANCE,
     NoViewpoint,
     Viewpoint,
     approach_viewpoint,
@@ -74,7 +75,7 @@ def observation_viewpoint(
         target,
         T_flange_cam,
         q_now,
-        distance=0.30,
+        distance=VIEW_DISTANCE,
         elevations=RETRY_ELEVATIONS,
         azimuths=RETRY_AZIMUTHS,
     )

@@ -63,16 +63,22 @@ def test_a_turned_approach_turns_about_the_vertical():
 
 def test_the_line_of_sight_view_looks_along_the_fixed_cameras_ray(kin):
     from localisation import geometry as g
+    from localisation.types import Intrinsics
+    from robot.cameras.noise import D415Noise
     from robot.sim.scenario import load_scenario
     from robot.sim.world import nominal_extrinsics
-    from robot.viewpoints import line_of_sight_viewpoint
+    from robot.viewpoints import VIEW_DISTANCE, line_of_sight_viewpoint
+
+    K615 = Intrinsics(640, 480, 615.0, 615.0, 319.5, 239.5)  # the D415's colour (and depth)
 
     T_base_fix, T_flange_eih = nominal_extrinsics(load_scenario("default"))
     eye, target = T_base_fix[:3, 3], np.array([0.55, 0.10, 0.70])
     vp = line_of_sight_viewpoint(kin, target, T_flange_eih, eye, Q_PARK)
     ray = (target - eye) / np.linalg.norm(target - eye)
     cam = vp.T_base_cam[:3, 3]
-    assert np.linalg.norm(cam - (target - 0.30 * ray)) < 1e-6  # on the ray, 0.30 m short
+    assert np.linalg.norm(cam - (target - VIEW_DISTANCE * ray)) < 1e-6  # on the ray, short of it
+    # and far enough for depth: the fruit's front beyond the camera's minimum range
+    assert D415Noise().min_z_for(K615) + 0.05 < VIEW_DISTANCE - 0.035
     assert vp.T_base_cam[:3, 2] @ ray > np.cos(np.radians(0.1))  # looking along it
     # what the arm reaches is that camera pose, through the hand-eye transform
     T_cam = kin.fk(vp.q) @ g.invert(kin.T_flange_tcp) @ T_flange_eih
