@@ -123,7 +123,16 @@ def _as_rig(scenario, channel, hello, *, started_here, process=None) -> SimRig:
 
 def _spawn(scenario, seed, overrides, log_file) -> subprocess.Popen:
     path = str(resolve_scenario_path(scenario))
-    cmd = [sys.executable, "-m", "app.cli", "sim", "--scenario", path]
+    cmd = [
+        sys.executable,
+        "-m",
+        "app.cli",
+        "sim",
+        "--scenario",
+        path,
+        "--exit-with",
+        str(os.getpid()),
+    ]
     if seed is not None:
         cmd += ["--seed", str(seed)]
     if "host" in overrides:

@@ -19,6 +19,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_scenario_args(p)
     p.add_argument("--host", help="loopback address to serve on (overrides the scenario)")
     p.add_argument("--port", type=int, help="rig channel port (overrides the scenario)")
+    p.add_argument(
+        "--exit-with",
+        type=int,
+        metavar="PID",
+        help="stop when process PID ends (how commands start their own rig)",
+    )
     p.set_defaults(func=run)
 
 
@@ -71,6 +77,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"pickpoint sim: {e}")
         return 2
     rig.install_signal_handlers()
+    if args.exit_with:
+        rig.stop_with(args.exit_with)
     print(
         f"pickpoint sim: scenario {scenario.name!r} seed {scenario.seed}; robot at "
         f"{scenario.robot.host}, rig channel {scenario.robot.host}:{scenario.robot.rig_port}",

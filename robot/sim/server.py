@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import os
 import signal
 import socket
 import socketserver
@@ -150,6 +151,24 @@ class Rig:
     def install_signal_handlers(self) -> None:
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, lambda *_: self.stop())
+
+    def stop_with(self, parent_pid: int, period: float = 0.5) -> None:
+        """Stop when process ``parent_pid`` ends (a rig that a command started must not outlive
+        it: a killed trial left its rig holding the address, and the next run refused)."""
+
+        def watch() -> None:  # (a daemon thread: it ends with the process)
+            while True:
+                try:
+                    os.kill(parent_pid, 0)
+                except ProcessLookupError:
+                    log.warning("process %d that started this rig has ended: stopping", parent_pid)
+                    self.stop()
+                    return
+                except PermissionError:  # alive, another user's
+                    pass
+                time.sleep(period)
+
+        threading.Thread(target=watch, name="parent-watch", daemon=True).start()
 
     # ------------------------------------------------------------------ physics thread
 

@@ -138,3 +138,32 @@ def test_surface_points_from_rig_frames_lie_on_the_fruit(rig):
         assert err <= tol, f"fruit {label['id']}: {err * 1e3:.2f} mm > {tol * 1e3:.2f} mm"
         checked += 1
     assert checked >= 2
+
+
+def test_a_rig_ends_with_the_command_that_started_it():
+    """A command killed outright (no clean-up runs) must not leave its rig holding the address."""
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    from robot.rig import rig_answers
+
+    host, port = "127.0.0.66", 1366
+    code = (
+        "import time; from robot.rig import sim_rig; "
+        f"ctx = sim_rig('default', host={host!r}, port={port}); ctx.__enter__(); "
+        "print('ready', flush=True); time.sleep(300)"
+    )
+    env = {**os.environ, "MUJOCO_GL": "egl"}
+    cmd = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True, env=env)
+    try:
+        assert cmd.stdout.readline().strip() == "ready"
+        assert rig_answers(host, port)
+    finally:
+        cmd.send_signal(signal.SIGKILL)
+        cmd.wait()
+    end = time.monotonic() + 20
+    while rig_answers(host, port):
+        assert time.monotonic() < end, "the rig outlived the command that started it by 20 s"
+        time.sleep(0.5)
