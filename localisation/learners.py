@@ -30,6 +30,7 @@ from .localisers import Located, NotLocated, Result
 from .observation import Observation, check_observation
 
 MM = 1000.0
+RAY_SCALE = 35.0  # learned_full's rays, unit vectors scaled to the order of a fruit radius in mm
 PAPER_LEARNERS = (
     "lr",
     "dt",
@@ -132,8 +133,8 @@ def full_features(obs: Sequence[Observation]) -> np.ndarray:
             [
                 np.asarray(o.c_fix) * MM,
                 np.asarray(o.c_eih) * MM,
-                o.ray("fix") * 35,
-                o.ray("eih") * 35,
+                o.ray("fix") * RAY_SCALE,
+                o.ray("eih") * RAY_SCALE,
             ]
         )
         for o in obs

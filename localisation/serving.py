@@ -2,10 +2,10 @@
 
 A saved learner is a folder ``<dir>/<name>/`` holding ``model.skops`` (the fitted scikit-learn
 estimators, saved without pickle), ``model.onnx`` (the three per-axis models, or
-``learned_full``'s one, converted with skl2onnx and merged into one graph) and ``meta.json``
-(method, training metadata, date, feature layout). :class:`OnnxLearner` predicts with
-onnxruntime — tens of microseconds a sample, where scikit-learn's own ``predict`` takes
-0.2–100 ms — and behaves like any other localiser.
+``learned_full``'s one, as one small graph from :mod:`localisation.onnx_graphs`: observation
+in metres → G in metres) and ``meta.json`` (method, training metadata, date, feature layout).
+:class:`OnnxLearner` predicts with onnxruntime — tens of microseconds a sample, where
+scikit-learn's own ``predict`` takes 0.2–100 ms — and behaves like any other localiser.
 """
 
 from __future__ import annotations
@@ -19,6 +19,7 @@ import numpy as np
 from .learners import MM, LearnedLocaliser, axis_features, full_features, locate_with
 from .localisers import Result
 from .observation import Observation
+from .onnx_graphs import GRAPH_INPUT, graph_input
 
 TRUSTED_PREFIXES = ("sklearn.",)
 
@@ -26,33 +27,22 @@ TRUSTED_PREFIXES = ("sklearn.",)
 def save_learner(learner: LearnedLocaliser, directory: Path, extra: dict | None = None) -> Path:
     """Write ``learner`` (fitted) to ``directory/<name>/``; returns that folder."""
     import skops.io as sio
-    from skl2onnx import to_onnx
+
+    from .onnx_graphs import learner_model
 
     if not learner.fitted:
         raise ValueError(f"learner {learner.name!r} is not fitted")
     out = Path(directory) / learner.name
     out.mkdir(parents=True, exist_ok=True)
     sio.dump(learner.models, out / "model.skops")
-    from onnx import compose
-
-    n_features = 12 if learner.name == "learned_full" else 2
-    graphs = [
-        compose.add_prefix(
-            to_onnx(_exportable(m), np.zeros((1, n_features), dtype=np.float32), target_opset=17),
-            f"axis{i}_",
-        )
-        for i, m in enumerate(learner.models)
-    ]
-    merged = graphs[0]
-    for graph in graphs[1:]:  # one graph, one session run per prediction
-        merged = compose.merge_models(merged, graph, io_map=[])
-    (out / "model.onnx").write_bytes(merged.SerializeToString())
-    files = ["model.onnx"]
+    model = learner_model(learner.name, learner.models)
+    (out / "model.onnx").write_bytes(model.SerializeToString())
     meta = {
         "method": learner.name,
         "seed": learner.seed,
         "training": learner.training,
-        "onnx": files,
+        "onnx": ["model.onnx"],
+        "onnx_input": GRAPH_INPUT,
         "features": "learned_full: c_fix, c_eih (mm), ray_fix, ray_eih (×35)"
         if learner.name == "learned_full"
         else "per axis a: (a_fix, a_eih) in mm → a_G in mm",
@@ -61,38 +51,6 @@ def save_learner(learner: LearnedLocaliser, directory: Path, extra: dict | None 
     }
     (out / "meta.json").write_text(json.dumps(meta, indent=2))
     return out
-
-
-def _exportable(model):
-    """The model as ONNX should compute it, exactly but cheaper or more precisely. A
-    linear-kernel SVR is exported as the linear function it is (``coef_ · x + intercept_``):
-    ONNX's SVMRegressor sums kernel products with the support vectors in float32, which on
-    millimetre coordinates (~500) loses up to 10 mm."""
-    from sklearn.ensemble import BaggingRegressor
-    from sklearn.linear_model import LinearRegression
-    from sklearn.svm import SVR
-
-    def linear(coef, intercept, n) -> LinearRegression:
-        lin = LinearRegression()
-        lin.coef_ = np.asarray(coef, dtype=np.float64).ravel()
-        lin.intercept_ = float(np.ravel(intercept)[0])
-        lin.n_features_in_ = n
-        return lin
-
-    if isinstance(model, SVR) and model.kernel == "linear":
-        return linear(model.coef_, model.intercept_, model.n_features_in_)
-    # Bagging of linear models on every feature is the mean linear model, exactly: export that
-    # instead of 100 graphs (≈ 340 µs → 20 µs a prediction).
-    n = getattr(model, "n_features_in_", 0)
-    if (
-        isinstance(model, BaggingRegressor)
-        and all(isinstance(e, LinearRegression) for e in model.estimators_)
-        and all(list(f) == list(range(n)) for f in model.estimators_features_)
-    ):
-        coef = np.mean([e.coef_ for e in model.estimators_], axis=0)
-        intercept = np.mean([e.intercept_ for e in model.estimators_])
-        return linear(coef, intercept, n)
-    return model
 
 
 def load_learner(folder: Path) -> LearnedLocaliser:
@@ -127,10 +85,20 @@ class OnnxLearner:
         self.session = ort.InferenceSession(
             str(folder / self.meta["onnx"][0]), opts, providers=["CPUExecutionProvider"]
         )
-        self._inputs = [i.name for i in self.session.get_inputs()]  # one per axis model
+        self._inputs = [i.name for i in self.session.get_inputs()]
+        self._outputs = [o.name for o in self.session.get_outputs()]
+        self._legacy = self.meta.get("onnx_input") != GRAPH_INPUT
 
     def predict(self, observations: list[Observation]) -> np.ndarray:
         """(N, 3) metres."""
+        if self._legacy:
+            return self._predict_legacy(observations)
+        X = graph_input(self.name, observations)
+        return self.session.run(self._outputs, {self._inputs[0]: X})[0]
+
+    def _predict_legacy(self, observations: list[Observation]) -> np.ndarray:
+        """A model saved before the graphs took the observation in metres: skl2onnx's graphs,
+        float32 features in millimetres, one input per axis model."""
         if self.name == "learned_full":
             X = full_features(observations).astype(np.float32)
             y = self.session.run(None, {self._inputs[0]: X})[0]
