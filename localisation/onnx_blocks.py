@@ -1,7 +1,8 @@
 """The node blocks of :mod:`localisation.onnx_graphs`: trees, AdaBoost medians, perceptrons.
 
-Each block reads the features ``x`` (N, n_in) float64 in millimetres and returns the name of
-an (N, n_out) float64 tensor, its contribution to G in millimetres.
+Each block reads the graph input ``obs`` (N, n_in) float64 in metres, where the learner's
+features are ``obs × k`` (mm), and returns the name of an (N, n_out) float64 tensor: its
+contribution to G in metres (the learners' millimetres × ``out``).
 """
 
 from __future__ import annotations
@@ -9,98 +10,129 @@ from __future__ import annotations
 import numpy as np
 
 I64 = np.int64
-FLOAT, DOUBLE, INT32 = 1, 11, 6  # onnx.TensorProto's element types
+INT32 = 6  # onnx.TensorProto.INT32
+SIGN = np.int64(-(2**63))
 
 
-def tree_block(g, x: str, trees: list, n_out: int) -> str:
-    """Every tree as one tree of a single ``TreeEnsembleRegressor`` (SUM, leaf values scaled),
-    the features compared in float32 as scikit-learn's trees compare them."""
+def tree_block(g, obs: str, trees: list, k, out: float, bias, n_out: int):
+    """Every tree as one tree of a single ``TreeEnsemble`` (ai.onnx.ml 5, SUM, float64), its
+    leaves scaled; ``bias`` (n_out,) is added to the leaves of one tree per output. Returns
+    the output's name and what of ``bias`` is left (for outputs that no tree predicts)."""
+    keys = ("featureids", "splits", "truenodeids", "trueleafs", "falsenodeids", "falseleafs")
     a: dict[str, list] = {
-        k: []
-        for k in (
-            "nodes_treeids",
-            "nodes_nodeids",
-            "nodes_featureids",
-            "nodes_values",
-            "nodes_modes",
-            "nodes_truenodeids",
-            "nodes_falsenodeids",
-            "target_treeids",
-            "target_nodeids",
-            "target_ids",
-            "target_weights",
-        )
+        key: [] for key in (*keys, "leaf_targetids", "leaf_weights", "tree_roots")
     }
-    for tid, (tree, columns, target, scale) in enumerate(trees):
-        leaf = tree.children_left == -1
+    bias = np.array(bias, dtype=np.float64)
+    for tree, columns, target, scale in trees:
+        is_leaf = tree.children_left == -1
         ids = np.arange(tree.node_count)
-        a["nodes_treeids"] += [tid] * tree.node_count
-        a["nodes_nodeids"] += ids.tolist()
-        a["nodes_featureids"] += np.where(
-            leaf, 0, columns[np.where(leaf, 0, tree.feature)]
-        ).tolist()
-        a["nodes_values"] += np.where(leaf, 0.0, float32_at_most(tree.threshold)).tolist()
-        a["nodes_modes"] += np.where(leaf, "LEAF", "BRANCH_LEQ").tolist()
-        a["nodes_truenodeids"] += np.where(leaf, 0, tree.children_left).tolist()
-        a["nodes_falsenodeids"] += np.where(leaf, 0, tree.children_right).tolist()
-        leaves = ids[leaf]
-        a["target_treeids"] += [tid] * len(leaves)
-        a["target_nodeids"] += leaves.tolist()
-        a["target_ids"] += [int(target)] * len(leaves)
-        a["target_weights"] += (scale * tree.value[leaves, 0, 0]).tolist()
-    x32 = g.op("Cast", x, to=FLOAT)
+        # Global positions: interior nodes, and leaves, numbered across all trees.
+        inner, leaves = ids[~is_leaf], ids[is_leaf]
+        pos = np.empty(tree.node_count, dtype=I64)
+        pos[inner] = len(a["featureids"]) + np.arange(len(inner))
+        pos[leaves] = len(a["leaf_weights"]) + np.arange(len(leaves))
+        weights = tree.value[leaves, 0, 0] * scale * out + bias[target]
+        bias[target] = 0.0
+        a["leaf_targetids"] += [int(target)] * len(leaves)
+        a["leaf_weights"] += weights.tolist()
+        if not len(inner):  # a single leaf: a split that every finite input takes
+            a["tree_roots"].append(len(a["featureids"]))
+            a["featureids"].append(0)
+            a["splits"].append(np.inf)
+            for side in ("true", "false"):
+                a[f"{side}nodeids"].append(int(pos[0]))
+                a[f"{side}leafs"].append(1)
+            continue
+        a["tree_roots"].append(int(pos[0]))
+        cols = columns[tree.feature[inner]]
+        a["featureids"] += cols.tolist()
+        a["splits"] += split_points(tree.threshold[inner], k[cols]).tolist()
+        for side, child in (("true", tree.children_left), ("false", tree.children_right)):
+            a[f"{side}nodeids"] += pos[child[inner]].tolist()
+            a[f"{side}leafs"] += is_leaf[child[inner]].astype(int).tolist()
+    from onnx import numpy_helper
+
+    def tensor(values, dtype):
+        return numpy_helper.from_array(np.asarray(values, dtype=dtype))
+
     y = g.op(
-        "TreeEnsembleRegressor",
-        x32,
+        "TreeEnsemble",
+        obs,
+        nodes_featureids=a["featureids"],
+        nodes_splits=tensor(a["splits"], np.float64),
+        nodes_modes=tensor(np.zeros(len(a["splits"])), np.uint8),  # BRANCH_LEQ
+        nodes_truenodeids=a["truenodeids"],
+        nodes_trueleafs=a["trueleafs"],
+        nodes_falsenodeids=a["falsenodeids"],
+        nodes_falseleafs=a["falseleafs"],
+        leaf_targetids=a["leaf_targetids"],
+        leaf_weights=tensor(a["leaf_weights"], np.float64),
+        tree_roots=a["tree_roots"],
         n_targets=n_out,
-        aggregate_function="SUM",
-        post_transform="NONE",
-        **a,
+        aggregate_function=1,  # SUM
+        post_transform=0,
     )
-    return g.op("Cast", y, to=DOUBLE)
+    return y, bias
 
 
-def float32_at_most(threshold: np.ndarray) -> np.ndarray:
-    """The largest float32 ≤ each float64 threshold: for a float32 x, ``x <= t`` exactly when
-    ``x <= float32_at_most(t)`` (rounding to nearest would flip x == float32(t) > t)."""
-    t32 = np.asarray(threshold).astype(np.float32)
-    up = t32.astype(np.float64) > threshold
-    t32[up] = np.nextafter(t32[up], np.float32(-np.inf))
-    return t32.astype(np.float64)
+def split_points(threshold, k) -> np.ndarray:
+    """For each split of a scikit-learn tree on feature ``v × k`` (v float64, metres): the
+    largest float64 v that goes left. scikit-learn's trees go left when
+    ``float32(v × k) <= threshold``; that is monotonic in v, so ``v <= split`` is the same
+    test on the graph's input, exactly. Found by bisection over the ordered float64s."""
+    threshold, k = np.asarray(threshold, dtype=np.float64), np.asarray(k, dtype=np.float64)
+
+    def goes_left(key):
+        v = np.where(key < 0, (-key) | SIGN, key).view(np.float64)
+        with np.errstate(over="ignore"):
+            return (v * k).astype(np.float32) <= threshold
+
+    lo = np.full(threshold.shape, -np.float64(np.inf).view(I64))  # −inf goes left
+    hi = -lo  # +inf goes right (thresholds are finite)
+    while np.any(hi > lo + 1):
+        mid = (lo >> 1) + (hi >> 1) + (lo & hi & 1)  # (lo + hi) // 2 without overflow
+        left = goes_left(mid)
+        lo, hi = np.where(left, mid, lo), np.where(left, hi, mid)
+    return np.where(lo < 0, (-lo) | SIGN, lo).view(np.float64)
 
 
-def median_block(g, x: str, medians: list, n_out: int) -> list[str]:
+def median_block(g, obs: str, medians: list, k, out: float, n_out: int) -> list[str]:
     """AdaBoost's weighted median, as scikit-learn's ``_get_median_predict`` takes it: the
     members' predictions sorted, their weights summed in that order (float64), the first one
     whose cumulative weight reaches half the total. All terms share one block of nodes, the
     ones with fewer members (boosting stopped early) padded with members that predict +inf
-    with weight 0: sorted last, they change neither the sums nor the median."""
+    with weight 0: sorted last, they change neither the sums nor the median. A term's scale
+    is folded into its members (a positive factor keeps their order)."""
     if not medians:
         return []
     t, m = len(medians), max(len(i) for _, i, *_ in medians)
-    n_in = medians[0][0].shape[1]
-    coefs, intercepts, weights = np.zeros((t, m, n_in)), np.full((t, m), np.inf), np.zeros((t, m))
-    place = np.zeros((t, n_out))
+    coefs, intercepts = np.zeros((t, m, len(k))), np.full((t, m), np.inf)
+    weights, place = np.zeros((t, m)), np.zeros((t, n_out))
     for row, (c, i, w, target, scale) in enumerate(medians):
-        coefs[row, : len(i)], intercepts[row, : len(i)], weights[row, : len(i)] = c, i, w
-        place[row, target] = scale
-    p = g.op("MatMul", x, g.const(coefs.reshape(t * m, n_in).T))
+        f = abs(scale) * out
+        coefs[row, : len(i)], intercepts[row, : len(i)] = c * k * f, i * f
+        weights[row, : len(i)] = w
+        place[row, target] = np.sign(scale)
+    p = g.op("MatMul", obs, g.const(coefs.reshape(t * m, len(k)).T))
     p = g.op("Reshape", g.op("Add", p, g.const(intercepts.ravel())), g.const([-1, t, m], I64))
     values, order = g.op("TopK", p, g.const([m], I64), n_out=2, axis=-1, largest=0, sorted=1)
     flat = g.op("Add", order, g.const(np.arange(t)[:, None] * m, I64))  # into weights.ravel()
     cdf = g.op("CumSum", g.op("Gather", g.const(weights.ravel()), flat), g.const(2, I64))
     total = g.op("Slice", cdf, g.const([-1], I64), g.const([m], I64), g.const([2], I64))
-    above = g.op("GreaterOrEqual", cdf, g.op("Mul", total, g.const(0.5)))
-    first = g.op("ArgMax", g.op("Cast", above, to=INT32), axis=2, keepdims=1)
+    # The first index with cdf >= half: where min(cdf, half), non-decreasing, first peaks.
+    reached = g.op("Min", cdf, g.op("Mul", total, g.const(0.5)))
+    first = g.op("ArgMax", reached, axis=2, keepdims=1)
     median = g.op("GatherElements", values, first, axis=2)
     median = g.op("Reshape", median, g.const([-1, t], I64))
+    if t == n_out and np.array_equal(place, np.eye(t)):
+        return [median]
     return [g.op("MatMul", median, g.const(place))]
 
 
 ACTIVATIONS = {"relu": "Relu", "tanh": "Tanh", "logistic": "Sigmoid", "identity": None}
 
 
-def mlp_block(g, x: str, mlps: list, n_in: int, n_out: int) -> list[str]:
+def mlp_block(g, obs: str, mlps: list, k, out: float, n_out: int) -> list[str]:
     """Perceptrons of the same depth and activation side by side: block-diagonal layers, the
     output layer's columns the terms' targets (scaled)."""
     groups: dict[tuple, list] = {}
@@ -109,27 +141,30 @@ def mlp_block(g, x: str, mlps: list, n_in: int, n_out: int) -> list[str]:
         if mlp.out_activation_ != "identity" or mlp.activation not in ACTIVATIONS:
             raise NotImplementedError(f"MLP with {mlp.activation}/{mlp.out_activation_}")
         groups.setdefault((len(mlp.coefs_), mlp.activation), []).append(term)
-    out = []
+    parts = []
     for (depth, activation), group in groups.items():
-        h, n_rows, prev = x, n_in, None
+        h, n_rows, prev = obs, len(k), None
         for layer in range(depth):
             last = layer == depth - 1
             widths = [mlp.coefs_[layer].shape[1] for mlp, *_ in group]
             starts = np.concatenate([[0], np.cumsum(widths)])
             W = np.zeros((n_rows, n_out if last else starts[-1]))
             b = np.zeros(W.shape[1])
-            for k, (mlp, columns, target, scale) in enumerate(group):
+            for i, (mlp, columns, target, scale) in enumerate(group):
                 w, c = mlp.coefs_[layer], mlp.intercepts_[layer]
-                rows = columns if layer == 0 else np.arange(prev[k], prev[k + 1])
-                if last:
-                    np.add.at(W, (rows, target), scale * w[:, 0])
-                    b[target] += scale * c[0]
+                if layer == 0:  # the features are obs × k
+                    rows, w = columns, w * k[columns][:, None]
                 else:
-                    np.add.at(W, (rows, slice(starts[k], starts[k + 1])), w)
-                    b[starts[k] : starts[k + 1]] = c
+                    rows = np.arange(prev[i], prev[i + 1])
+                if last:
+                    np.add.at(W, (rows, target), w[:, 0] * scale * out)
+                    b[target] += c[0] * scale * out
+                else:
+                    np.add.at(W, (rows, slice(starts[i], starts[i + 1])), w)
+                    b[starts[i] : starts[i + 1]] = c
             h = g.op("Add", g.op("MatMul", h, g.const(W)), g.const(b))
             if not last and ACTIVATIONS[activation]:
                 h = g.op(ACTIVATIONS[activation], h)
             prev, n_rows = starts, W.shape[1]
-        out.append(h)
-    return out
+        parts.append(h)
+    return parts

@@ -29,7 +29,7 @@ import numpy as np
 from .learners import MM, RAY_SCALE
 
 GRAPH_INPUT = "obs (N, 6) float64: c_fix, c_eih in m; learned_full (N, 12): and ray_fix, ray_eih"
-OPSETS = {"": 17, "ai.onnx.ml": 3}  # onnx is imported only to build a graph (it takes ~1 s)
+OPSETS = {"": 21, "ai.onnx.ml": 5}  # onnx is imported only to build a graph (it takes ~1 s)
 
 
 def learner_model(name: str, models: list):
@@ -45,15 +45,27 @@ def learner_model(name: str, models: list):
     return build_model(terms, [MM] * 6)
 
 
-def graph_input(name: str, observations) -> np.ndarray:
-    """(N, 6) c_fix, c_eih (metres), and for ``learned_full`` (N, 12) with the two unit rays."""
+def input_width(name: str) -> int:
+    return 12 if name == "learned_full" else 6
+
+
+def fill_input(name: str, row: np.ndarray, obs) -> None:
+    """Write one observation into ``row`` of the graph's input: c_fix, c_eih (metres), and for
+    ``learned_full`` the two unit rays after them."""
+    row[0:3] = obs.c_fix
+    row[3:6] = obs.c_eih
     if name == "learned_full":
-        rows = [
-            np.concatenate((o.c_fix, o.c_eih, o.ray("fix"), o.ray("eih"))) for o in observations
-        ]
-    else:
-        rows = [np.concatenate((o.c_fix, o.c_eih)) for o in observations]
-    return np.array(rows, dtype=np.float64)
+        row[6:9] = obs.ray("fix")
+        row[9:12] = obs.ray("eih")
+
+
+def graph_input(name: str, observations) -> np.ndarray:
+    """(N, 6) or for ``learned_full`` (N, 12): the observations as :func:`fill_input` lays
+    them out."""
+    X = np.empty((len(observations), input_width(name)))
+    for row, obs in zip(X, observations, strict=True):
+        fill_input(name, row, obs)
+    return X
 
 
 @dataclass
@@ -185,28 +197,35 @@ class _Graph:
         self.nodes.append(node)
         return outs[0] if n_out == 1 else outs
 
+    def output(self, name: str, as_name: str) -> None:
+        """Make tensor ``name`` (a node's output) the graph output ``as_name``."""
+        for node in self.nodes:
+            node.output[:] = [as_name if o == name else o for o in node.output]
+
 
 def build_model(terms: Terms, input_scale):
-    """The graph ``obs`` (N, n_in) float64 → ``G`` (N, n_out) float64: the features are
-    ``obs × input_scale`` (mm), the terms' sum (mm) is divided by 1000 (metres)."""
+    """The graph ``obs`` (N, n_in) float64 → ``G`` (N, n_out) float64, metres, for features
+    ``obs × input_scale`` (mm) and the terms' sum in mm. Both scalings are folded into the
+    constants, so every part reads ``obs`` and adds into G directly (the trees' thresholds
+    exactly, see :func:`~localisation.onnx_blocks.split_points`)."""
     from onnx import TensorProto, helper
 
     from .onnx_blocks import median_block, mlp_block, tree_block
 
+    k, out = np.asarray(input_scale, dtype=np.float64), 1.0 / MM
     g = _Graph()
-    x = g.op("Mul", "obs", g.const(input_scale))
-    parts = []
-    if terms.trees:
-        parts.append(tree_block(g, x, terms.trees, terms.n_out))
-    parts += median_block(g, x, terms.medians, terms.n_out)
-    parts += mlp_block(g, x, terms.mlps, terms.n_in, terms.n_out)
-    constant_only = bool(parts) and not terms.W.any()  # e.g. boosting's starting value
-    if not constant_only:
-        parts.append(g.op("Add", g.op("MatMul", x, g.const(terms.W)), g.const(terms.b)))
-    total = parts[0] if len(parts) == 1 else g.op("Sum", *parts)
-    if constant_only and terms.b.any():
-        total = g.op("Add", total, g.const(terms.b))
-    g.nodes.append(helper.make_node("Div", [total, g.const(1000.0)], ["G"]))
+    parts, bias = [], terms.b * out
+    if terms.trees:  # the constants ride on one tree per output
+        part, bias = tree_block(g, "obs", terms.trees, k, out, bias, terms.n_out)
+        parts.append(part)
+    parts += median_block(g, "obs", terms.medians, k, out, terms.n_out)
+    parts += mlp_block(g, "obs", terms.mlps, k, out, terms.n_out)
+    if terms.W.any() or not parts:
+        linear = g.op("MatMul", "obs", g.const(terms.W * k[:, None] * out))
+        parts.append(g.op("Add", linear, g.const(bias)) if bias.any() else linear)
+    elif bias.any():
+        parts.append(g.const(np.broadcast_to(bias, (1, terms.n_out))))
+    g.output(parts[0] if len(parts) == 1 else g.op("Sum", *parts), "G")
     graph = helper.make_graph(
         g.nodes,
         "learner",
@@ -216,5 +235,5 @@ def build_model(terms: Terms, input_scale):
     )
     opsets = [helper.make_opsetid(domain, v) for domain, v in OPSETS.items()]
     model = helper.make_model(graph, opset_imports=opsets, producer_name="pickpoint")
-    model.ir_version = 8
+    model.ir_version = 10
     return model

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import datetime as dt
 import json
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -19,7 +20,7 @@ import numpy as np
 from .learners import MM, LearnedLocaliser, axis_features, full_features, locate_with
 from .localisers import Result
 from .observation import Observation
-from .onnx_graphs import GRAPH_INPUT, graph_input
+from .onnx_graphs import GRAPH_INPUT
 
 TRUSTED_PREFIXES = ("sklearn.",)
 
@@ -71,10 +72,17 @@ def load_learner(folder: Path) -> LearnedLocaliser:
 
 
 class OnnxLearner:
-    """A saved learner predicting with onnxruntime (one thread)."""
+    """A saved learner predicting with onnxruntime (one thread).
+
+    One observation — the harvest loop's and the service's case — is written into an input
+    buffer bound to the session once, and G read from a bound output buffer
+    (``run_with_iobinding``): that skips ``InferenceSession.run``'s per-call checks and
+    allocations, about a third of a small graph's time. A lock guards the buffers."""
 
     def __init__(self, folder: Path):
         import onnxruntime as ort
+
+        from .onnx_graphs import fill_input, graph_input, input_width
 
         folder = Path(folder)
         self.meta = json.loads((folder / "meta.json").read_text())
@@ -88,13 +96,29 @@ class OnnxLearner:
         self._inputs = [i.name for i in self.session.get_inputs()]
         self._outputs = [o.name for o in self.session.get_outputs()]
         self._legacy = self.meta.get("onnx_input") != GRAPH_INPUT
+        if self._legacy:
+            return
+        self._fill, self._graph_input = fill_input, graph_input
+        self._x, self._y = np.zeros((1, input_width(self.name))), np.zeros((1, 3))
+        self._binding = self.session.io_binding()
+        for bind, name, buffer in (
+            (self._binding.bind_input, self._inputs[0], self._x),
+            (self._binding.bind_output, self._outputs[0], self._y),
+        ):
+            bind(name, "cpu", 0, np.float64, buffer.shape, buffer.ctypes.data)
+        self._lock = threading.Lock()
 
     def predict(self, observations: list[Observation]) -> np.ndarray:
         """(N, 3) metres."""
         if self._legacy:
             return self._predict_legacy(observations)
-        X = graph_input(self.name, observations)
-        return self.session.run(self._outputs, {self._inputs[0]: X})[0]
+        if len(observations) != 1:
+            X = self._graph_input(self.name, observations)
+            return self.session.run(self._outputs, {self._inputs[0]: X})[0]
+        with self._lock:
+            self._fill(self.name, self._x[0], observations[0])
+            self.session.run_with_iobinding(self._binding)
+            return self._y.copy()
 
     def _predict_legacy(self, observations: list[Observation]) -> np.ndarray:
         """A model saved before the graphs took the observation in metres: skl2onnx's graphs,
