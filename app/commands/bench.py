@@ -191,8 +191,11 @@ def bench_rig_stress(args: argparse.Namespace) -> dict:
 
 @benchmark("learners")
 def bench_learners(args: argparse.Namespace) -> dict:
-    """One-sample prediction: onnxruntime (how the service predicts) against scikit-learn."""
+    """One-sample prediction: onnxruntime (how the service predicts) against scikit-learn, and
+    how far apart their predictions are on inputs spread over the training range."""
     import tempfile
+
+    import onnxruntime
 
     from localisation.learners import LEARNERS, LearnedLocaliser
     from localisation.observation import Observation
@@ -208,19 +211,35 @@ def bench_learners(args: argparse.Namespace) -> dict:
     g = rng.uniform([0.4, -0.2, 0.3], [0.7, 0.2, 0.7], size=(60, 3))
     train = [obs(x) for x in g]
     sample = [obs(np.array([0.55, 0.0, 0.5]))]
+    spread = [obs(x) for x in rng.uniform([0.4, -0.2, 0.3], [0.7, 0.2, 0.7], size=(200, 3))]
     out = {}
     with tempfile.TemporaryDirectory() as tmp:
         for name in LEARNERS:
             learner = LearnedLocaliser(name, seed=args.seed).fit(train, g)
             onnx = OnnxLearner(save_learner(learner, Path(tmp)))
+            expected = learner.predict(spread)
+            one_by_one = np.array([onnx.predict([o])[0] for o in spread])
+            deviation = max(
+                np.abs(onnx.predict(spread) - expected).max(), np.abs(one_by_one - expected).max()
+            )
             out[name] = {
                 "onnx_us": _median_us(lambda o=onnx: o.predict(sample), args.n),
                 "sklearn_us": _median_us(
                     lambda m=learner: m.predict(sample), max(args.n // 10, 20)
                 ),
+                "max_deviation_mm": float(f"{deviation * 1e3:.2g}"),
             }
             out[name]["speedup"] = round(out[name]["sklearn_us"] / out[name]["onnx_us"], 1)
-    return {"benchmark": "learners", "machine": machine(), "repeats": args.n, "methods": out}
+            log.info("%s: %s", name, out[name])
+    return {
+        "benchmark": "learners",
+        "machine": machine(),
+        "onnxruntime": f"{onnxruntime.__version__}, 1 thread",
+        "repeats": args.n,
+        "target_onnx_us": 50,
+        "missed": [name for name, r in out.items() if r["onnx_us"] > 50],
+        "methods": out,
+    }
 
 
 @benchmark("detector")
