@@ -1,4 +1,5 @@
-"""The node blocks of :mod:`localisation.onnx_graphs`: trees, AdaBoost medians, perceptrons.
+"""The node blocks of :mod:`localisation.onnx_graphs`: AdaBoost medians and perceptrons (the
+trees are :mod:`localisation.onnx_trees`).
 
 Each block reads the graph input ``obs`` (N, n_in) float64 in metres, where the learner's
 features are ``obs × k`` (mm), and returns the name of an (N, n_out) float64 tensor: its
@@ -11,89 +12,6 @@ import numpy as np
 
 I64 = np.int64
 INT32 = 6  # onnx.TensorProto.INT32
-SIGN = np.int64(-(2**63))
-
-
-def tree_block(g, obs: str, trees: list, k, out: float, bias, n_out: int):
-    """Every tree as one tree of a single ``TreeEnsemble`` (ai.onnx.ml 5, SUM, float64), its
-    leaves scaled; ``bias`` (n_out,) is added to the leaves of one tree per output. Returns
-    the output's name and what of ``bias`` is left (for outputs that no tree predicts)."""
-    keys = ("featureids", "splits", "truenodeids", "trueleafs", "falsenodeids", "falseleafs")
-    a: dict[str, list] = {
-        key: [] for key in (*keys, "leaf_targetids", "leaf_weights", "tree_roots")
-    }
-    bias = np.array(bias, dtype=np.float64)
-    for tree, columns, target, scale in trees:
-        is_leaf = tree.children_left == -1
-        ids = np.arange(tree.node_count)
-        # Global positions: interior nodes, and leaves, numbered across all trees.
-        inner, leaves = ids[~is_leaf], ids[is_leaf]
-        pos = np.empty(tree.node_count, dtype=I64)
-        pos[inner] = len(a["featureids"]) + np.arange(len(inner))
-        pos[leaves] = len(a["leaf_weights"]) + np.arange(len(leaves))
-        weights = tree.value[leaves, 0, 0] * scale * out + bias[target]
-        bias[target] = 0.0
-        a["leaf_targetids"] += [int(target)] * len(leaves)
-        a["leaf_weights"] += weights.tolist()
-        if not len(inner):  # a single leaf: a split that every finite input takes
-            a["tree_roots"].append(len(a["featureids"]))
-            a["featureids"].append(0)
-            a["splits"].append(np.inf)
-            for side in ("true", "false"):
-                a[f"{side}nodeids"].append(int(pos[0]))
-                a[f"{side}leafs"].append(1)
-            continue
-        a["tree_roots"].append(int(pos[0]))
-        cols = columns[tree.feature[inner]]
-        a["featureids"] += cols.tolist()
-        a["splits"] += split_points(tree.threshold[inner], k[cols]).tolist()
-        for side, child in (("true", tree.children_left), ("false", tree.children_right)):
-            a[f"{side}nodeids"] += pos[child[inner]].tolist()
-            a[f"{side}leafs"] += is_leaf[child[inner]].astype(int).tolist()
-    from onnx import numpy_helper
-
-    def tensor(values, dtype):
-        return numpy_helper.from_array(np.asarray(values, dtype=dtype))
-
-    y = g.op(
-        "TreeEnsemble",
-        obs,
-        nodes_featureids=a["featureids"],
-        nodes_splits=tensor(a["splits"], np.float64),
-        nodes_modes=tensor(np.zeros(len(a["splits"])), np.uint8),  # BRANCH_LEQ
-        nodes_truenodeids=a["truenodeids"],
-        nodes_trueleafs=a["trueleafs"],
-        nodes_falsenodeids=a["falsenodeids"],
-        nodes_falseleafs=a["falseleafs"],
-        leaf_targetids=a["leaf_targetids"],
-        leaf_weights=tensor(a["leaf_weights"], np.float64),
-        tree_roots=a["tree_roots"],
-        n_targets=n_out,
-        aggregate_function=1,  # SUM
-        post_transform=0,
-    )
-    return y, bias
-
-
-def split_points(threshold, k) -> np.ndarray:
-    """For each split of a scikit-learn tree on feature ``v × k`` (v float64, metres): the
-    largest float64 v that goes left. scikit-learn's trees go left when
-    ``float32(v × k) <= threshold``; that is monotonic in v, so ``v <= split`` is the same
-    test on the graph's input, exactly. Found by bisection over the ordered float64s."""
-    threshold, k = np.asarray(threshold, dtype=np.float64), np.asarray(k, dtype=np.float64)
-
-    def goes_left(key):
-        v = np.where(key < 0, (-key) | SIGN, key).view(np.float64)
-        with np.errstate(over="ignore"):
-            return (v * k).astype(np.float32) <= threshold
-
-    lo = np.full(threshold.shape, -np.float64(np.inf).view(I64))  # −inf goes left
-    hi = -lo  # +inf goes right (thresholds are finite)
-    while np.any(hi > lo + 1):
-        mid = (lo >> 1) + (hi >> 1) + (lo & hi & 1)  # (lo + hi) // 2 without overflow
-        left = goes_left(mid)
-        lo, hi = np.where(left, mid, lo), np.where(left, hi, mid)
-    return np.where(lo < 0, (-lo) | SIGN, lo).view(np.float64)
 
 
 def median_block(g, obs: str, medians: list, k, out: float, n_out: int) -> list[str]:

@@ -79,6 +79,7 @@ class Terms:
     trees: list = field(default_factory=list)  # (sklearn Tree, feature columns, target, scale)
     medians: list = field(default_factory=list)  # (coefs (M, n_in), intercepts, weights, t, s)
     mlps: list = field(default_factory=list)  # (MLPRegressor, feature columns, target, scale)
+    groups: list = field(default_factory=list)  # (start, end): the trees of one ensemble
 
     def __post_init__(self):
         self.W = np.zeros((self.n_in, self.n_out))
@@ -114,19 +115,24 @@ def add_model(terms: Terms, model, columns, target, scale: float = 1.0) -> None:
     elif isinstance(model, BaseDecisionTree):
         terms.trees.append((model.tree_, columns, target, scale))
     elif isinstance(model, RandomForestRegressor | ExtraTreesRegressor):
+        start = len(terms.trees)
         for tree in model.estimators_:
             add_model(terms, tree, columns, target, scale / len(model.estimators_))
+        terms.groups.append((start, len(terms.trees)))
     elif isinstance(model, BaggingRegressor):
-        n = len(model.estimators_)
+        n, start = len(model.estimators_), len(terms.trees)
         for est, feats in zip(model.estimators_, model.estimators_features_, strict=True):
             add_model(terms, est, columns[feats], target, scale / n)
+        terms.groups.append((start, len(terms.trees)))
     elif isinstance(model, GradientBoostingRegressor):
         if isinstance(model.init_, DummyRegressor):
             terms.b[target] += scale * float(np.ravel(model.init_.constant_)[0])
         elif model.init_ != "zero":
             add_model(terms, model.init_, columns, target, scale)
+        start = len(terms.trees)
         for tree in model.estimators_[:, 0]:
             add_model(terms, tree, columns, target, scale * model.learning_rate)
+        terms.groups.append((start, len(terms.trees)))
     elif isinstance(model, AdaBoostRegressor):
         members = [_linear(e) for e in model.estimators_]
         if any(m is None for m in members):
@@ -203,6 +209,22 @@ class _Graph:
             node.output[:] = [as_name if o == name else o for o in node.output]
 
 
+def _trees(terms: Terms, k, out: float) -> list:
+    """The terms' trees on the graph's input, each ensemble's as one grid tree where it can."""
+    from .onnx_trees import Tree, grid_tree
+
+    trees = [Tree.from_sklearn(t, c, target, s * out, k, 1.0) for t, c, target, s in terms.trees]
+    merged, done = [], set()
+    for start, end in terms.groups:
+        if done & set(range(start, end)):
+            continue  # inside an ensemble already merged
+        grid = grid_tree(trees[start:end], terms.n_in)
+        if grid is not None:
+            merged.append(grid)
+            done |= set(range(start, end))
+    return merged + [t for i, t in enumerate(trees) if i not in done]
+
+
 def build_model(terms: Terms, input_scale):
     """The graph ``obs`` (N, n_in) float64 → ``G`` (N, n_out) float64, metres, for features
     ``obs × input_scale`` (mm) and the terms' sum in mm. Both scalings are folded into the
@@ -210,13 +232,14 @@ def build_model(terms: Terms, input_scale):
     exactly, see :func:`~localisation.onnx_blocks.split_points`)."""
     from onnx import TensorProto, helper
 
-    from .onnx_blocks import median_block, mlp_block, tree_block
+    from .onnx_blocks import median_block, mlp_block
+    from .onnx_trees import tree_block
 
     k, out = np.asarray(input_scale, dtype=np.float64), 1.0 / MM
     g = _Graph()
     parts, bias = [], terms.b * out
     if terms.trees:  # the constants ride on one tree per output
-        part, bias = tree_block(g, "obs", terms.trees, k, out, bias, terms.n_out)
+        part, bias = tree_block(g, "obs", _trees(terms, k, out), bias, terms.n_out)
         parts.append(part)
     parts += median_block(g, "obs", terms.medians, k, out, terms.n_out)
     parts += mlp_block(g, "obs", terms.mlps, k, out, terms.n_out)

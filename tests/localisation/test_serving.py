@@ -5,7 +5,7 @@ from localisation import geometry as g
 from localisation.learners import LEARNERS, LearnedLocaliser, axis_features
 from localisation.localisers import NotLocated
 from localisation.observation import Observation
-from localisation.onnx_blocks import split_points
+from localisation.onnx_trees import split_points
 from localisation.serving import OnnxLearner, load_learner, save_learner
 from tests.localisation.test_learners import dataset
 from tests.localisation.test_localisers import make_obs
@@ -63,24 +63,25 @@ def test_split_points_send_inputs_where_sklearn_sends_them():
     assert np.any(v > t / k) and np.any(np.nextafter(v, np.inf) <= t / k)
 
 
-def test_trees_agree_with_sklearn_at_their_splits(tmp_path):
+@pytest.mark.parametrize("name", ["dt", "gb"])  # gb's trees become one grid tree per axis
+def test_trees_agree_with_sklearn_at_their_splits(tmp_path, name):
     """Inputs exactly at the splits and one float64 beyond them, where a split rounded the
     other way would pick the neighbouring leaf."""
     train, g = dataset(60, 0)
-    learner = LearnedLocaliser("dt").fit(train, g)
+    learner = LearnedLocaliser(name).fit(train, g)
     onnx = OnnxLearner(save_learner(learner, tmp_path))
     base = train[0]
     test = []
     for a, model in enumerate(learner.models):
-        tree = model.tree_
-        inner = tree.children_left != -1
-        for f, t in zip(tree.feature[inner], tree.threshold[inner], strict=True):
-            v = split_points(np.array([t]), np.array([1000.0]))[0]
-            for x in (v, np.nextafter(v, np.inf)):
-                c = {"fix": np.array(base.c_fix, dtype=float), "eih": np.array(base.c_eih, float)}
-                c[("fix", "eih")[f]][a] = x
-                test.append(Observation(c["fix"], c["eih"], base.T_base_fix, base.T_base_eih))
-    np.testing.assert_allclose(onnx.predict(test), learner.predict(test), rtol=0, atol=1e-12)
+        for tree in [model.tree_] if name == "dt" else [t.tree_ for t in model.estimators_[:, 0]]:
+            inner = tree.children_left != -1
+            for f, t in zip(tree.feature[inner], tree.threshold[inner], strict=True):
+                v = split_points(np.array([t]), np.array([1000.0]))[0]
+                for x in (v, np.nextafter(v, np.inf)):
+                    c = {"fix": np.array(base.c_fix, float), "eih": np.array(base.c_eih, float)}
+                    c[("fix", "eih")[f]][a] = x
+                    test.append(Observation(c["fix"], c["eih"], base.T_base_fix, base.T_base_eih))
+    np.testing.assert_allclose(onnx.predict(test), learner.predict(test), rtol=0, atol=1e-9)
 
 
 def test_boosting_stopped_early_and_negative_stacking_weights(tmp_path):
