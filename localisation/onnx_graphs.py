@@ -9,15 +9,15 @@ trees to a constant, stacking's linear meta-learner weighs its members' predicti
 - AdaBoost's weighted median of linear members;
 - multi-layer perceptrons.
 
-:func:`learner_graph` collects those terms for the three axes at once and emits each kind as
-one block of nodes: every linear term is one ``MatMul`` + ``Add``, every tree one tree of a
-single ``TreeEnsembleRegressor``, AdaBoost a sort and a cumulative sum of the members'
-weights. A session run then costs tens of nodes where skl2onnx's member-by-member export cost
-hundreds. The graph takes the observation in metres (float64) and returns G in metres, doing
-the millimetre scaling as the learners do. It computes in float64 as scikit-learn does, except
-inside the trees, which compare in float32 as scikit-learn's trees do, with thresholds rounded
-down to float32 so that every split goes the way scikit-learn's does; only the trees' leaf
-values are float32 (≈ 1e-4 mm on coordinates of ~500 mm).
+:func:`learner_model` collects those terms for the three axes at once and emits each kind as
+one block: all linear terms one ``MatMul`` (+ ``Add``), all trees one ``TreeEnsemble``
+(:mod:`localisation.onnx_trees`), AdaBoost one sort-and-cumulative-sum block and the
+perceptrons block-diagonal layers (:mod:`localisation.onnx_blocks`). A one-sample run costs
+about a microsecond a node, and these graphs have 1–16 nodes where skl2onnx's
+member-by-member export had hundreds. The graph takes the observation in metres (float64)
+and returns G in metres; the millimetre scaling is folded into the constants. It computes in
+float64 as scikit-learn does, and every tree split sends an input where scikit-learn's
+float32 comparison sends it, so predictions agree to rounding (~1e-12 mm).
 """
 
 from __future__ import annotations
