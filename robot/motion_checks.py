@@ -37,9 +37,12 @@ def check_tcp_target(
     return T
 
 
-def check_linear_path(kinematics, workspace: limits.Workspace, q_start: np.ndarray, T: np.ndarray):
+def check_linear_path(
+    kinematics, workspace: limits.Workspace, q_start: np.ndarray, T: np.ndarray
+) -> np.ndarray:
     """Refuse a straight TCP path from FK(``q_start``) to ``T`` that leaves the workspace or
-    the joint limits, or that no continuous joint motion follows."""
+    the joint limits, or that no continuous joint motion follows; returns the configuration
+    the path ends in."""
     q_prev = np.asarray(q_start, dtype=np.float64)
     for s, T_s in interpolate(kinematics.fk(q_prev), T, LINEAR_PATH_SAMPLES):
         where = f"linear path refused at {s:.0%} along the line to {mm(T)}"
@@ -58,6 +61,7 @@ def check_linear_path(kinematics, workspace: limits.Workspace, q_start: np.ndarr
                 f"(allowed {LINEAR_MAX_JOINT_STEP} rad)"
             )
         q_prev = limits.check_joint_target(result.q)  # ik stays in limits; the invariant
+    return q_prev
 
 
 def interpolate(T0: np.ndarray, T1: np.ndarray, n: int) -> Iterator[tuple[float, np.ndarray]]:

@@ -115,31 +115,41 @@ def line_of_sight_viewpoint(
     eye: np.ndarray,
     q_now: np.ndarray,
     *,
-    distance: float = VIEW_DISTANCE,
+    distances: Iterable[float] = (VIEW_DISTANCE, VIEW_DISTANCE + 0.08),
+    spread_deg: float = 10.0,
     workspace: limits.Workspace | None = None,
 ) -> Viewpoint:
     """The observation pose on the line from another camera's ``eye`` (e.g. the calibrated
-    fixed camera's centre) to ``target``, ``distance`` from the target. Whatever hides the
-    fruit from a camera on that line, nearer the fruit, would hide it from ``eye`` too: a fruit
-    the other camera sees, this view sees (unless the arm's own reach forbids it).
+    fixed camera's centre) to ``target``, at the first of ``distances`` from the target that
+    the arm reaches. Whatever hides the fruit from a camera on that line, nearer the fruit,
+    would hide it from ``eye`` too: a fruit the other camera sees, this view sees. Where the
+    line itself is out of reach, views up to ``spread_deg`` off it (in elevation or azimuth)
+    are taken instead.
 
     Raises:
-        NoViewpoint: as :func:`plan_viewpoint`.
+        NoViewpoint: as :func:`plan_viewpoint`, when no distance has a reachable view.
     """
     v = np.asarray(target, float) - np.asarray(eye, float)
     v /= np.linalg.norm(v)
-    elevation = float(np.degrees(np.arcsin(-v[2])))
-    azimuth = float(np.degrees(np.arctan2(v[1], v[0])))
-    return plan_viewpoint(
-        kin,
-        target,
-        T_flange_cam,
-        q_now,
-        distance=distance,
-        elevations=(elevation,),
-        azimuths=(azimuth,),
-        workspace=workspace,
-    )
+    el = float(np.degrees(np.arcsin(-v[2])))
+    az = float(np.degrees(np.arctan2(v[1], v[0])))
+    off = (0.0, -spread_deg, spread_deg)
+    errors = []
+    for d in distances:
+        try:
+            return plan_viewpoint(
+                kin,
+                target,
+                T_flange_cam,
+                q_now,
+                distance=d,
+                elevations=[el + o for o in off],
+                azimuths=[az + o for o in off],
+                workspace=workspace,
+            )
+        except NoViewpoint as e:
+            errors.append(str(e))
+    raise NoViewpoint("; ".join(errors))
 
 
 OBSERVE_STANDOFF = 0.30  # m from the fruit to the TCP on the approach axis

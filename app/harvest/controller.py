@@ -267,12 +267,12 @@ class HarvestController(AttemptPhases):
             a.outcome, a.detail = Outcome.REFLEX, str(e)
         except ArmConnectionError as e:
             a.outcome, a.detail = Outcome.ARM_LOST, str(e)
+        except LimitError as e:  # a refused motion (keep-out, limits, workspace, path), before
+            a.outcome, a.detail = Outcome.REFUSED, str(e)  # ArmError: MotionRefused is both
         except ArmError as e:  # e.g. a motion that timed out: the robot did not do it
             a.outcome, a.detail = Outcome.REFLEX, f"{type(e).__name__}: {e}"
         except GripperError as e:
             a.outcome, a.detail = Outcome.HAND_ERROR, str(e)
-        except LimitError as e:  # a refused motion: keep-out, joint limits, workspace
-            a.outcome, a.detail = Outcome.REFUSED, str(e)
         if a.outcome is Outcome.STOPPED or self._stop.is_set():
             a.outcome = Outcome.STOPPED
             self._state = State.STOPPED

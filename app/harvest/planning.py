@@ -131,11 +131,10 @@ def plan_pick(
             if not ik.success:
                 why = f"pre-grasp pose out of reach: {ik.message}"
                 continue
-            grasp = kin.ik(plan.T_grasp, ik.q, **IK_TOLERANCE)
             try:
-                check_linear_path(kin, workspace, ik.q, plan.T_grasp)
-                check_linear_path(kin, workspace, grasp.q, plan.T_detach)
-                for q in (ik.q, grasp.q):
+                q_grasp = check_linear_path(kin, workspace, ik.q, plan.T_grasp)
+                check_linear_path(kin, workspace, q_grasp, plan.T_detach)
+                for q in (ik.q, q_grasp):
                     keepout.check_configuration(q, "grasp pose refused")
             except LimitError as e:
                 why, unreachable = str(e), False
@@ -156,7 +155,8 @@ def straight_in(
     kin, workspace: Workspace, plan: GraspPlan, q: np.ndarray, T_base_tcp: np.ndarray
 ) -> bool:
     """Is the hand already behind the fruit on the approach axis, pointing along it, with a
-    continuous straight path in? (Else it goes to the pre-grasp configuration first.)"""
+    continuous straight path in, and the pull out from where that path ends? (Else it goes
+    to the pre-grasp configuration first, whose paths :func:`plan_pick` checked.)"""
     d = plan.G - T_base_tcp[:3, 3]
     along = float(d @ plan.axis)
     off_line = np.linalg.norm(d - along * plan.axis)
@@ -164,7 +164,8 @@ def straight_in(
     if not (aligned and off_line < ON_AXIS and along >= 0.1):
         return False
     try:
-        check_linear_path(kin, workspace, q, plan.T_grasp)
+        q_grasp = check_linear_path(kin, workspace, q, plan.T_grasp)
+        check_linear_path(kin, workspace, q_grasp, plan.T_detach)  # and out again from there
     except LimitError:
         return False  # e.g. a wrist singularity on the way: take the pre-grasp route
     return True
