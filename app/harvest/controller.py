@@ -34,7 +34,7 @@ from robot.limits import LimitError
 
 from .layout import CellLayout
 from .phases import Abort, AttemptPhases, HarvestConfig
-from .states import RETRYABLE, Attempt, Outcome, State, check_transition
+from .states import RETRYABLE, TOUCHED, Attempt, Outcome, State, check_transition
 
 log = logging.getLogger(__name__)
 
@@ -209,17 +209,32 @@ class HarvestController(AttemptPhases):
         side_view = False
         for retry in (0, 1):
             a = self._attempt(target, method, retry, side_view)
+            out.append(a)
+            if a.outcome not in RETRYABLE or retry == 1:
+                break
             # a retry looks again where the fruit was located, from the same kind of view; a
             # fruit the arm camera did not see is looked for from the side and above instead
             if a.g is not None:
                 target = np.asarray(a.g, dtype=float)
             side_view = a.g is None
-            out.append(a)
-            if a.outcome not in RETRYABLE:
-                break
+            if a.outcome in TOUCHED:  # the fruit swung, or fell: where is it now?
+                target = self._find_again(target)
+                if target is None:
+                    break
         if not self._job_running and self._state is State.SCANNING:
             self._set(State.IDLE)
         return out
+
+    def _find_again(self, near: np.ndarray) -> np.ndarray | None:
+        """After a try that touched the fruit: scan again with the fixed camera (the arm
+        parks, and the fruit stops swinging meanwhile) and return the fruit still near
+        ``near``, or None (with a log line) when there is none: fallen, or pushed away."""
+        gate = self.config.target_gate
+        seen = [t for t in self.scan() if np.linalg.norm(t - near) < 2 * gate]
+        if not seen:
+            log.info("no fruit near %s any more (fallen?): no retry", np.round(near, 3).tolist())
+            return None
+        return min(seen, key=lambda t: float(np.linalg.norm(t - near)))
 
     # ------------------------------------------------------------------ one attempt
 

@@ -76,6 +76,10 @@ RETRYABLE = frozenset(
 )
 
 
+# The hand touched the fruit: it may swing, or have fallen; the retry scans for it first.
+TOUCHED = frozenset({Outcome.MISSED_GRASP, Outcome.NOT_DETACHED})
+
+
 class TransitionError(RuntimeError):
     """A transition the state machine does not allow (a bug, never an operator error)."""
 

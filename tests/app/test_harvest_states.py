@@ -1,10 +1,16 @@
-"""The harvest state machine's table (pure)."""
+"""The harvest state machine's table, and the retry rule of one fruit (pure: no cell)."""
 
+import threading
+
+import numpy as np
 import pytest
 
+from app.harvest.controller import HarvestController
+from app.harvest.phases import HarvestConfig
 from app.harvest.states import (
     RETRYABLE,
     TRANSITIONS,
+    Attempt,
     Outcome,
     State,
     TransitionError,
@@ -35,3 +41,44 @@ def test_retry_only_where_it_helps():
     assert Outcome.MISSED_GRASP in RETRYABLE and Outcome.NO_DETECTION in RETRYABLE
     for never in (Outcome.PICKED, Outcome.REFUSED, Outcome.UNREACHABLE, Outcome.STOPPED):
         assert never not in RETRYABLE
+
+
+class _Scripted(HarvestController):
+    """The controller's retry logic with attempts and scans scripted (no cell)."""
+
+    def __init__(self, outcomes, scans):
+        self.outcomes, self.scans, self.targets = list(outcomes), list(scans), []
+        self._state, self._job_running, self._blocked = State.IDLE, False, []
+        self._stop = threading.Event()
+        self.config = HarvestConfig()
+        self.on_event = lambda kind, data: None
+
+    def _attempt(self, target, method, retry, side_view):
+        self.targets.append(np.asarray(target, float))
+        self._state = State.SCANNING
+        outcome = self.outcomes.pop(0)
+        return Attempt(
+            target=list(target), method=method, retry=retry, outcome=outcome, g=[0.5, 0.0, 0.5]
+        )
+
+    def scan(self):
+        return self.scans.pop(0)
+
+
+def test_a_retry_after_touching_the_fruit_looks_for_it_again_first():
+    moved = np.array([0.5, 0.03, 0.48])  # it swung 3.6 cm
+    ctl = _Scripted([Outcome.MISSED_GRASP, Outcome.PICKED], [[np.array([0.9, 0, 0]), moved]])
+    attempts = ctl.pick(np.array([0.5, 0.0, 0.5]), "analytical")
+    assert [a.outcome for a in attempts] == [Outcome.MISSED_GRASP, Outcome.PICKED]
+    assert np.allclose(ctl.targets[1], moved)  # where the fixed camera sees it now
+
+
+def test_no_retry_when_the_touched_fruit_is_gone():
+    ctl = _Scripted([Outcome.NOT_DETACHED, Outcome.PICKED], [[np.array([0.9, 0, 0])]])
+    attempts = ctl.pick(np.array([0.5, 0.0, 0.5]), "analytical")
+    assert [a.outcome for a in attempts] == [Outcome.NOT_DETACHED] and ctl.state is State.IDLE
+
+
+def test_a_fruit_not_seen_is_retried_without_a_scan():
+    ctl = _Scripted([Outcome.SINGLE_CAMERA, Outcome.PICKED], [])  # scan() would fail: none left
+    assert [a.outcome for a in ctl.pick(np.array([0.5, 0, 0.5]), "x")][-1] is Outcome.PICKED
