@@ -22,7 +22,6 @@ import numpy as np
 from localisation.dataset import DatasetWriter, Sample
 from localisation.detection import DEFAULT_MODEL, ColourDetector, Detector, OnnxDetector
 from localisation.localisers import AnalyticalRay, Located
-from localisation.observation import DEFAULT_RADIUS
 from localisation.pipeline import FruitEstimate, perceive
 from robot.arm import ArmConnectionError, ArmError
 from robot.calibration.record import load_calibration
@@ -99,6 +98,7 @@ def collect(
                         progress,
                         revisit=world,
                         viewpoint=viewpoint,
+                        radius=nominal_radius(rig.scenario),
                     )
                     cell.arm.move_joints(Q_PARK)  # left parked, as every command leaves it
             world += 1
@@ -118,11 +118,16 @@ def collect(
     return Path(out_dir)
 
 
+def nominal_radius(scenario) -> float:
+    """The radius the geometric methods assume: the variety's mean, as the scenario states
+    it (a grower's figure, like the paper's 35 mm for its oranges), never one fruit's own."""
+    return float(scenario.fruit.radius_mean)
+
+
 def _collect_world(
-    cell, mocap, detector, writer, poses, world_seed, skipped, progress, revisit, viewpoint
+    cell, mocap, detector, writer, poses, world_seed, skipped, progress, revisit, viewpoint, radius
 ):
     arm = cell.arm
-    radius = DEFAULT_RADIUS
     arm.move_joints(Q_PARK)  # out of the fixed camera's view of the tree
     arm.wait_settled()
     fix_frame = cell.capture(cameras=("fix",))[
@@ -238,4 +243,5 @@ def _metadata(rig, seed: int, detector, calibration: Calibration) -> dict:
         "T_base_fix_calibration": calibration.T_base_fix.tolist(),
         "T_flange_eih_calibration": calibration.T_flange_eih.tolist(),
         "detector": type(detector).__name__,
+        "nominal_radius": nominal_radius(rig.scenario),
     }
