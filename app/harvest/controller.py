@@ -262,7 +262,7 @@ class HarvestController(AttemptPhases):
             self._approach(plan)
             mark("approach")
             self._step(State.GRASPING)
-            width = self._grasp()
+            width = self._grasp(plan)
             a.extra["grasp_width_m"] = width
             mark("grasp")
             self._step(State.DETACHING)

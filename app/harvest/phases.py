@@ -48,6 +48,7 @@ class HarvestConfig:
     radius: float = DEFAULT_RADIUS
     observe: str = "approach"  # first view: "approach" (on the grasp axis) or "above"
     max_views: int = 3  # views an attempt looks from before it gives the target up as unseen
+    max_width_ratio: float = 1.08  # a grasp wider than this × the nominal diameter holds more
 
 
 class Abort(Exception):
@@ -160,10 +161,19 @@ class AttemptPhases:
             self._blocked.append(plan.axis)
             raise Abort(Outcome.BLOCKED, f"the hand stopped {short * 1e3:.0f} mm short of G")
 
-    def _grasp(self) -> float:
+    def _grasp(self, plan: GraspPlan) -> float:
         g = self.gripper.grasp(force=self.config.grasp_force)
         if not g.grasped:
             raise Abort(Outcome.MISSED_GRASP, f"the hand closed to {g.width_m * 1e3:.1f} mm")
+        widest = 2 * self.config.radius * self.config.max_width_ratio
+        if g.width_m > widest:  # a leaf or twig between finger and fruit: it would slip out
+            self._open_hand()
+            self._blocked.append(plan.axis)
+            raise Abort(
+                Outcome.BLOCKED,
+                f"the hand closed to {g.width_m * 1e3:.0f} mm, wider than a "
+                f"{2e3 * self.config.radius:.0f} mm fruit: something else is between the fingers",
+            )
         return g.width_m
 
     def _detach(self, plan: GraspPlan) -> None:
