@@ -20,6 +20,7 @@ from localisation.association import rough_centre
 
 from .harvest.controller import HarvestController
 from .harvest.layout import CellLayout
+from .harvest.phases import HarvestConfig
 
 log = logging.getLogger(__name__)
 
@@ -36,6 +37,7 @@ class JobManager:
             detector,
             _LazyLocalisers(runtime.methods),
             layout,
+            config=HarvestConfig(radius=runtime.radius),
             on_event=self._on_event,
         )
         self._thread: threading.Thread | None = None

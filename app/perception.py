@@ -21,6 +21,7 @@ import numpy as np
 
 from localisation.detection import Detector
 from localisation.localisers import Localiser, Located, Result
+from localisation.observation import DEFAULT_RADIUS
 from localisation.pipeline import FruitEstimate, Perception, perceive
 from localisation.types import RGBDFrame
 from robot.arm import ArmError
@@ -114,8 +115,10 @@ class PerceptionLoop:
         *,
         max_hz: float = 15.0,
         read_timeout: float = 2.0,
+        radius: float = DEFAULT_RADIUS,
     ):
         self.cameras, self.detector, self.localisers = cameras, detector, localisers
+        self.radius = radius
         self.period = 1.0 / max_hz
         self.read_timeout = read_timeout
         self.latest: PerceptionSnapshot | None = None
@@ -210,7 +213,7 @@ class PerceptionLoop:
             self.last_frame_at[key] = time.time()
         capture_ms = (time.perf_counter() - t0) * 1e3
         t1 = time.perf_counter()
-        result = perceive(frames, self.detector, self.localisers())
+        result = perceive(frames, self.detector, self.localisers(), radius=self.radius)
         timings = {"capture": capture_ms, **result.timings_ms}
         timings["cycle"] = capture_ms + (time.perf_counter() - t1) * 1e3
         self._timings.append(timings)

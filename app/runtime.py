@@ -136,8 +136,13 @@ class Runtime:
         detector = OnnxDetector(
             s.detector_model, classes=["orange"], score_threshold=s.detector_score, threads=1
         )
+        self.radius = self._radius(s)
         self.perception = PerceptionLoop(
-            self.cell.cameras, detector, self.methods.enabled, max_hz=s.perception_max_hz
+            self.cell.cameras,
+            detector,
+            self.methods.enabled,
+            max_hz=s.perception_max_hz,
+            radius=self.radius,
         )
         self.perception.start()
         self._stack.callback(self.perception.stop)
@@ -203,6 +208,15 @@ class Runtime:
             self._stack.callback(self.recording.stop)
             self.events.listen(self.recording.on_event)
             self._stack.callback(self.events.unlisten, self.recording.on_event)
+
+    def _radius(self, s: Settings) -> float:
+        from localisation.observation import DEFAULT_RADIUS
+
+        from .collect import nominal_radius
+
+        if s.fruit_radius is not None:
+            return s.fruit_radius
+        return DEFAULT_RADIUS if self.rig is None else nominal_radius(self.rig.scenario)
 
     def _layout(self, s: Settings):
         """Where the bin is and what to keep out of: the scenario's on the simulated rig,

@@ -81,6 +81,13 @@ class Settings(BaseSettings):
         description="real cell: vertical keep-out cylinders [x, y, radius, height] (m), e.g. "
         "the trunk; the simulated rig takes its trunk from the scenario",
     )
+    fruit_radius: float | None = Field(
+        None,
+        gt=0.005,
+        le=0.06,
+        description="the variety's nominal fruit radius the geometric methods assume, m; "
+        "default: the scenario's mean on the simulated rig, 0.035 (the paper's) on a real cell",
+    )
     detector_model: Path = DEFAULT_MODEL
     detector_score: float = Field(0.25, ge=0.0, le=1.0)
     perception_max_hz: float = Field(15.0, gt=0.0, le=100.0)
