@@ -227,10 +227,11 @@ class HarvestController(AttemptPhases):
 
     def _find_again(self, near: np.ndarray) -> np.ndarray | None:
         """After a try that touched the fruit: scan again with the fixed camera (the arm
-        parks, and the fruit stops swinging meanwhile) and return the fruit still near
-        ``near``, or None (with a log line) when there is none: fallen, or pushed away."""
+        parks, and the fruit stops swinging meanwhile) and return the fruit still within the
+        target gate of ``near``, or None (with a log line) when there is none: fallen, or
+        pushed away. (With twice the gate, the trial's retry picked a neighbour 12 cm off.)"""
         gate = self.config.target_gate
-        seen = [t for t in self.scan() if np.linalg.norm(t - near) < 2 * gate]
+        seen = [t for t in self.scan() if np.linalg.norm(t - near) < gate]
         if not seen:
             log.info("no fruit near %s any more (fallen?): no retry", np.round(near, 3).tolist())
             return None

@@ -74,7 +74,8 @@ def test_a_retry_after_touching_the_fruit_looks_for_it_again_first():
 
 
 def test_no_retry_when_the_touched_fruit_is_gone():
-    ctl = _Scripted([Outcome.NOT_DETACHED, Outcome.PICKED], [[np.array([0.9, 0, 0])]])
+    neighbour = np.array([0.5, 0.12, 0.5])  # another fruit, 12 cm off: not this one swinging
+    ctl = _Scripted([Outcome.NOT_DETACHED, Outcome.PICKED], [[np.array([0.9, 0, 0]), neighbour]])
     attempts = ctl.pick(np.array([0.5, 0.0, 0.5]), "analytical")
     assert [a.outcome for a in attempts] == [Outcome.NOT_DETACHED] and ctl.state is State.IDLE
 
