@@ -98,7 +98,7 @@ def collect(
                         progress,
                         revisit=world,
                         viewpoint=viewpoint,
-                        radius=nominal_radius(rig.scenario),
+                        radius=rig.scenario.nominal_radius,
                     )
                     cell.arm.move_joints(Q_PARK)  # left parked, as every command leaves it
             world += 1
@@ -116,12 +116,6 @@ def collect(
         skipped,
     )
     return Path(out_dir)
-
-
-def nominal_radius(scenario) -> float:
-    """The radius the geometric methods assume: the variety's mean, as the scenario states
-    it (a grower's figure, like the paper's 35 mm for its oranges), never one fruit's own."""
-    return float(scenario.fruit.radius_mean)
 
 
 def _collect_world(
@@ -243,5 +237,5 @@ def _metadata(rig, seed: int, detector, calibration: Calibration) -> dict:
         "T_base_fix_calibration": calibration.T_base_fix.tolist(),
         "T_flange_eih_calibration": calibration.T_flange_eih.tolist(),
         "detector": type(detector).__name__,
-        "nominal_radius": nominal_radius(rig.scenario),
+        "nominal_radius": rig.scenario.nominal_radius,
     }

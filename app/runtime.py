@@ -212,11 +212,9 @@ class Runtime:
     def _radius(self, s: Settings) -> float:
         from localisation.observation import DEFAULT_RADIUS
 
-        from .collect import nominal_radius
-
         if s.fruit_radius is not None:
             return s.fruit_radius
-        return DEFAULT_RADIUS if self.rig is None else nominal_radius(self.rig.scenario)
+        return DEFAULT_RADIUS if self.rig is None else self.rig.scenario.nominal_radius
 
     def _layout(self, s: Settings):
         """Where the bin is and what to keep out of: the scenario's on the simulated rig,

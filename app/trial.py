@@ -25,7 +25,7 @@ from robot.rig import sim_rig
 from robot.sim.client import Mocap
 
 from .cell import Cell
-from .collect import default_detector, nominal_radius
+from .collect import default_detector
 from .harvest.controller import HarvestController
 from .harvest.layout import CellLayout
 from .harvest.phases import HarvestConfig
@@ -76,7 +76,7 @@ def run_trial(
                     detector,
                     localisers,
                     CellLayout.from_scenario(rig.scenario),
-                    config=config or HarvestConfig(radius=nominal_radius(rig.scenario)),
+                    config=config or HarvestConfig(radius=rig.scenario.nominal_radius),
                 )
                 picks = _positions(ctl.scan(), mocap.fruits())[: positions - found]
                 found += len(picks)

@@ -204,6 +204,12 @@ class Scenario(_Strict):
     def with_seed(self, seed: int | None) -> Scenario:
         return self if seed is None else self.model_copy(update={"seed": int(seed)})
 
+    @property
+    def nominal_radius(self) -> float:
+        """The radius the geometric methods assume, m: the variety's mean (a grower's figure,
+        like the paper's 35 mm for its oranges), never one fruit's own."""
+        return float(self.fruit.radius_mean)
+
 
 def check_fruit_reachable(fruit: FruitConfig) -> None:
     """Every corner of the fruit region must be reachable with the TCP at the fruit centre."""

@@ -92,3 +92,11 @@ def test_sim_refuses_a_bad_scenario_at_start(tmp_path):
 def test_unknown_scenario_name_lists_shipped_ones():
     with pytest.raises(ScenarioError, match=r"shipped: .*default"):
         load_scenario("no-such-scenario")
+
+
+def test_the_nominal_radius_is_the_varietys_mean():
+    from robot.sim.scenario import load_scenario
+
+    assert load_scenario("default").nominal_radius == pytest.approx(0.035)
+    assert load_scenario("small_fruit").nominal_radius == pytest.approx(0.025)
+    assert load_scenario("large_fruit").nominal_radius == pytest.approx(0.045)
