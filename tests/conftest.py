@@ -6,7 +6,10 @@ checkout, or wherever ``PICKPOINT_REAL_DATA`` points; tests that need them skip 
 
 from __future__ import annotations
 
+import ast
+import functools
 import os
+import threading
 from pathlib import Path
 
 import pytest
@@ -17,6 +20,29 @@ from hypothesis import settings
 # benchmarks instead.
 settings.register_profile("pickpoint", deadline=None)
 settings.load_profile("pickpoint")
+
+
+def _serialise_ast_parse() -> None:
+    """Let one thread at a time build an AST.
+
+    CPython 3.11 keeps the AST constructor's recursion depth per interpreter, not per thread, so
+    two threads parsing at once can fail with "SystemError: AST constructor recursion depth
+    mismatch" (the race behind python/cpython#106905). The suite parses from several
+    threads: pytest rewrites modules imported late, and 3.11's traceback module parses source
+    to place its carets whenever a service thread logs an exception. CI failed on exactly that.
+    """
+    lock = threading.RLock()
+    parse = ast.parse
+
+    @functools.wraps(parse)
+    def serialised(*args, **kwargs):
+        with lock:
+            return parse(*args, **kwargs)
+
+    ast.parse = serialised
+
+
+_serialise_ast_parse()
 
 ROOT = Path(__file__).resolve().parents[1]
 REAL_DATA = Path(

@@ -55,8 +55,12 @@ async def ws(websocket: WebSocket, runtime: RuntimeDep) -> None:
         for t in pending:
             with contextlib.suppress(asyncio.CancelledError, WebSocketDisconnect):
                 await t
-        for t in done - {overflow}:
-            t.result()  # re-raises what ended it, other than a disconnect
+        # Every finished task's exception is retrieved (both may have ended at once), and the
+        # first that is not the client leaving is raised.
+        errors = [t.exception() for t in done - {overflow}]
+        for error in errors:
+            if error is not None and not isinstance(error, WebSocketDisconnect):
+                raise error
         if overflow in done:
             log.warning("closing a WebSocket client that fell behind (%d dropped)", sub.dropped)
             with contextlib.suppress(RuntimeError, WebSocketDisconnect):

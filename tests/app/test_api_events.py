@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 import asyncio
+import gc
 import json
 import threading
 import time
 
 import numpy as np
+from fastapi import WebSocketDisconnect
 
+from app.api import ws as ws_api
 from app.events import EventBus
 from tests.app.service import offline_client
 
@@ -67,3 +70,35 @@ def test_a_published_event_reaches_websocket_clients_as_json(tmp_path):
         while bus.subscribers and time.monotonic() < deadline:
             time.sleep(0.01)
         assert bus.subscribers == 0  # both unsubscribed on close
+
+
+class _LeavingSocket:
+    """A WebSocket whose client leaves just after ``hello``: the next send and the next receive
+    both fail at once, so both of the handler's tasks end in the same loop turn."""
+
+    def __init__(self, bus: EventBus):
+        self.headers, self.query_params = {}, {}
+        self.bus, self.sent = bus, []
+
+    async def accept(self):
+        pass
+
+    async def send_text(self, text: str):
+        if self.sent:
+            raise WebSocketDisconnect(1000)
+        self.sent.append(text)
+        self.bus.publish("harvest.test", {})  # queued before the handler starts its tasks
+
+    async def receive_text(self):
+        raise WebSocketDisconnect(1000)
+
+
+def test_a_client_that_leaves_leaves_no_task_error_unretrieved(tmp_path, caplog):
+    with offline_client(tmp_path) as c:
+        runtime = c.app.state.runtime
+        sock = _LeavingSocket(runtime.events)
+        asyncio.run(ws_api.ws(sock, runtime))
+    gc.collect()
+    assert json.loads(sock.sent[0])["type"] == "hello"
+    assert runtime.events.subscribers == 0
+    assert not [r for r in caplog.records if "never retrieved" in r.getMessage()]
