@@ -5,8 +5,8 @@ from the robot's side, away from the trunk behind the fruit); the TCP's z axis p
 it and the fingers close horizontally, across it, so the stem above the fruit passes between
 them. The pre-grasp stands ``standoff`` back on the axis: the straight approach from there
 keeps the open fingers (80 mm apart) around a fruit up to 70 mm wide. Detaching is one straight
-pull back and up, out of the canopy (the stem breaks in its first centimetres); pure geometry,
-no motion.
+pull back — rising, level or falling, whichever the planner finds clear of the branches — out
+of the canopy (the stem breaks in its first centimetres); pure geometry, no motion.
 """
 
 from __future__ import annotations
@@ -30,6 +30,7 @@ class GraspPlan:
     T_grasp: np.ndarray
     T_detach: np.ndarray
     q_pregrasp: np.ndarray | None = None  # the configuration chosen for the pre-grasp pose
+    clearance_hits: int = 0  # obstacle points the hand's paths touch (0: clear, or unknown)
 
     def as_json(self) -> dict:
         return {
@@ -37,6 +38,8 @@ class GraspPlan:
             "axis": self.axis.tolist(),
             "T_pregrasp": self.T_pregrasp.tolist(),
             "T_grasp": self.T_grasp.tolist(),
+            "T_detach": self.T_detach.tolist(),
+            "clearance_hits": self.clearance_hits,
         }
 
 
@@ -50,12 +53,18 @@ def approach_rotation(axis: np.ndarray) -> np.ndarray:
 
 
 def plan_grasp(
-    G: np.ndarray, *, standoff: float = STANDOFF, pitch_deg: float = 0.0, yaw_deg: float = 0.0
+    G: np.ndarray,
+    *,
+    standoff: float = STANDOFF,
+    pitch_deg: float = 0.0,
+    yaw_deg: float = 0.0,
+    pull_up: float = PULL_UP,
 ) -> GraspPlan:
     """The grasp of a fruit at G; ``pitch_deg`` tilts the approach down from the horizontal
     (for fruit hanging low, where a horizontal hand cannot reach the pre-grasp pose), and
     ``yaw_deg`` turns it about the vertical away from the line from the base (to come past a
-    branch that blocked the first way in)."""
+    branch that blocked the first way in). The pull rises ``pull_up`` (negative: falls) over
+    its ``PULL_BACK``."""
     G = np.asarray(G, dtype=np.float64)
     if G.shape != (3,) or not np.all(np.isfinite(G)):
         raise ValueError(f"G must be a finite 3-vector, got {G!r}")
@@ -67,7 +76,7 @@ def plan_grasp(
     axis = np.cos(p) * horizontal + np.array([0.0, 0.0, -np.sin(p)])
     R = approach_rotation(axis)
     up = np.array([0.0, 0.0, 1.0])
-    detach = G - PULL_BACK * axis + PULL_UP * up
+    detach = G - PULL_BACK * axis + pull_up * up
     return GraspPlan(
         G=G,
         axis=axis,

@@ -5,8 +5,9 @@ backing off after a failure.
 moves the arm for one fruit and decides each phase's outcome; the controller (states, jobs, the
 operator, the stop) mixes it in and provides what it uses: ``arm`` (the guarded arm),
 ``gripper``, ``kin``, ``cell``, ``detector``, ``localisers``, ``layout``, ``config``,
-``on_event``, ``_step``, ``scan_frame``, ``last_plan`` and ``_blocked``. A phase that fails raises
-:class:`Abort` with the attempt's outcome.
+``on_event``, ``_step``, ``scan_frame``, ``tree_frame``, ``tree_q``, ``view_frame``, ``obstacles``,
+``last_plan`` and ``_blocked``. A phase that fails raises :class:`Abort` with the attempt's
+outcome.
 """
 
 from __future__ import annotations
@@ -19,8 +20,10 @@ import numpy as np
 from localisation import geometry as g
 from localisation.association import rough_centre
 from localisation.observation import DEFAULT_RADIUS
+from localisation.obstacles import obstacle_points
 from localisation.pipeline import FruitEstimate, perceive
 from robot.arm import ArmError
+from robot.clearance import without_arm
 from robot.grasp import GraspPlan, approach_rotation
 from robot.gripper import HOLDING_MIN_WIDTH, GripperError
 from robot.limits import LimitError
@@ -81,6 +84,10 @@ class AttemptPhases:
             side_view=side_view,
             first=self.config.observe,
         )[: self.config.max_views]
+        # the tree as it is now, for the plan (an earlier pick may have changed it since the
+        # scan), from where the arm is: at the bin or parked, out of the fixed camera's way
+        self.tree_frame = self.cell.capture(cameras=("fix",))["fix"]
+        self.tree_q = self.arm.state().q
         unseen: Abort | None = None
         for n, plan_view in enumerate(views):
             if self.state is not State.OBSERVING:  # (a view that cannot be planned stays)
@@ -112,6 +119,7 @@ class AttemptPhases:
         frames = {"fix": self.scan_frame, **self.cell.capture(cameras=("eih",))}
         r, gate = self.config.radius, self.config.target_gate
         seen = perceive(frames, self.detector, radius=r, gate=gate)
+        self.view_frame = frames["eih"]  # what the plan avoids is seen in it
 
         def dist(f: FruitEstimate, cam: str) -> float:
             s = getattr(f, cam)
@@ -132,6 +140,7 @@ class AttemptPhases:
         return fruit
 
     def _plan(self, G: np.ndarray) -> GraspPlan:
+        self.obstacles = self._obstacles(G)
         try:
             plan = plan_pick(
                 self.kin,
@@ -140,6 +149,8 @@ class AttemptPhases:
                 G,
                 self.arm.state().q,
                 avoid=self._blocked,
+                obstacles=self.obstacles,
+                radius=self.config.radius,
             )
         except PlanError as e:
             raise Abort(Outcome.UNREACHABLE if e.unreachable else Outcome.REFUSED, str(e)) from e
@@ -147,10 +158,23 @@ class AttemptPhases:
         self.on_event("plan", plan.as_json())
         return plan
 
+    def _obstacles(self, G: np.ndarray) -> np.ndarray | None:
+        """What the cameras saw of the tree around G: from the arm camera's view (near, but
+        blind nearer than the D415's 0.28 m, where a branch between camera and fruit can be)
+        and from the fixed camera at the attempt's start (less the arm, where it was in view)."""
+        r, parts = self.config.radius, []
+        if self.view_frame is not None:
+            parts.append(obstacle_points(self.view_frame, G, r))
+        if self.tree_frame is not None:
+            seen = obstacle_points(self.tree_frame, G, r)
+            parts.append(without_arm(seen, self.kin, self.tree_q))
+        return np.concatenate(parts) if parts else None
+
     def _approach(self, plan: GraspPlan) -> None:
         self._open_hand()
         state = self.arm.state()
-        if not straight_in(self.kin, self.cell.arm.workspace, plan, state.q, state.T_base_tcp):
+        ws = self.cell.arm.workspace
+        if not straight_in(self.kin, ws, plan, state.q, state.T_base_tcp, self.obstacles):
             self.arm.move_joints(plan.q_pregrasp, dynamics_factor=self.config.transit_factor)
         self.arm.move_linear(plan.T_grasp, dynamics_factor=self.config.approach_factor)
         self.arm.wait_settled(

@@ -13,11 +13,14 @@ from where it is.
 from __future__ import annotations
 
 import dataclasses
+import logging
 from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from robot.grasp import GraspPlan, plan_grasp
+from localisation.observation import DEFAULT_RADIUS
+from robot.clearance import blocked
+from robot.grasp import PULL_UP, GraspPlan, plan_grasp
 from robot.keepout import KeepOutError
 from robot.kinematics import Q_PARK, FR3Kinematics
 from robot.limits import LimitError, Workspace
@@ -39,12 +42,16 @@ APPROACH_YAWS_DEG = (0.0, 25.0, -25.0)  # turned about the vertical, away from t
 AVOID_WITHIN_DEG = 12.0  # an approach this close to a blocked one is not tried again
 IK_TOLERANCE = {"position_tolerance": 1e-4, "rotation_tolerance": 1e-3}  # 0.1 mm, 0.06°
 ON_AXIS = 0.02  # m: from this close to the approach line, go straight in
+PULLS_UP = (PULL_UP, 0.0, -0.05)  # m the pull rises over its length, in order of preference
 SEEDS = (
     Q_PARK,
     np.array([0.0, -0.3, 0.0, -2.0, 0.0, 1.8, 0.785]),
     np.array([0.5, -0.2, 0.0, -1.8, 0.0, 1.7, 0.0]),
     np.array([-0.5, -0.2, 0.0, -1.8, 0.0, 1.7, 1.5]),
 )
+
+
+log = logging.getLogger(__name__)
 
 
 class PlanError(RuntimeError):
@@ -110,22 +117,32 @@ def plan_pick(
     q_now: np.ndarray,
     *,
     avoid: Sequence[np.ndarray] = (),
+    obstacles: np.ndarray | None = None,
+    radius: float = DEFAULT_RADIUS,
 ) -> GraspPlan:
     """The grasp of the fruit at ``G`` with a checked pre-grasp configuration, or PlanError.
 
     Approaches come from the robot's side: horizontal, straight from the base or turned 25° to
     either side, then tilted down. ``avoid`` holds approach axes that were blocked (the hand
-    stopped short of the fruit): those and any within 12° of them are skipped."""
+    stopped short of the fruit): those and any within 12° of them are skipped.
+
+    ``obstacles`` (base-frame points of the tree the cameras saw:
+    :func:`localisation.obstacles.obstacle_points`) rank the ways in: the first approach whose
+    straight way in, and one of whose pulls out (rising, level, falling; the fruit of
+    ``radius`` in the hand), the swept hand keeps clear of is chosen; when none is clear, the
+    one that touches the fewest points (its ``clearance_hits`` say how many)."""
     why, unreachable, kept_out = "no IK solution", True, None
     cos_avoid = np.cos(np.radians(AVOID_WITHIN_DEG))
+    best: GraspPlan | None = None
     for yaw, pitch in _approaches():
         try:
-            plan = plan_grasp(G, pitch_deg=pitch, yaw_deg=yaw)
+            plans = [plan_grasp(G, pitch_deg=pitch, yaw_deg=yaw, pull_up=u) for u in PULLS_UP]
         except ValueError as e:
             raise PlanError(str(e), unreachable=True) from None
-        if any(float(plan.axis @ a) > cos_avoid for a in avoid):
+        if any(float(plans[0].axis @ a) > cos_avoid for a in avoid):
             why, unreachable = "every way in left was blocked before", False
             continue
+        plan = _clearest(plans, obstacles, radius)
         for seed in (q_now, *SEEDS):
             ik = kin.ik(plan.T_pregrasp, seed, max_restarts=2, **IK_TOLERANCE)
             if not ik.success:
@@ -141,8 +158,34 @@ def plan_pick(
                 if isinstance(e, KeepOutError):
                     kept_out = kept_out or why
                 continue
-            return dataclasses.replace(plan, q_pregrasp=ik.q)
+            plan = dataclasses.replace(plan, q_pregrasp=ik.q)
+            if plan.clearance_hits == 0:
+                return plan
+            if best is None or plan.clearance_hits < best.clearance_hits:
+                best = plan
+            break
+    if best is not None:
+        log.warning(
+            "no way in to %s is clear of what the cameras saw of the tree: taking the one "
+            "that touches the fewest points (%d)",
+            np.round(G, 3).tolist(),
+            best.clearance_hits,
+        )
+        return best
     raise PlanError(kept_out or why, unreachable=unreachable)  # the tree matters most
+
+
+def _clearest(plans: list[GraspPlan], obstacles: np.ndarray | None, radius: float) -> GraspPlan:
+    """Of one approach's plans (its pulls), the first whose way in and out is clear, else the
+    one touching the fewest obstacle points, with its hits."""
+    hits_in = blocked(obstacles, plans[0].T_pregrasp, plans[0].T_grasp)
+    scored = []
+    for plan in plans:
+        hits = hits_in + blocked(obstacles, plan.T_grasp, plan.T_detach, carrying=radius)
+        if hits == 0:
+            return plan
+        scored.append(dataclasses.replace(plan, clearance_hits=hits))
+    return min(scored, key=lambda p: p.clearance_hits)
 
 
 def _approaches() -> list[tuple[float, float]]:
@@ -152,17 +195,25 @@ def _approaches() -> list[tuple[float, float]]:
 
 
 def straight_in(
-    kin, workspace: Workspace, plan: GraspPlan, q: np.ndarray, T_base_tcp: np.ndarray
+    kin,
+    workspace: Workspace,
+    plan: GraspPlan,
+    q: np.ndarray,
+    T_base_tcp: np.ndarray,
+    obstacles: np.ndarray | None = None,
 ) -> bool:
     """Is the hand already behind the fruit on the approach axis, pointing along it, with a
-    continuous straight path in, and the pull out from where that path ends? (Else it goes
-    to the pre-grasp configuration first, whose paths :func:`plan_pick` checked.)"""
+    continuous straight path in (clear of ``obstacles`` where the path to the pre-grasp's
+    was), and the pull out from where that path ends? (Else it goes to the pre-grasp
+    configuration first, whose paths :func:`plan_pick` checked.)"""
     d = plan.G - T_base_tcp[:3, 3]
     along = float(d @ plan.axis)
     off_line = np.linalg.norm(d - along * plan.axis)
     aligned = float(T_base_tcp[:3, 2] @ plan.axis) > np.cos(np.radians(5.0))
     if not (aligned and off_line < ON_AXIS and along >= 0.1):
         return False
+    if blocked(obstacles, T_base_tcp, plan.T_grasp) > plan.clearance_hits:
+        return False  # farther out than the pre-grasp, the way in touches more of the tree
     try:
         q_grasp = check_linear_path(kin, workspace, q, plan.T_grasp)
         check_linear_path(kin, workspace, q_grasp, plan.T_detach)  # and out again from there

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from app.harvest.planning import PlanError, plan_pick, straight_in
+from robot.clearance import path_hits
 from robot.grasp import plan_grasp
 from robot.keepout import Cylinder, KeepOut
 from robot.kinematics import Q_PARK, FR3Kinematics
@@ -102,3 +103,43 @@ def test_views_are_tried_on_axis_then_along_the_fixed_cameras_ray_then_from_the_
     )
     side = observation_views(kin, target, T_flange_eih, T_base_fix[:3, 3], side_view=True)
     assert len(side) == 2 and np.allclose(side[0](Q_PARK).T_base_cam, poses[1])
+
+
+def _rod(a, b, n=80) -> np.ndarray:
+    return np.asarray(a, float) + np.linspace(0, 1, n)[:, None] * np.subtract(b, a)
+
+
+def test_a_branch_across_the_way_in_turns_the_approach(kin):
+    G = np.array([0.55, 0.0, 0.5])
+    free = plan_pick(kin, KeepOut([], kin), Workspace(), G, Q_PARK)
+    before = G - 0.08 * free.axis
+    side = np.cross([0.0, 0.0, 1.0], free.axis)
+    branch = _rod(before - 0.05 * side, before + 0.05 * side)
+    plan = plan_pick(kin, KeepOut([], kin), Workspace(), G, Q_PARK, obstacles=branch)
+    assert plan.clearance_hits == 0
+    assert free.axis @ plan.axis < np.cos(np.radians(10))  # another way in
+    assert path_hits(branch, free.T_pregrasp, free.T_grasp) > 0
+    assert path_hits(branch, plan.T_pregrasp, plan.T_grasp) == 0
+
+
+def test_a_branch_over_the_fruit_makes_the_pull_level_not_the_approach_other(kin):
+    G = np.array([0.55, 0.0, 0.5])
+    free = plan_pick(kin, KeepOut([], kin), Workspace(), G, Q_PARK)
+    assert free.T_detach[2, 3] > G[2] + 0.05  # rising, by preference
+    above = G - 0.15 * free.axis + [0.0, 0.0, 0.075]
+    side = np.cross([0.0, 0.0, 1.0], free.axis)
+    branch = _rod(above - 0.1 * side, above + 0.1 * side)
+    plan = plan_pick(kin, KeepOut([], kin), Workspace(), G, Q_PARK, obstacles=branch)
+    assert plan.clearance_hits == 0
+    assert np.allclose(plan.axis, free.axis)
+    assert plan.T_detach[2, 3] <= G[2] + 1e-9
+
+
+def test_when_no_way_is_clear_the_least_touching_is_taken_and_said(kin, caplog):
+    G = np.array([0.55, 0.0, 0.5])
+    rng = np.random.default_rng(3)
+    shell = rng.normal(size=(6000, 3))
+    shell = G + 0.09 * shell / np.linalg.norm(shell, axis=1, keepdims=True)  # all round
+    plan = plan_pick(kin, KeepOut([], kin), Workspace(), G, Q_PARK, obstacles=shell)
+    assert plan.clearance_hits > 0
+    assert "touches the fewest points" in caplog.text

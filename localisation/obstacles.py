@@ -1,0 +1,91 @@
+"""What the hand must not run into, from what a camera sees: the rigid parts of the tree near a
+fruit as base-frame points.
+
+A depth frame is back-projected (every ``stride``-th pixel) and expressed in the base frame with
+the camera's calibrated pose; then
+
+- pixels of a leaf's colour are dropped: leaves (and the green stem, which passes between the
+  fingers) give way to a hand, and a planner that avoided every leaf would find no way in;
+- points farther than ``radius`` from the fruit are dropped (the hand's paths stay near it);
+- points within ``exclude_radius`` of the fruit's centre are dropped: they are the fruit the
+  hand is to grasp.
+
+What is left — bark, branches, other fruit — is what :mod:`robot.clearance` checks the hand's
+straight paths against. Only what the camera sees counts: a branch hidden behind a leaf is not
+there for the planner.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import geometry as g
+from .types import RGBDFrame
+
+
+@dataclass(frozen=True)
+class ObstacleConfig:
+    """Attributes (metres unless stated):
+    stride: every how many pixels, in both directions, a point is taken.
+    radius: points this far from the fruit's centre and beyond are left out.
+    exclude_margin: points within the fruit's radius plus this are the fruit itself.
+    min_depth: nearer points are left out (the hand's own fingers, seen by the arm camera).
+    leaf_hue_deg: a leaf-coloured pixel's hue lies in this range (green)...
+    leaf_min_saturation: ...and its saturation is at least this.
+    """
+
+    stride: int = 2
+    radius: float = 0.35
+    exclude_margin: float = 0.015
+    min_depth: float = 0.12
+    leaf_hue_deg: tuple[float, float] = (65.0, 180.0)
+    leaf_min_saturation: float = 0.2
+
+
+def leaf_colour_mask(rgb: np.ndarray, config: ObstacleConfig = ObstacleConfig()) -> np.ndarray:
+    """Which pixels of a ``uint8 (..., 3)`` RGB image have a leaf's colour: a green hue, and
+    saturated enough that it is not grey bark in shadow."""
+    c = rgb.astype(np.float32) / 255.0
+    r, gr, b = c[..., 0], c[..., 1], c[..., 2]
+    hi, lo = c.max(axis=-1), c.min(axis=-1)
+    chroma = np.maximum(hi - lo, 1e-6)
+    hue = np.where(
+        hi == r,
+        60.0 * ((gr - b) / chroma % 6.0),
+        np.where(hi == gr, 60.0 * ((b - r) / chroma + 2.0), 60.0 * ((r - gr) / chroma + 4.0)),
+    )
+    lo_hue, hi_hue = config.leaf_hue_deg
+    return (
+        (hue >= lo_hue)
+        & (hue <= hi_hue)
+        & (hi - lo >= config.leaf_min_saturation * np.maximum(hi, 1e-6))
+    )
+
+
+def obstacle_points(
+    frame: RGBDFrame,
+    centre: np.ndarray,
+    fruit_radius: float,
+    config: ObstacleConfig = ObstacleConfig(),
+) -> np.ndarray:
+    """``(N, 3)`` base-frame points of what ``frame`` sees near the fruit at ``centre`` (base
+    frame) that is neither a leaf nor that fruit; see the module docstring."""
+    centre = np.asarray(centre, dtype=np.float64)
+    if centre.shape != (3,) or not np.all(np.isfinite(centre)):
+        raise ValueError(f"centre must be a finite 3-vector, got {centre!r}")
+    s = config.stride
+    depth = frame.depth[::s, ::s]
+    colour = frame.color[::s, ::s]
+    intr = frame.intrinsics
+    # the strided grid's pixels keep their full-resolution coordinates
+    v, u = np.mgrid[0 : intr.height : s, 0 : intr.width : s]
+    keep = (depth > config.min_depth) & ~leaf_colour_mask(colour, config)
+    z = depth[keep].astype(np.float64)
+    p_cam = np.column_stack(
+        [(u[keep] - intr.cx) / intr.fx * z, (v[keep] - intr.cy) / intr.fy * z, z]
+    )
+    p = g.transform_points(frame.T_base_cam, p_cam)
+    d = np.linalg.norm(p - centre, axis=1)
+    return p[(d < config.radius) & (d > fruit_radius + config.exclude_margin)]

@@ -1,0 +1,108 @@
+"""Does the Franka Hand run into something on a straight path? The hand as boxes in the TCP
+frame, swept along a straight TCP motion and checked against obstacle points (what the cameras
+saw of the tree: :func:`localisation.obstacles.obstacle_points`).
+
+The boxes, from the FR3 hand's collision geometry (TCP frame: z along the fingers, y the
+direction they close in, x across; the TCP midway between the fingertips), each grown by
+``margin`` for the points' noise and the path's tracking error:
+
+- the palm, 206 mm wide (y), 64 mm across (x), from 32 to 126 mm behind the TCP;
+- two fingers (28 × 22 mm, 75 mm long) either side of the opening;
+- the wrist behind the palm (link 7 and the flange), 90 mm square, up to 220 mm behind.
+
+With ``carrying`` (the detach and the way out), the held fruit is a sphere at the TCP too.
+
+A camera that sees the arm sees obstacles that are the arm itself: :func:`without_arm` drops the
+points within ``ARM_RADIUS`` of its links (the robot's self-filter).
+"""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+
+from localisation import geometry as g
+
+FINGER_OPENING = 0.08  # m between the fingertip pads of the open hand
+FINGER_THICKNESS = 0.022  # m, along y
+PALM = ((-0.032, 0.032), (-0.103, 0.103), (-0.126, -0.032))  # (x, y, z) ranges, TCP frame
+WRIST = ((-0.045, 0.045), (-0.045, 0.045), (-0.22, -0.126))
+FINGER_X, FINGER_Z = (-0.014, 0.014), (-0.066, 0.009)
+MARGIN = 0.008  # m added on every side of every box
+STEP = 0.01  # m between the checked poses along a path
+MIN_HITS = 8  # obstacle points inside the swept hand before a path counts as blocked
+ARM_RADIUS = 0.12  # m around the segments between the arm's link origins and to the TCP
+
+
+def hand_boxes(opening: float = FINGER_OPENING) -> list[tuple[tuple[float, float], ...]]:
+    """The hand's boxes, ``((x0, x1), (y0, y1), (z0, z1))`` in the TCP frame, unmargined."""
+    inner = opening / 2.0
+    outer = inner + FINGER_THICKNESS
+    fingers = [(FINGER_X, (inner, outer), FINGER_Z), (FINGER_X, (-outer, -inner), FINGER_Z)]
+    return [PALM, WRIST, *fingers]
+
+
+def _poses(T_from: np.ndarray, T_to: np.ndarray, step: float) -> list[np.ndarray]:
+    """TCP poses every ``step`` along the straight line (the orientation interpolated)."""
+    a, b = T_from[:3, 3], T_to[:3, 3]
+    dR = g.matrix_to_rotvec(T_to[:3, :3] @ T_from[:3, :3].T)
+    n = max(1, int(np.ceil(np.linalg.norm(b - a) / step)))
+    out = []
+    for s in np.linspace(0.0, 1.0, n + 1):
+        T = np.eye(4)
+        T[:3, :3] = g.rotvec_to_matrix(s * dR) @ T_from[:3, :3]
+        T[:3, 3] = a + s * (b - a)
+        out.append(T)
+    return out
+
+
+def path_hits(
+    points: np.ndarray,
+    T_from: np.ndarray,
+    T_to: np.ndarray,
+    *,
+    carrying: float | None = None,
+    margin: float = MARGIN,
+    step: float = STEP,
+) -> int:
+    """How many of ``points`` (base frame) the hand touches moving its TCP straight from
+    ``T_from`` to ``T_to``; ``carrying`` is the radius of a fruit held at the TCP."""
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    if len(points) == 0:
+        return 0
+    a, b = T_from[:3, 3], T_to[:3, 3]
+    reach = np.linalg.norm(b - a) / 2 + 0.35  # no part of the hand is farther from the path
+    near = points[np.linalg.norm(points - (a + b) / 2, axis=1) < reach]
+    hit = np.zeros(len(near), dtype=bool)
+    boxes = np.array(hand_boxes(), dtype=np.float64)  # (k, 3, 2)
+    lo, hi = boxes[:, :, 0] - margin, boxes[:, :, 1] + margin
+    for T in _poses(T_from, T_to, step):
+        p = (near - T[:3, 3]) @ T[:3, :3]  # into the TCP frame
+        inside = np.all((p[:, None, :] >= lo) & (p[:, None, :] <= hi), axis=2).any(axis=1)
+        if carrying is not None:
+            inside |= np.linalg.norm(p, axis=1) < carrying + margin
+        hit |= inside
+    return int(hit.sum())
+
+
+def blocked(points: np.ndarray | None, T_from, T_to, *, carrying: float | None = None) -> int:
+    """The hits of :func:`path_hits` when they reach ``MIN_HITS`` (a path is blocked), else 0
+    (a few stray points are noise); 0 when there are no points at all."""
+    if points is None:
+        return 0
+    hits = path_hits(points, T_from, T_to, carrying=carrying)
+    return hits if hits >= MIN_HITS else 0
+
+
+def without_arm(points: np.ndarray, kin, q: np.ndarray) -> np.ndarray:
+    """``points`` less those within ``ARM_RADIUS`` of the arm at ``q`` (``kin``: an
+    :class:`~robot.kinematics.FR3Kinematics`)."""
+    poses = kin.link_poses(q)
+    chain = [poses[k][:3, 3] for k in sorted(poses)] + [kin.fk(q, "tcp")[:3, 3]]
+    keep = np.ones(len(points), dtype=bool)
+    for a, b in itertools.pairwise(chain):
+        ab = b - a
+        t = np.clip((points - a) @ ab / max(float(ab @ ab), 1e-12), 0.0, 1.0)
+        keep &= np.linalg.norm(points - (a + t[:, None] * ab), axis=1) > ARM_RADIUS
+    return points[keep]
