@@ -11,8 +11,8 @@ the camera's calibrated pose; then
   hand is to grasp.
 
 What is left — bark, branches, other fruit — is what :mod:`robot.clearance` checks the hand's
-straight paths against. Only what the camera sees counts: a branch hidden behind a leaf is not
-there for the planner.
+straight paths against, one point per centimetre cube (:func:`voxel_downsample`). Only what
+the camera sees counts: a branch hidden behind a leaf is not there for the planner.
 """
 
 from __future__ import annotations
@@ -89,3 +89,11 @@ def obstacle_points(
     p = g.transform_points(frame.T_base_cam, p_cam)
     d = np.linalg.norm(p - centre, axis=1)
     return p[(d < config.radius) & (d > fruit_radius + config.exclude_margin)]
+
+
+def voxel_downsample(points: np.ndarray, size: float = 0.01) -> np.ndarray:
+    """One point per occupied cube of ``size`` (the first one seen): what the points occupy,
+    with a far-off camera's and a near one's counted alike, and fewer of them to check."""
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    _, first = np.unique(np.floor(points / size).astype(np.int64), axis=0, return_index=True)
+    return points[np.sort(first)]

@@ -30,8 +30,9 @@ PALM = ((-0.032, 0.032), (-0.103, 0.103), (-0.126, -0.032))  # (x, y, z) ranges,
 WRIST = ((-0.045, 0.045), (-0.045, 0.045), (-0.22, -0.126))
 FINGER_X, FINGER_Z = (-0.014, 0.014), (-0.066, 0.009)
 MARGIN = 0.008  # m added on every side of every box
-STEP = 0.01  # m between the checked poses along a path
-MIN_HITS = 8  # obstacle points inside the swept hand before a path counts as blocked
+STEP = 0.02  # m between the checked poses along a path (each box is thicker than this)
+MIN_HITS = 3  # obstacle points (1 cm voxels) inside the swept hand: the path is blocked
+REACH = 0.25  # m: no part of the hand (with its margin) is farther from the TCP
 ARM_RADIUS = 0.12  # m around the segments between the arm's link origins and to the TCP
 
 
@@ -72,18 +73,21 @@ def path_hits(
     if len(points) == 0:
         return 0
     a, b = T_from[:3, 3], T_to[:3, 3]
-    reach = np.linalg.norm(b - a) / 2 + 0.35  # no part of the hand is farther from the path
+    reach = np.linalg.norm(b - a) / 2 + REACH  # no part of the hand is farther from the path
     near = points[np.linalg.norm(points - (a + b) / 2, axis=1) < reach]
-    hit = np.zeros(len(near), dtype=bool)
+    if len(near) == 0:
+        return 0
+    poses = np.array(_poses(T_from, T_to, step))  # (P, 4, 4)
     boxes = np.array(hand_boxes(), dtype=np.float64)  # (k, 3, 2)
     lo, hi = boxes[:, :, 0] - margin, boxes[:, :, 1] + margin
-    for T in _poses(T_from, T_to, step):
-        p = (near - T[:3, 3]) @ T[:3, :3]  # into the TCP frame
-        inside = np.all((p[:, None, :] >= lo) & (p[:, None, :] <= hi), axis=2).any(axis=1)
-        if carrying is not None:
-            inside |= np.linalg.norm(p, axis=1) < carrying + margin
-        hit |= inside
-    return int(hit.sum())
+    # every point in every pose's TCP frame: (P, N, 3)
+    p = np.matmul(near[None] - poses[:, None, :3, 3], poses[:, :3, :3])
+    inside = np.zeros(p.shape[:2], dtype=bool)
+    for k in range(len(boxes)):
+        inside |= np.all((p >= lo[k]) & (p <= hi[k]), axis=2)
+    if carrying is not None:
+        inside |= np.einsum("pnj,pnj->pn", p, p) < (carrying + margin) ** 2
+    return int(inside.any(axis=0).sum())
 
 
 def blocked(points: np.ndarray | None, T_from, T_to, *, carrying: float | None = None) -> int:

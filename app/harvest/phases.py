@@ -20,7 +20,7 @@ import numpy as np
 from localisation import geometry as g
 from localisation.association import rough_centre
 from localisation.observation import DEFAULT_RADIUS
-from localisation.obstacles import obstacle_points
+from localisation.obstacles import obstacle_points, voxel_downsample
 from localisation.pipeline import FruitEstimate, perceive
 from robot.arm import ArmError
 from robot.clearance import without_arm
@@ -168,7 +168,7 @@ class AttemptPhases:
         if self.tree_frame is not None:
             seen = obstacle_points(self.tree_frame, G, r)
             parts.append(without_arm(seen, self.kin, self.tree_q))
-        return np.concatenate(parts) if parts else None
+        return voxel_downsample(np.concatenate(parts)) if parts else None
 
     def _approach(self, plan: GraspPlan) -> None:
         self._open_hand()

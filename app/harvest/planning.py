@@ -130,10 +130,10 @@ def plan_pick(
     :func:`localisation.obstacles.obstacle_points`) rank the ways in: the first approach whose
     straight way in, and one of whose pulls out (rising, level, falling; the fruit of
     ``radius`` in the hand), the swept hand keeps clear of is chosen; when none is clear, the
-    one that touches the fewest points (its ``clearance_hits`` say how many)."""
+    reachable one that touches the fewest points (its ``clearance_hits`` say how many)."""
     why, unreachable, kept_out = "no IK solution", True, None
     cos_avoid = np.cos(np.radians(AVOID_WITHIN_DEG))
-    best: GraspPlan | None = None
+    candidates: list[GraspPlan] = []
     for yaw, pitch in _approaches():
         try:
             plans = [plan_grasp(G, pitch_deg=pitch, yaw_deg=yaw, pull_up=u) for u in PULLS_UP]
@@ -142,7 +142,10 @@ def plan_pick(
         if any(float(plans[0].axis @ a) > cos_avoid for a in avoid):
             why, unreachable = "every way in left was blocked before", False
             continue
-        plan = _clearest(plans, obstacles, radius)
+        candidates.append(_clearest(plans, obstacles, radius))
+    # the clear ways in in order of preference, then the others by what they touch
+    candidates.sort(key=lambda p: p.clearance_hits)  # (stable: the order stays among equals)
+    for plan in candidates:
         for seed in (q_now, *SEEDS):
             ik = kin.ik(plan.T_pregrasp, seed, max_restarts=2, **IK_TOLERANCE)
             if not ik.success:
@@ -158,20 +161,14 @@ def plan_pick(
                 if isinstance(e, KeepOutError):
                     kept_out = kept_out or why
                 continue
-            plan = dataclasses.replace(plan, q_pregrasp=ik.q)
-            if plan.clearance_hits == 0:
-                return plan
-            if best is None or plan.clearance_hits < best.clearance_hits:
-                best = plan
-            break
-    if best is not None:
-        log.warning(
-            "no way in to %s is clear of what the cameras saw of the tree: taking the one "
-            "that touches the fewest points (%d)",
-            np.round(G, 3).tolist(),
-            best.clearance_hits,
-        )
-        return best
+            if plan.clearance_hits:
+                log.warning(
+                    "no way in to %s is clear of what the cameras saw of the tree: taking the "
+                    "one that touches the fewest points (%d)",
+                    np.round(G, 3).tolist(),
+                    plan.clearance_hits,
+                )
+            return dataclasses.replace(plan, q_pregrasp=ik.q)
     raise PlanError(kept_out or why, unreachable=unreachable)  # the tree matters most
 
 
