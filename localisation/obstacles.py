@@ -10,8 +10,9 @@ the camera's calibrated pose; then
 - points within ``exclude_radius`` of the fruit's centre are dropped: they are the fruit the
   hand is to grasp.
 
-What is left — bark, branches, other fruit — is what :mod:`robot.clearance` checks the hand's
-straight paths against, one point per centimetre cube (:func:`voxel_downsample`). Only what
+What is left — bark and branches, which stop a hand, and other fruit, which swing away or fall
+— is what :mod:`robot.clearance` checks the hand's straight paths against, one point per
+centimetre cube (:func:`voxel_downsample`). Only what
 the camera sees counts: a branch hidden behind a leaf is not there for the planner.
 """
 
@@ -22,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import geometry as g
+from .surface import fruit_colour_mask
 from .types import RGBDFrame
 
 
@@ -64,14 +66,32 @@ def leaf_colour_mask(rgb: np.ndarray, config: ObstacleConfig = ObstacleConfig())
     )
 
 
+@dataclass(frozen=True)
+class Obstacles:
+    """Base-frame ``(N, 3)`` points of what the hand must keep clear of: ``rigid`` (bark,
+    branches: they stop the hand) and ``fruit`` (other fruit: they swing away, or fall)."""
+
+    rigid: np.ndarray
+    fruit: np.ndarray
+
+    @staticmethod
+    def merge(parts: list[Obstacles], voxel: float = 0.01) -> Obstacles:
+        """All of ``parts``, one point per occupied cube of ``voxel`` in each kind."""
+        return Obstacles(
+            voxel_downsample(np.concatenate([o.rigid for o in parts]), voxel),
+            voxel_downsample(np.concatenate([o.fruit for o in parts]), voxel),
+        )
+
+
 def obstacle_points(
     frame: RGBDFrame,
     centre: np.ndarray,
     fruit_radius: float,
     config: ObstacleConfig = ObstacleConfig(),
-) -> np.ndarray:
-    """``(N, 3)`` base-frame points of what ``frame`` sees near the fruit at ``centre`` (base
-    frame) that is neither a leaf nor that fruit; see the module docstring."""
+) -> Obstacles:
+    """What ``frame`` sees near the fruit at ``centre`` (base frame) that is neither a leaf
+    nor that fruit, told apart by colour (:func:`~localisation.surface.fruit_colour_mask`);
+    see the module docstring."""
     centre = np.asarray(centre, dtype=np.float64)
     if centre.shape != (3,) or not np.all(np.isfinite(centre)):
         raise ValueError(f"centre must be a finite 3-vector, got {centre!r}")
@@ -88,7 +108,9 @@ def obstacle_points(
     )
     p = g.transform_points(frame.T_base_cam, p_cam)
     d = np.linalg.norm(p - centre, axis=1)
-    return p[(d < config.radius) & (d > fruit_radius + config.exclude_margin)]
+    near = (d < config.radius) & (d > fruit_radius + config.exclude_margin)
+    is_fruit = fruit_colour_mask(colour[keep])
+    return Obstacles(p[near & ~is_fruit], p[near & is_fruit])
 
 
 def voxel_downsample(points: np.ndarray, size: float = 0.01) -> np.ndarray:

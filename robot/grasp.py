@@ -30,7 +30,8 @@ class GraspPlan:
     T_grasp: np.ndarray
     T_detach: np.ndarray
     q_pregrasp: np.ndarray | None = None  # the configuration chosen for the pre-grasp pose
-    clearance_hits: int = 0  # obstacle points the hand's paths touch (0: clear, or unknown)
+    clearance_hits: int = 0  # rigid obstacle points the hand's paths touch (0: clear/unknown)
+    fruit_hits: int = 0  # and other fruit's points
 
     def as_json(self) -> dict:
         return {
@@ -40,6 +41,7 @@ class GraspPlan:
             "T_grasp": self.T_grasp.tolist(),
             "T_detach": self.T_detach.tolist(),
             "clearance_hits": self.clearance_hits,
+            "fruit_hits": self.fruit_hits,
         }
 
 

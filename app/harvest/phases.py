@@ -20,7 +20,7 @@ import numpy as np
 from localisation import geometry as g
 from localisation.association import rough_centre
 from localisation.observation import DEFAULT_RADIUS
-from localisation.obstacles import obstacle_points, voxel_downsample
+from localisation.obstacles import Obstacles, obstacle_points
 from localisation.pipeline import FruitEstimate, perceive
 from robot.arm import ArmError
 from robot.clearance import without_arm
@@ -158,7 +158,7 @@ class AttemptPhases:
         self.on_event("plan", plan.as_json())
         return plan
 
-    def _obstacles(self, G: np.ndarray) -> np.ndarray | None:
+    def _obstacles(self, G: np.ndarray) -> Obstacles | None:
         """What the cameras saw of the tree around G: from the arm camera's view (near, but
         blind nearer than the D415's 0.28 m, where a branch between camera and fruit can be)
         and from the fixed camera at the attempt's start (less the arm, where it was in view)."""
@@ -167,8 +167,9 @@ class AttemptPhases:
             parts.append(obstacle_points(self.view_frame, G, r))
         if self.tree_frame is not None:
             seen = obstacle_points(self.tree_frame, G, r)
-            parts.append(without_arm(seen, self.kin, self.tree_q))
-        return voxel_downsample(np.concatenate(parts)) if parts else None
+            rigid, fruit = (without_arm(p, self.kin, self.tree_q) for p in (seen.rigid, seen.fruit))
+            parts.append(Obstacles(rigid, fruit))
+        return Obstacles.merge(parts) if parts else None
 
     def _approach(self, plan: GraspPlan) -> None:
         self._open_hand()

@@ -19,6 +19,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from localisation.observation import DEFAULT_RADIUS
+from localisation.obstacles import Obstacles
 from robot.clearance import blocked
 from robot.grasp import PULL_UP, GraspPlan, plan_grasp
 from robot.keepout import KeepOutError
@@ -39,9 +40,13 @@ RETRY_ELEVATIONS = (25.0, 10.0, 40.0)
 RETRY_AZIMUTHS = (30.0, -30.0, 45.0, -45.0)
 APPROACH_PITCHES_DEG = (0.0, 20.0, 35.0)
 APPROACH_YAWS_DEG = (0.0, 25.0, -25.0)  # turned about the vertical, away from the base line
+MORE_YAWS_DEG = (45.0, -45.0, 60.0, -60.0)  # when none of the above is clear of the tree
+MORE_PITCHES_DEG = (0.0, 20.0)
+FROM_BELOW_PITCHES_DEG = (-20.0, -35.0)  # tilted up: from under a branch over the fruit
 AVOID_WITHIN_DEG = 12.0  # an approach this close to a blocked one is not tried again
 IK_TOLERANCE = {"position_tolerance": 1e-4, "rotation_tolerance": 1e-3}  # 0.1 mm, 0.06°
 ON_AXIS = 0.02  # m: from this close to the approach line, go straight in
+KINDS = ("rigid", "fruit")  # of obstacle points
 PULLS_UP = (PULL_UP, 0.0, -0.05)  # m the pull rises over its length, in order of preference
 SEEDS = (
     Q_PARK,
@@ -117,7 +122,7 @@ def plan_pick(
     q_now: np.ndarray,
     *,
     avoid: Sequence[np.ndarray] = (),
-    obstacles: np.ndarray | None = None,
+    obstacles: Obstacles | None = None,
     radius: float = DEFAULT_RADIUS,
 ) -> GraspPlan:
     """The grasp of the fruit at ``G`` with a checked pre-grasp configuration, or PlanError.
@@ -126,25 +131,30 @@ def plan_pick(
     either side, then tilted down. ``avoid`` holds approach axes that were blocked (the hand
     stopped short of the fruit): those and any within 12° of them are skipped.
 
-    ``obstacles`` (base-frame points of the tree the cameras saw:
-    :func:`localisation.obstacles.obstacle_points`) rank the ways in: the first approach whose
-    straight way in, and one of whose pulls out (rising, level, falling; the fruit of
-    ``radius`` in the hand), the swept hand keeps clear of is chosen; when none is clear, the
-    reachable one that touches the fewest points (its ``clearance_hits`` say how many)."""
+    ``obstacles`` (what the cameras saw of the tree: :func:`localisation.obstacles.
+    obstacle_points`) rank the ways in: the first approach whose straight way in, and one of
+    whose pulls out (rising, level, falling; the fruit of ``radius`` in the hand), the swept
+    hand keeps clear of is chosen; when none is, more are tried (turned further, from below);
+    when none of those is clear either, the reachable one that touches the fewest points of
+    the tree's rigid parts, then of other fruit (its ``clearance_hits`` and ``fruit_hits``)."""
     why, unreachable, kept_out = "no IK solution", True, None
     cos_avoid = np.cos(np.radians(AVOID_WITHIN_DEG))
     candidates: list[GraspPlan] = []
-    for yaw, pitch in _approaches():
-        try:
-            plans = [plan_grasp(G, pitch_deg=pitch, yaw_deg=yaw, pull_up=u) for u in PULLS_UP]
-        except ValueError as e:
-            raise PlanError(str(e), unreachable=True) from None
-        if any(float(plans[0].axis @ a) > cos_avoid for a in avoid):
-            why, unreachable = "every way in left was blocked before", False
-            continue
-        candidates.append(_clearest(plans, obstacles, radius))
-    # the clear ways in in order of preference, then the others by what they touch
-    candidates.sort(key=lambda p: p.clearance_hits)  # (stable: the order stays among equals)
+    for more in (False, True):
+        if more and (obstacles is None or any(_clear(p) for p in candidates)):
+            break
+        for yaw, pitch in _approaches(more):
+            try:
+                plans = [plan_grasp(G, pitch_deg=pitch, yaw_deg=yaw, pull_up=u) for u in PULLS_UP]
+            except ValueError as e:
+                raise PlanError(str(e), unreachable=True) from None
+            if any(float(plans[0].axis @ a) > cos_avoid for a in avoid):
+                why, unreachable = "every way in left was blocked before", False
+                continue
+            candidates.append(_clearest(plans, obstacles, radius))
+    # the clear ways in in order of preference, then the others by what they touch: the tree's
+    # rigid parts first (they stop the hand), other fruit next (they swing away, or fall)
+    candidates.sort(key=lambda p: (p.clearance_hits, p.fruit_hits))  # (stable among equals)
     for plan in candidates:
         for seed in (q_now, *SEEDS):
             ik = kin.ik(plan.T_pregrasp, seed, max_restarts=2, **IK_TOLERANCE)
@@ -164,30 +174,53 @@ def plan_pick(
             if plan.clearance_hits:
                 log.warning(
                     "no way in to %s is clear of what the cameras saw of the tree: taking the "
-                    "one that touches the fewest points (%d)",
+                    "one that touches the fewest points (%d, and %d of other fruit)",
                     np.round(G, 3).tolist(),
                     plan.clearance_hits,
+                    plan.fruit_hits,
+                )
+            elif plan.fruit_hits:
+                log.info(
+                    "the way in to %s brushes another fruit (%d points)",
+                    np.round(G, 3).tolist(),
+                    plan.fruit_hits,
                 )
             return dataclasses.replace(plan, q_pregrasp=ik.q)
     raise PlanError(kept_out or why, unreachable=unreachable)  # the tree matters most
 
 
-def _clearest(plans: list[GraspPlan], obstacles: np.ndarray | None, radius: float) -> GraspPlan:
+def _clear(plan: GraspPlan) -> bool:
+    return plan.clearance_hits == 0 and plan.fruit_hits == 0
+
+
+def _clearest(plans: list[GraspPlan], obstacles: Obstacles | None, radius: float) -> GraspPlan:
     """Of one approach's plans (its pulls), the first whose way in and out is clear, else the
-    one touching the fewest obstacle points, with its hits."""
-    hits_in = blocked(obstacles, plans[0].T_pregrasp, plans[0].T_grasp)
-    scored = []
-    for plan in plans:
-        hits = hits_in + blocked(obstacles, plan.T_grasp, plan.T_detach, carrying=radius)
-        if hits == 0:
-            return plan
-        scored.append(dataclasses.replace(plan, clearance_hits=hits))
-    return min(scored, key=lambda p: p.clearance_hits)
+    one touching the fewest obstacle points (rigid ones first), with its hits."""
+    if obstacles is None:
+        return plans[0]
+
+    first = plans[0]  # (the pulls share the way in)
+    way_in = {k: blocked(getattr(obstacles, k), first.T_pregrasp, first.T_grasp) for k in KINDS}
+
+    def hits(kind: str, plan: GraspPlan) -> int:
+        out = blocked(getattr(obstacles, kind), plan.T_grasp, plan.T_detach, carrying=radius)
+        return way_in[kind] + out
+
+    scored = [
+        dataclasses.replace(p, clearance_hits=hits("rigid", p), fruit_hits=hits("fruit", p))
+        for p in plans
+    ]
+    return min(scored, key=lambda p: (p.clearance_hits, p.fruit_hits))  # (the first of equals)
 
 
-def _approaches() -> list[tuple[float, float]]:
+def _approaches(more: bool = False) -> list[tuple[float, float]]:
     """Horizontal first, turned to either side before tilting down: a hand tilted down over a
-    low fruit brings its palm to the branch the fruit hangs from."""
+    low fruit brings its palm to the branch the fruit hangs from. With ``more``, the ways in
+    tried only when none of those is clear: turned further, and from below."""
+    if more:
+        return [(yaw, pitch) for pitch in MORE_PITCHES_DEG for yaw in MORE_YAWS_DEG] + [
+            (yaw, pitch) for pitch in FROM_BELOW_PITCHES_DEG for yaw in APPROACH_YAWS_DEG
+        ]
     return [(yaw, pitch) for pitch in APPROACH_PITCHES_DEG for yaw in APPROACH_YAWS_DEG]
 
 
@@ -197,7 +230,7 @@ def straight_in(
     plan: GraspPlan,
     q: np.ndarray,
     T_base_tcp: np.ndarray,
-    obstacles: np.ndarray | None = None,
+    obstacles: Obstacles | None = None,
 ) -> bool:
     """Is the hand already behind the fruit on the approach axis, pointing along it, with a
     continuous straight path in (clear of ``obstacles`` where the path to the pre-grasp's
@@ -209,7 +242,9 @@ def straight_in(
     aligned = float(T_base_tcp[:3, 2] @ plan.axis) > np.cos(np.radians(5.0))
     if not (aligned and off_line < ON_AXIS and along >= 0.1):
         return False
-    if blocked(obstacles, T_base_tcp, plan.T_grasp) > plan.clearance_hits:
+    if obstacles is not None and blocked(obstacles.rigid, T_base_tcp, plan.T_grasp) > (
+        plan.clearance_hits
+    ):
         return False  # farther out than the pre-grasp, the way in touches more of the tree
     try:
         q_grasp = check_linear_path(kin, workspace, q, plan.T_grasp)

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from app.harvest.planning import PlanError, plan_pick, straight_in
+from localisation.obstacles import Obstacles
 from robot.clearance import path_hits
 from robot.grasp import plan_grasp
 from robot.keepout import Cylinder, KeepOut
@@ -105,6 +106,10 @@ def test_views_are_tried_on_axis_then_along_the_fixed_cameras_ray_then_from_the_
     assert len(side) == 2 and np.allclose(side[0](Q_PARK).T_base_cam, poses[1])
 
 
+def rigid(points) -> Obstacles:
+    return Obstacles(points, np.empty((0, 3)))
+
+
 def _rod(a, b, n=80) -> np.ndarray:
     return np.asarray(a, float) + np.linspace(0, 1, n)[:, None] * np.subtract(b, a)
 
@@ -115,7 +120,7 @@ def test_a_branch_across_the_way_in_turns_the_approach(kin):
     before = G - 0.08 * free.axis
     side = np.cross([0.0, 0.0, 1.0], free.axis)
     branch = _rod(before - 0.05 * side, before + 0.05 * side)
-    plan = plan_pick(kin, KeepOut([], kin), Workspace(), G, Q_PARK, obstacles=branch)
+    plan = plan_pick(kin, KeepOut([], kin), Workspace(), G, Q_PARK, obstacles=rigid(branch))
     assert plan.clearance_hits == 0
     assert free.axis @ plan.axis < np.cos(np.radians(10))  # another way in
     assert path_hits(branch, free.T_pregrasp, free.T_grasp) > 0
@@ -129,7 +134,7 @@ def test_a_branch_over_the_fruit_makes_the_pull_level_not_the_approach_other(kin
     above = G - 0.15 * free.axis + [0.0, 0.0, 0.075]
     side = np.cross([0.0, 0.0, 1.0], free.axis)
     branch = _rod(above - 0.1 * side, above + 0.1 * side)
-    plan = plan_pick(kin, KeepOut([], kin), Workspace(), G, Q_PARK, obstacles=branch)
+    plan = plan_pick(kin, KeepOut([], kin), Workspace(), G, Q_PARK, obstacles=rigid(branch))
     assert plan.clearance_hits == 0
     assert np.allclose(plan.axis, free.axis)
     assert plan.T_detach[2, 3] <= G[2] + 1e-9
@@ -140,6 +145,30 @@ def test_when_no_way_is_clear_the_least_touching_is_taken_and_said(kin, caplog):
     rng = np.random.default_rng(3)
     shell = rng.normal(size=(6000, 3))
     shell = G + 0.09 * shell / np.linalg.norm(shell, axis=1, keepdims=True)  # all round
-    plan = plan_pick(kin, KeepOut([], kin), Workspace(), G, Q_PARK, obstacles=shell)
+    plan = plan_pick(kin, KeepOut([], kin), Workspace(), G, Q_PARK, obstacles=rigid(shell))
     assert plan.clearance_hits > 0
     assert "touches the fewest points" in caplog.text
+
+
+def test_another_fruit_in_the_way_is_gone_round_when_a_way_is_clear(kin):
+    G = np.array([0.55, 0.0, 0.5])
+    free = plan_pick(kin, KeepOut([], kin), Workspace(), G, Q_PARK)
+    before = G - 0.08 * free.axis
+    side = np.cross([0.0, 0.0, 1.0], free.axis)
+    fruit = _rod(before - 0.05 * side, before + 0.05 * side)
+    seen = Obstacles(np.empty((0, 3)), fruit)
+    plan = plan_pick(kin, KeepOut([], kin), Workspace(), G, Q_PARK, obstacles=seen)
+    assert plan.clearance_hits == 0 and plan.fruit_hits == 0
+    assert free.axis @ plan.axis < np.cos(np.radians(10))
+
+
+def test_under_a_branch_over_the_fruit_the_hand_comes_from_below(kin):
+    G = np.array([0.55, 0.0, 0.5])
+    # a thick bough 4 cm over the fruit, spread out towards the robot: every level or
+    # downward way in brings the palm into it
+    xs, ys = np.meshgrid(np.linspace(-0.30, -0.04, 27), np.linspace(-0.15, 0.15, 31))
+    bough = G + np.column_stack([xs.ravel(), ys.ravel(), np.full(xs.size, 0.04)])
+    plan = plan_pick(kin, KeepOut([], kin), Workspace(), G, Q_PARK, obstacles=rigid(bough))
+    assert plan.clearance_hits == 0
+    assert plan.axis[2] > 0  # tilted up: from below
+    assert plan.T_detach[2, 3] <= G[2] + 1e-9  # and out without rising into it
