@@ -3,7 +3,8 @@ position, success decided by the physics.
 
 Positions are fruit of seeded worlds (the scenario at seed, seed+1, …) as the fixed camera finds
 them. For each world, method and attempt, every fruit is put back on its stem
-(``reset_fruit``) and the controller picks each position; an attempt succeeds when the
+(``reset_fruit``) and the controller picks each position (one whose way in brushes another
+fruit after the others, as a harvest job does); an attempt succeeds when the
 motion-capture truth says the fruit is off its stem and in the bin. Truth is read only to
 score (and to report the localisation error), never by the controller.
 """
@@ -85,12 +86,19 @@ def run_trial(
                     for k in range(attempts):
                         rig.channel.reset_fruit()
                         ctl.scan()  # a fresh fixed-camera view of the reset tree
-                        for target, fruit_id in picks:
+                        pending, put_off = list(picks), set()
+                        while pending:
+                            target, fruit_id = pending.pop(0)
+                            may_defer = fruit_id not in put_off
                             try:
-                                rec = _attempt(ctl, mocap, target, fruit_id, method, k)
+                                rec = _attempt(ctl, mocap, target, fruit_id, method, k, may_defer)
                             except Exception as e:  # recorded as a failure; the trial goes on
                                 log.exception("attempt at fruit %d failed unexpectedly", fruit_id)
                                 rec = _failed(fruit_id, method, k, e)
+                            if rec is None:  # its way in brushes another fruit: after the others
+                                put_off.add(fruit_id)
+                                pending.append((target, fruit_id))
+                                continue
                             rec.update(world=base_seed + world)
                             records[method].append(rec)
                             if checkpoint:
@@ -118,10 +126,14 @@ def _positions(targets, truth) -> list[tuple[np.ndarray, int]]:
     return out
 
 
-def _attempt(ctl, mocap, target, fruit_id: int, method: str, k: int) -> dict:
+def _attempt(ctl, mocap, target, fruit_id: int, method: str, k: int, may_defer: bool):
+    """The record of one position's attempt, or None when the controller put it off (its
+    way in brushes another fruit) to pick the others first."""
     fruits_before = {f["id"]: f for f in mocap.fruits()}
     before = fruits_before[fruit_id]
-    tries = ctl.pick(target, method)
+    tries = ctl.pick(target, method, may_defer=may_defer)
+    if tries[-1].outcome is Outcome.DEFERRED:
+        return None
     t0 = ctl.arm.state().time_s
     while ctl.arm.state().time_s - t0 < SETTLE_S:
         time.sleep(0.05)

@@ -69,19 +69,31 @@ def path_hits(
 ) -> int:
     """How many of ``points`` (base frame) the hand touches moving its TCP straight from
     ``T_from`` to ``T_to``; ``carrying`` is the radius of a fruit held at the TCP."""
+    return poses_hits(points, _poses(T_from, T_to, step), carrying=carrying, margin=margin)
+
+
+def poses_hits(
+    points: np.ndarray,
+    poses: list[np.ndarray],
+    *,
+    carrying: float | None = None,
+    margin: float = MARGIN,
+) -> int:
+    """How many of ``points`` the hand touches at any of the TCP ``poses`` (a path sampled
+    finely enough that the hand's boxes overlap from one to the next)."""
     points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-    if len(points) == 0:
+    T = np.array(poses, dtype=np.float64)  # (P, 4, 4)
+    if len(points) == 0 or len(T) == 0:
         return 0
-    a, b = T_from[:3, 3], T_to[:3, 3]
-    reach = np.linalg.norm(b - a) / 2 + REACH  # no part of the hand is farther from the path
-    near = points[np.linalg.norm(points - (a + b) / 2, axis=1) < reach]
+    # no part of the hand is farther than REACH from its TCP
+    lo_box, hi_box = T[:, :3, 3].min(axis=0) - REACH, T[:, :3, 3].max(axis=0) + REACH
+    near = points[np.all((points >= lo_box) & (points <= hi_box), axis=1)]
     if len(near) == 0:
         return 0
-    poses = np.array(_poses(T_from, T_to, step))  # (P, 4, 4)
     boxes = np.array(hand_boxes(), dtype=np.float64)  # (k, 3, 2)
     lo, hi = boxes[:, :, 0] - margin, boxes[:, :, 1] + margin
     # every point in every pose's TCP frame: (P, N, 3)
-    p = np.matmul(near[None] - poses[:, None, :3, 3], poses[:, :3, :3])
+    p = np.matmul(near[None] - T[:, None, :3, 3], T[:, :3, :3])
     inside = np.zeros(p.shape[:2], dtype=bool)
     for k in range(len(boxes)):
         inside |= np.all((p >= lo[k]) & (p <= hi[k]), axis=2)
@@ -96,6 +108,17 @@ def blocked(points: np.ndarray | None, T_from, T_to, *, carrying: float | None =
     if points is None:
         return 0
     hits = path_hits(points, T_from, T_to, carrying=carrying)
+    return hits if hits >= MIN_HITS else 0
+
+
+def joint_move_hits(points: np.ndarray | None, kin, q_from, q_to, samples: int = 24) -> int:
+    """Like :func:`blocked`, for a joint motion from ``q_from`` to ``q_to`` (sampled in joint
+    space, as the FR3 moves: the hand's path is curved)."""
+    if points is None or len(points) == 0:
+        return 0
+    q0, q1 = np.asarray(q_from, dtype=np.float64), np.asarray(q_to, dtype=np.float64)
+    poses = [kin.fk(q0 + s * (q1 - q0)) for s in np.linspace(0.0, 1.0, samples + 1)]
+    hits = poses_hits(points, poses)
     return hits if hits >= MIN_HITS else 0
 
 

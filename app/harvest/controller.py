@@ -70,6 +70,7 @@ class HarvestController(AttemptPhases):
         self.obstacles: np.ndarray | None = None  # what the last plan kept the hand clear of
         self.last_plan: GraspPlan | None = None
         self._blocked: list[np.ndarray] = []  # approach axes blocked at this target
+        self._may_defer = False  # this pick may put off a fruit whose way in brushes another
 
     # ------------------------------------------------------------------ state
 
@@ -171,6 +172,7 @@ class HarvestController(AttemptPhases):
             self._command = None
         done: list[Attempt] = []
         queue: list[np.ndarray] | None = None
+        deferred: set[int] = set()  # queue places put off once (picked after the others)
         i = 0
         try:
             self._set(State.SCANNING)
@@ -183,8 +185,13 @@ class HarvestController(AttemptPhases):
                     if i >= len(queue) or self._cancel.is_set():
                         self._go_home()
                         return done
-                    attempts = self.pick(np.asarray(queue[i], float), method)
+                    attempts = self.pick(
+                        np.asarray(queue[i], float), method, may_defer=i not in deferred
+                    )
                     done += attempts
+                    if attempts[-1].outcome is Outcome.DEFERRED:
+                        deferred.add(len(queue))
+                        queue.append(queue[i])
                     if attempts[-1].outcome is not Outcome.STOPPED:
                         i += 1
                         continue
@@ -202,14 +209,17 @@ class HarvestController(AttemptPhases):
         finally:
             self._job_running = False
 
-    def pick(self, target: np.ndarray, method: str) -> list[Attempt]:
+    def pick(self, target: np.ndarray, method: str, *, may_defer: bool = False) -> list[Attempt]:
         """One fruit: an attempt and, when the outcome is worth it, one retry. Outside a job
-        (after :meth:`scan`) it is a job of one fruit that ends idle, or stopped."""
+        (after :meth:`scan`) it is a job of one fruit that ends idle, or stopped. With
+        ``may_defer`` (and ``config.defer_brushing``), a fruit whose way in brushes another
+        fruit ends ``deferred`` before the hand moves in: pick the others first."""
         if self._state in (State.IDLE, State.STOPPED, State.FAULT):
             self._stop.clear()
             self._set(State.SCANNING)
         out = []
         self._blocked = []
+        self._may_defer = may_defer and self.config.defer_brushing
         side_view = False
         for retry in (0, 1):
             a = self._attempt(target, method, retry, side_view)

@@ -5,9 +5,9 @@ backing off after a failure.
 moves the arm for one fruit and decides each phase's outcome; the controller (states, jobs, the
 operator, the stop) mixes it in and provides what it uses: ``arm`` (the guarded arm),
 ``gripper``, ``kin``, ``cell``, ``detector``, ``localisers``, ``layout``, ``config``,
-``on_event``, ``_step``, ``scan_frame``, ``tree_frame``, ``tree_q``, ``view_frame``, ``obstacles``,
-``last_plan`` and ``_blocked``. A phase that fails raises :class:`Abort` with the attempt's
-outcome.
+``on_event``, ``_step``, ``scan_frame``, ``tree_frame``, ``tree_q``, ``view_frame``,
+``obstacles``, ``last_plan``, ``_blocked`` and ``_may_defer``. A phase that fails raises
+:class:`Abort` with the attempt's outcome.
 """
 
 from __future__ import annotations
@@ -44,6 +44,7 @@ class HarvestConfig:
     transit_factor: float = 1.0  # franky dynamics factor for joint motions (FR3's limits)
     carry_factor: float = 1.0  # joint motions with a fruit in the hand
     approach_factor: float = 0.8  # for the straight motions near the tree
+    brushing_factor: float = 0.25  # for those of a plan that brushes another fruit: gently
     target_gate: float = 0.06  # m: the eye-in-hand fruit must be this near the target
     detach_tolerance: float = 0.01  # m the TCP may lag the pull target (else the stem held)
     approach_tolerance: float = 0.02  # m the hand may stop short of G (else it was blocked)
@@ -52,6 +53,7 @@ class HarvestConfig:
     observe: str = "approach"  # first view: "approach" (on the grasp axis) or "above"
     max_views: int = 3  # views an attempt looks from before it gives the target up as unseen
     max_width_ratio: float = 1.08  # a grasp wider than this × the nominal diameter holds more
+    defer_brushing: bool = True  # a fruit whose way in brushes another waits for the others
 
 
 class Abort(Exception):
@@ -130,7 +132,16 @@ class AttemptPhases:
         near_eih = [f for f in seen.fruits if dist(f, "eih") < gate]
         if not near_eih:
             if any(dist(f, "fix") < gate for f in seen.fruits):
-                raise NotSeen(Outcome.SINGLE_CAMERA, "only the fixed camera sees the target")
+                nearest = min((dist(f, "eih") for f in seen.fruits), default=np.inf)
+                raise NotSeen(
+                    Outcome.SINGLE_CAMERA,
+                    "only the fixed camera sees the target"
+                    + (
+                        f" (the nearest arm-camera fruit is {nearest * 1e3:.0f} mm off)"
+                        if np.isfinite(nearest)
+                        else " (the arm camera sees no fruit)"
+                    ),
+                )
             n = len(seen.detections.get("eih", []))
             raise NotSeen(Outcome.NO_DETECTION, f"no fruit at the target ({n} eye-in-hand boxes)")
         fruit = min(near_eih, key=lambda f: dist(f, "eih"))
@@ -156,6 +167,12 @@ class AttemptPhases:
             raise Abort(Outcome.UNREACHABLE if e.unreachable else Outcome.REFUSED, str(e)) from e
         self.last_plan = plan
         self.on_event("plan", plan.as_json())
+        if plan.fruit_hits and self._may_defer:
+            raise Abort(
+                Outcome.DEFERRED,
+                f"the way in brushes another fruit ({plan.fruit_hits} points): picked after "
+                "the others, which may be that fruit",
+            )
         return plan
 
     def _obstacles(self, G: np.ndarray) -> Obstacles | None:
@@ -177,7 +194,7 @@ class AttemptPhases:
         ws = self.cell.arm.workspace
         if not straight_in(self.kin, ws, plan, state.q, state.T_base_tcp, self.obstacles):
             self.arm.move_joints(plan.q_pregrasp, dynamics_factor=self.config.transit_factor)
-        self.arm.move_linear(plan.T_grasp, dynamics_factor=self.config.approach_factor)
+        self.arm.move_linear(plan.T_grasp, dynamics_factor=self._near_tree_factor(plan))
         self.arm.wait_settled(
             tolerance_rad=5e-3, timeout=0.5
         )  # the closing hand tolerates a tremor
@@ -185,6 +202,13 @@ class AttemptPhases:
         if short > self.config.approach_tolerance:  # a branch held the hand back
             self._blocked.append(plan.axis)
             raise Abort(Outcome.BLOCKED, f"the hand stopped {short * 1e3:.0f} mm short of G")
+
+    def _near_tree_factor(self, plan: GraspPlan) -> float:
+        """The dynamics factor of the straight motions in and out: slowed where the hand
+        brushes another fruit, which a slow hand pushes aside and a fast one knocks off."""
+        if plan.fruit_hits:
+            return min(self.config.approach_factor, self.config.brushing_factor)
+        return self.config.approach_factor
 
     def _grasp(self, plan: GraspPlan) -> float:
         g = self.gripper.grasp(force=self.config.grasp_force)
@@ -207,7 +231,7 @@ class AttemptPhases:
         for twist_deg in (0.0, TWIST_DEG):
             T = plan.T_detach.copy()
             T[:3, :3] = g.rotvec_to_matrix(np.radians(twist_deg) * plan.axis) @ T[:3, :3]
-            self.arm.move_linear(T, dynamics_factor=self.config.approach_factor)
+            self.arm.move_linear(T, dynamics_factor=self._near_tree_factor(plan))
             self.arm.wait_settled(timeout=1.0)
             lag = np.linalg.norm(self.arm.state().T_base_tcp[:3, 3] - T[:3, 3])
             if self.gripper.width() < HOLDING_MIN_WIDTH:

@@ -20,7 +20,7 @@ import numpy as np
 
 from localisation.observation import DEFAULT_RADIUS
 from localisation.obstacles import Obstacles
-from robot.clearance import blocked
+from robot.clearance import blocked, joint_move_hits
 from robot.grasp import PULL_UP, GraspPlan, plan_grasp
 from robot.keepout import KeepOutError
 from robot.kinematics import Q_PARK, FR3Kinematics
@@ -135,8 +135,9 @@ def plan_pick(
     obstacle_points`) rank the ways in: the first approach whose straight way in, and one of
     whose pulls out (rising, level, falling; the fruit of ``radius`` in the hand), the swept
     hand keeps clear of is chosen; when none is, more are tried (turned further, from below);
-    when none of those is clear either, the reachable one that touches the fewest points of
-    the tree's rigid parts, then of other fruit (its ``clearance_hits`` and ``fruit_hits``)."""
+    when none of those is clear either, the reachable one that touches the fewest points, the
+    joint motion to its pre-grasp from ``q_now`` included (its ``clearance_hits`` of the
+    tree's rigid parts and ``fruit_hits`` of other fruit; fewer rigid ones break a tie)."""
     why, unreachable, kept_out = "no IK solution", True, None
     cos_avoid = np.cos(np.radians(AVOID_WITHIN_DEG))
     candidates: list[GraspPlan] = []
@@ -152,10 +153,13 @@ def plan_pick(
                 why, unreachable = "every way in left was blocked before", False
                 continue
             candidates.append(_clearest(plans, obstacles, radius))
-    # the clear ways in in order of preference, then the others by what they touch: the tree's
-    # rigid parts first (they stop the hand), other fruit next (they swing away, or fall)
-    candidates.sort(key=lambda p: (p.clearance_hits, p.fruit_hits))  # (stable among equals)
+    # the clear ways in in order of preference, then the others by what they touch: a fruit
+    # the hand brushes is knocked off as surely as a branch stops it (seen in the trial)
+    candidates.sort(key=_score)  # (stable: among equals, the order above)
+    best: GraspPlan | None = None
     for plan in candidates:
+        if best is not None and _score(plan) >= _score(best):
+            break  # (sorted: no later one touches less, whatever its joint motion)
         for seed in (q_now, *SEEDS):
             ik = kin.ik(plan.T_pregrasp, seed, max_restarts=2, **IK_TOLERANCE)
             if not ik.success:
@@ -171,21 +175,28 @@ def plan_pick(
                 if isinstance(e, KeepOutError):
                     kept_out = kept_out or why
                 continue
-            if plan.clearance_hits:
-                log.warning(
-                    "no way in to %s is clear of what the cameras saw of the tree: taking the "
-                    "one that touches the fewest points (%d, and %d of other fruit)",
-                    np.round(G, 3).tolist(),
-                    plan.clearance_hits,
-                    plan.fruit_hits,
-                )
-            elif plan.fruit_hits:
-                log.info(
-                    "the way in to %s brushes another fruit (%d points)",
-                    np.round(G, 3).tolist(),
-                    plan.fruit_hits,
-                )
-            return dataclasses.replace(plan, q_pregrasp=ik.q)
+            found = _with_joint_move(plan, ik.q, kin, q_now, obstacles)
+            if best is None or _score(found) < _score(best):
+                best = found
+            break
+        if best is not None and _score(best) == _score(plan):
+            break  # its joint motion touches nothing more: the best there is
+    if best is not None:
+        if best.clearance_hits:
+            log.warning(
+                "no way in to %s is clear of what the cameras saw of the tree: taking the "
+                "one that touches the fewest points (%d, and %d of other fruit)",
+                np.round(G, 3).tolist(),
+                best.clearance_hits,
+                best.fruit_hits,
+            )
+        elif best.fruit_hits:
+            log.info(
+                "the way in to %s brushes another fruit (%d points)",
+                np.round(G, 3).tolist(),
+                best.fruit_hits,
+            )
+        return best
     raise PlanError(kept_out or why, unreachable=unreachable)  # the tree matters most
 
 
@@ -193,9 +204,27 @@ def _clear(plan: GraspPlan) -> bool:
     return plan.clearance_hits == 0 and plan.fruit_hits == 0
 
 
+def _score(plan: GraspPlan) -> tuple[int, int]:
+    return plan.clearance_hits + plan.fruit_hits, plan.clearance_hits
+
+
+def _with_joint_move(plan, q_pregrasp, kin, q_now, obstacles: Obstacles | None) -> GraspPlan:
+    """``plan`` with its pre-grasp configuration, and the points the hand touches on the
+    joint motion there from ``q_now`` added to its hits."""
+    plan = dataclasses.replace(plan, q_pregrasp=q_pregrasp)
+    if obstacles is None:
+        return plan
+    return dataclasses.replace(
+        plan,
+        clearance_hits=plan.clearance_hits
+        + joint_move_hits(obstacles.rigid, kin, q_now, q_pregrasp),
+        fruit_hits=plan.fruit_hits + joint_move_hits(obstacles.fruit, kin, q_now, q_pregrasp),
+    )
+
+
 def _clearest(plans: list[GraspPlan], obstacles: Obstacles | None, radius: float) -> GraspPlan:
     """Of one approach's plans (its pulls), the first whose way in and out is clear, else the
-    one touching the fewest obstacle points (rigid ones first), with its hits."""
+    one touching the fewest obstacle points, with its hits."""
     if obstacles is None:
         return plans[0]
 
@@ -210,7 +239,7 @@ def _clearest(plans: list[GraspPlan], obstacles: Obstacles | None, radius: float
         dataclasses.replace(p, clearance_hits=hits("rigid", p), fruit_hits=hits("fruit", p))
         for p in plans
     ]
-    return min(scored, key=lambda p: (p.clearance_hits, p.fruit_hits))  # (the first of equals)
+    return min(scored, key=_score)  # (the first of equals)
 
 
 def _approaches(more: bool = False) -> list[tuple[float, float]]:

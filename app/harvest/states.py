@@ -61,6 +61,7 @@ class Outcome(StrEnum):
     ARM_LOST = "arm_lost"  # the connection to the robot dropped; reconnected
     HAND_ERROR = "hand_error"  # the gripper failed a command
     STOPPED = "stopped"  # emergency stop by the operator
+    DEFERRED = "deferred"  # the way in brushes another fruit: picked after the others
 
 
 # Worth one more try from a fresh observation (the first may have been unlucky).

@@ -127,17 +127,17 @@ def test_a_branch_across_the_way_in_turns_the_approach(kin):
     assert path_hits(branch, plan.T_pregrasp, plan.T_grasp) == 0
 
 
-def test_a_branch_over_the_fruit_makes_the_pull_level_not_the_approach_other(kin):
+def test_a_branch_over_the_front_of_the_fruit_keeps_the_pull_from_rising_into_it(kin):
     G = np.array([0.55, 0.0, 0.5])
     free = plan_pick(kin, KeepOut([], kin), Workspace(), G, Q_PARK)
     assert free.T_detach[2, 3] > G[2] + 0.05  # rising, by preference
     above = G - 0.15 * free.axis + [0.0, 0.0, 0.075]
     side = np.cross([0.0, 0.0, 1.0], free.axis)
     branch = _rod(above - 0.1 * side, above + 0.1 * side)
-    plan = plan_pick(kin, KeepOut([], kin), Workspace(), G, Q_PARK, obstacles=rigid(branch))
+    at_view = free.q_pregrasp  # (from the park, the arm's joint motion would sweep the branch)
+    plan = plan_pick(kin, KeepOut([], kin), Workspace(), G, at_view, obstacles=rigid(branch))
     assert plan.clearance_hits == 0
-    assert np.allclose(plan.axis, free.axis)
-    assert plan.T_detach[2, 3] <= G[2] + 1e-9
+    assert plan.T_detach[2, 3] <= G[2] + 1e-9  # level or falling (on whichever axis is feasible)
 
 
 def test_when_no_way_is_clear_the_least_touching_is_taken_and_said(kin, caplog):
@@ -172,3 +172,17 @@ def test_under_a_branch_over_the_fruit_the_hand_comes_from_below(kin):
     assert plan.clearance_hits == 0
     assert plan.axis[2] > 0  # tilted up: from below
     assert plan.T_detach[2, 3] <= G[2] + 1e-9  # and out without rising into it
+
+
+def test_a_joint_motion_through_a_branch_counts_against_its_way_in(kin):
+    G = np.array([0.55, 0.0, 0.5])
+    free = plan_pick(kin, KeepOut([], kin), Workspace(), G, Q_PARK)
+    # a branch on the hand's way from the park to that pre-grasp, clear of the straight paths
+    from robot.clearance import joint_move_hits
+
+    q_mid = Q_PARK + 0.5 * (free.q_pregrasp - Q_PARK)
+    branch = kin.fk(q_mid)[:3, 3] + _rod([0, -0.03, 0], [0, 0.03, 0], 40)
+    assert joint_move_hits(branch, kin, Q_PARK, free.q_pregrasp) > 0
+    plan = plan_pick(kin, KeepOut([], kin), Workspace(), G, Q_PARK, obstacles=rigid(branch))
+    assert plan.clearance_hits == 0
+    assert joint_move_hits(branch, kin, Q_PARK, plan.q_pregrasp) == 0

@@ -83,3 +83,36 @@ def test_no_retry_when_the_touched_fruit_is_gone():
 def test_a_fruit_not_seen_is_retried_without_a_scan():
     ctl = _Scripted([Outcome.SINGLE_CAMERA, Outcome.PICKED], [])  # scan() would fail: none left
     assert [a.outcome for a in ctl.pick(np.array([0.5, 0, 0.5]), "x")][-1] is Outcome.PICKED
+
+
+class _Brushing(_Scripted):
+    """A job of two fruit where the way in to the first brushes the second."""
+
+    def __init__(self, first, second):
+        super().__init__([], [[first, second]])
+        self.localisers = {"analytical": None}
+        self._operator, self._cancel, self._command = threading.Lock(), threading.Event(), None
+        self.first, self.may_defer = first, []
+
+    def _set(self, state):
+        self._state = state
+
+    def _go_home(self):
+        self._state = State.IDLE
+
+    def _attempt(self, target, method, retry, side_view):
+        self.targets.append(np.asarray(target, float))
+        self.may_defer.append(self._may_defer)
+        brushes = np.allclose(target, self.first) and self._may_defer
+        outcome = Outcome.DEFERRED if brushes else Outcome.PICKED
+        return Attempt(target=list(target), method=method, retry=retry, outcome=outcome)
+
+
+def test_a_fruit_whose_way_in_brushes_another_is_picked_after_the_others():
+    first, second = np.array([0.5, -0.1, 0.5]), np.array([0.5, -0.02, 0.45])
+    ctl = _Brushing(first, second)
+    attempts = ctl.harvest("analytical")
+    assert [a.outcome for a in attempts] == [Outcome.DEFERRED, Outcome.PICKED, Outcome.PICKED]
+    assert [t.tolist() for t in ctl.targets] == [first.tolist(), second.tolist(), first.tolist()]
+    assert ctl.may_defer == [True, True, False]  # put off once, never twice
+    assert Outcome.DEFERRED not in RETRYABLE
