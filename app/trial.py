@@ -99,7 +99,7 @@ def run_trial(
                                 put_off.add(fruit_id)
                                 pending.append((target, fruit_id))
                                 continue
-                            rec.update(world=base_seed + world)
+                            rec.update(world=base_seed + world, deferred=fruit_id in put_off)
                             records[method].append(rec)
                             if checkpoint:
                                 partial = summarise(records, positions, attempts, dict(refusals))
@@ -206,6 +206,7 @@ def summarise(records: dict[str, list[dict]], positions: int, attempts: int, ref
             "localisation_error_mm_median": statistics.median(errs) if errs else None,
             "outcomes": {k: v for k, v in outcomes.items() if v},
             "knocked_off": sum(len(r["knocked_off"]) for r in recs),
+            "deferred": sum(1 for r in recs if r.get("deferred")),  # picked after the others
             "records": recs,
         }
     return {
@@ -238,7 +239,12 @@ def report_markdown(result: dict) -> str:
             else f"| {name} | {m['successes']}/{m['attempts']} ({m['success_rate']:.1%}) | "
             f"{paper} | {cyc} | {wall} | – | {outcomes} |"
         )
-    lines += ["", f"Refused motions (planner): {result['refusals'] or 'none'}"]
+    lines += ["", f"Refused motions (planner): {result['refusals'] or 'none'}", ""]
+    lines += [
+        f"{name}: {m['knocked_off']} other fruit knocked off; {m.get('deferred', 0)} picked "
+        "after the others (the way in brushed another fruit)"
+        for name, m in result["methods"].items()
+    ]
     return "\n".join(lines) + "\n"
 
 
