@@ -114,12 +114,17 @@ def _rod(a, b, n=80) -> np.ndarray:
     return np.asarray(a, float) + np.linspace(0, 1, n)[:, None] * np.subtract(b, a)
 
 
+def _across_the_way_in(plan) -> np.ndarray:
+    """A branch 10 cm long across ``plan``'s way in, 8 cm before the fruit."""
+    before = plan.G - 0.08 * plan.axis
+    side = np.cross([0.0, 0.0, 1.0], plan.axis)
+    return _rod(before - 0.05 * side, before + 0.05 * side)
+
+
 def test_a_branch_across_the_way_in_turns_the_approach(kin):
     G = np.array([0.55, 0.0, 0.5])
     free = plan_pick(kin, KeepOut([], kin), Workspace(), G, Q_PARK)
-    before = G - 0.08 * free.axis
-    side = np.cross([0.0, 0.0, 1.0], free.axis)
-    branch = _rod(before - 0.05 * side, before + 0.05 * side)
+    branch = _across_the_way_in(free)
     plan = plan_pick(kin, KeepOut([], kin), Workspace(), G, Q_PARK, obstacles=rigid(branch))
     assert plan.clearance_hits == 0
     assert free.axis @ plan.axis < np.cos(np.radians(10))  # another way in
@@ -153,10 +158,7 @@ def test_when_no_way_is_clear_the_least_touching_is_taken_and_said(kin, caplog):
 def test_another_fruit_in_the_way_is_gone_round_when_a_way_is_clear(kin):
     G = np.array([0.55, 0.0, 0.5])
     free = plan_pick(kin, KeepOut([], kin), Workspace(), G, Q_PARK)
-    before = G - 0.08 * free.axis
-    side = np.cross([0.0, 0.0, 1.0], free.axis)
-    fruit = _rod(before - 0.05 * side, before + 0.05 * side)
-    seen = Obstacles(np.empty((0, 3)), fruit)
+    seen = Obstacles(np.empty((0, 3)), _across_the_way_in(free))
     plan = plan_pick(kin, KeepOut([], kin), Workspace(), G, Q_PARK, obstacles=seen)
     assert plan.clearance_hits == 0 and plan.fruit_hits == 0
     assert free.axis @ plan.axis < np.cos(np.radians(10))
