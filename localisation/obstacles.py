@@ -18,6 +18,7 @@ the camera sees counts: a branch hidden behind a leaf is not there for the plann
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -88,13 +89,17 @@ def obstacle_points(
     centre: np.ndarray,
     fruit_radius: float,
     config: ObstacleConfig = ObstacleConfig(),
+    also_fruit: Sequence[np.ndarray] = (),
 ) -> Obstacles:
     """What ``frame`` sees near the fruit at ``centre`` (base frame) that is neither a leaf
     nor that fruit, told apart by colour (:func:`~localisation.surface.fruit_colour_mask`);
-    see the module docstring."""
+    see the module docstring. ``also_fruit`` are more estimates of the fruit's centre (e.g. the
+    rough one from a surface point): what lies near any of them is the fruit too, so that a
+    poor estimate does not make the fruit its own obstacle."""
     centre = np.asarray(centre, dtype=np.float64)
     if centre.shape != (3,) or not np.all(np.isfinite(centre)):
         raise ValueError(f"centre must be a finite 3-vector, got {centre!r}")
+    centres = np.vstack([centre, *(np.asarray(c, dtype=np.float64) for c in also_fruit)])
     s = config.stride
     depth = frame.depth[::s, ::s]
     colour = frame.color[::s, ::s]
@@ -107,8 +112,8 @@ def obstacle_points(
         [(u[keep] - intr.cx) / intr.fx * z, (v[keep] - intr.cy) / intr.fy * z, z]
     )
     p = g.transform_points(frame.T_base_cam, p_cam)
-    d = np.linalg.norm(p - centre, axis=1)
-    near = (d < config.radius) & (d > fruit_radius + config.exclude_margin)
+    d = np.linalg.norm(p[:, None, :] - centres[None], axis=2)  # (N, centres)
+    near = (d[:, 0] < config.radius) & np.all(d > fruit_radius + config.exclude_margin, axis=1)
     is_fruit = fruit_colour_mask(colour[keep])
     return Obstacles(p[near & ~is_fruit], p[near & is_fruit])
 

@@ -6,8 +6,8 @@ moves the arm for one fruit and decides each phase's outcome; the controller (st
 operator, the stop) mixes it in and provides what it uses: ``arm`` (the guarded arm),
 ``gripper``, ``kin``, ``cell``, ``detector``, ``localisers``, ``layout``, ``config``,
 ``on_event``, ``_step``, ``scan_frame``, ``tree_frame``, ``tree_q``, ``view_frame``,
-``obstacles``, ``last_plan``, ``_blocked`` and ``_may_defer``. A phase that fails raises
-:class:`Abort` with the attempt's outcome.
+``seen_centre``, ``obstacles``, ``last_plan``, ``_blocked`` and ``_may_defer``. A phase that
+fails raises :class:`Abort` with the attempt's outcome.
 """
 
 from __future__ import annotations
@@ -145,6 +145,8 @@ class AttemptPhases:
             n = len(seen.detections.get("eih", []))
             raise NotSeen(Outcome.NO_DETECTION, f"no fruit at the target ({n} eye-in-hand boxes)")
         fruit = min(near_eih, key=lambda f: dist(f, "eih"))
+        self.seen_centre = rough_centre(fruit.eih.surface, r)  # (the plan's obstacles leave
+        # out what is near it too: a method's G may be centimetres off)
         needs = getattr(self.localisers[method], "cameras", ("fix", "eih"))
         if "fix" in needs and fruit.fix is None:
             raise Abort(Outcome.SINGLE_CAMERA, "only the eye-in-hand camera sees the target")
@@ -180,10 +182,11 @@ class AttemptPhases:
         blind nearer than the D415's 0.28 m, where a branch between camera and fruit can be)
         and from the fixed camera at the attempt's start (less the arm, where it was in view)."""
         r, parts = self.config.radius, []
+        also = () if self.seen_centre is None else (self.seen_centre,)
         if self.view_frame is not None:
-            parts.append(obstacle_points(self.view_frame, G, r))
+            parts.append(obstacle_points(self.view_frame, G, r, also_fruit=also))
         if self.tree_frame is not None:
-            seen = obstacle_points(self.tree_frame, G, r)
+            seen = obstacle_points(self.tree_frame, G, r, also_fruit=also)
             rigid, fruit = (without_arm(p, self.kin, self.tree_q) for p in (seen.rigid, seen.fruit))
             parts.append(Obstacles(rigid, fruit))
         return Obstacles.merge(parts) if parts else None

@@ -82,3 +82,13 @@ def test_merged_obstacles_keep_their_kinds_one_point_per_cube():
     b = Obstacles(np.array([[0.002, 0.001, 0.501]]), np.array([[0.3, 0.0, 0.5]]))
     m = Obstacles.merge([a, b])
     assert len(m.rigid) == 2 and len(m.fruit) == 1  # the first two rigid points share a cube
+
+
+def test_what_lies_near_another_estimate_of_the_fruit_is_the_fruit_too():
+    wall = 0.5
+    on_wall = np.array([0.0, 0.0, wall])
+    off = on_wall + [0.04, 0.0, 0.0]  # a method's G 4 cm off the fruit
+    alone = obstacle_points(frame(ORANGE, wall), off, 0.035).fruit
+    both = obstacle_points(frame(ORANGE, wall), off, 0.035, also_fruit=[on_wall]).fruit
+    assert np.any(np.linalg.norm(alone - on_wall, axis=1) < 0.05)  # the fruit, as its obstacle
+    assert np.all(np.linalg.norm(both - on_wall, axis=1) > 0.05)
