@@ -204,20 +204,21 @@ def test_a_harvest_job_picks_a_fruit_and_its_attempt_is_recorded(service, rig):
     fruits = get(base, "/fruits").json()["fruits"]
     seen = [f for f in fruits if f["c_fix"] is not None]
     fid = min(seen, key=lambda f: np.linalg.norm(np.subtract(f["c_fix"], truth)))["id"]
-    # analytical: the method the 27-position trial found most reliable (sphere_fit misses this
-    # fruit from some starting poses although its G is within a millimetre; see issue 7)
-    r = httpx.post(base + "/api/v1/harvest/jobs", json={"method": "analytical", "fruits": [fid]})
+    # sphere_fit: the trial's most reliable method (this cell is uncalibrated: analytical's G is
+    # about 11 mm off here, more than the open hand's 5 mm to spare either side of the fruit,
+    # and it missed this fruit in a CI run on a loaded machine)
+    r = httpx.post(base + "/api/v1/harvest/jobs", json={"method": "sphere_fit", "fruits": [fid]})
     assert r.status_code == 202, r.text
     job = _wait_job(base, r.json()["id"])
     assert job["status"] == "done", job
     assert job["attempts"][-1]["outcome"] == "picked", [
         (a["outcome"], a["detail"].get("why")) for a in job["attempts"]
     ]
-    assert job["attempts"][-1]["error_mm"] < 20  # vs the mocap centre: analytical, uncalibrated
+    assert job["attempts"][-1]["error_mm"] < 10  # vs the mocap centre: uncalibrated
     busy = httpx.post(base + "/api/v1/harvest/jobs", json={"method": "magic"})
     assert busy.status_code == 422 and "unknown method" in busy.text
     csv_text = get(base, "/harvests", params={"format": "csv"}).text
-    assert "picked" in csv_text and "analytical" in csv_text
+    assert "picked" in csv_text and "sphere_fit" in csv_text
 
 
 def test_stop_during_a_job_then_home_ends_it(service, rig):
