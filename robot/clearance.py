@@ -22,7 +22,7 @@ import itertools
 
 import numpy as np
 
-from localisation import geometry as g
+from .motion_checks import interpolate
 
 FINGER_OPENING = 0.08  # m between the fingertip pads of the open hand
 FINGER_THICKNESS = 0.022  # m, along y
@@ -45,17 +45,10 @@ def hand_boxes(opening: float = FINGER_OPENING) -> list[tuple[tuple[float, float
 
 
 def _poses(T_from: np.ndarray, T_to: np.ndarray, step: float) -> list[np.ndarray]:
-    """TCP poses every ``step`` along the straight line (the orientation interpolated)."""
-    a, b = T_from[:3, 3], T_to[:3, 3]
-    dR = g.matrix_to_rotvec(T_to[:3, :3] @ T_from[:3, :3].T)
-    n = max(1, int(np.ceil(np.linalg.norm(b - a) / step)))
-    out = []
-    for s in np.linspace(0.0, 1.0, n + 1):
-        T = np.eye(4)
-        T[:3, :3] = g.rotvec_to_matrix(s * dR) @ T_from[:3, :3]
-        T[:3, 3] = a + s * (b - a)
-        out.append(T)
-    return out
+    """TCP poses every ``step`` along the straight line, both ends included (the path that
+    :func:`robot.motion_checks.interpolate` gives the arm's own checks)."""
+    n = max(1, int(np.ceil(np.linalg.norm(T_to[:3, 3] - T_from[:3, 3]) / step)))
+    return [T_from, *(T for _, T in interpolate(T_from, T_to, n))]
 
 
 def path_hits(
@@ -107,8 +100,7 @@ def blocked(points: np.ndarray | None, T_from, T_to, *, carrying: float | None =
     (a few stray points are noise); 0 when there are no points at all."""
     if points is None:
         return 0
-    hits = path_hits(points, T_from, T_to, carrying=carrying)
-    return hits if hits >= MIN_HITS else 0
+    return _blocking(path_hits(points, T_from, T_to, carrying=carrying))
 
 
 def joint_move_hits(points: np.ndarray | None, kin, q_from, q_to, samples: int = 24) -> int:
@@ -118,8 +110,11 @@ def joint_move_hits(points: np.ndarray | None, kin, q_from, q_to, samples: int =
         return 0
     q0, q1 = np.asarray(q_from, dtype=np.float64), np.asarray(q_to, dtype=np.float64)
     poses = [kin.fk(q0 + s * (q1 - q0)) for s in np.linspace(0.0, 1.0, samples + 1)]
-    hits = poses_hits(points, poses)
-    return hits if hits >= MIN_HITS else 0
+    return _blocking(poses_hits(points, poses))
+
+
+def _blocking(hits: int) -> int:
+    return hits if hits >= MIN_HITS else 0  # (a few stray points are noise)
 
 
 def without_arm(points: np.ndarray, kin, q: np.ndarray) -> np.ndarray:

@@ -14,6 +14,8 @@ from collections.abc import Iterator
 
 import numpy as np
 
+from localisation import geometry as g
+
 from . import limits
 
 LINEAR_PATH_SAMPLES = 10  # poses checked along a move_linear path, the goal included
@@ -65,13 +67,13 @@ def check_linear_path(
 
 
 def interpolate(T0: np.ndarray, T1: np.ndarray, n: int) -> Iterator[tuple[float, np.ndarray]]:
-    """``n`` poses after ``T0`` up to ``T1``: linear in position, slerp in rotation."""
-    from scipy.spatial.transform import Rotation, Slerp
-
-    slerp = Slerp([0.0, 1.0], Rotation.from_matrix(np.stack([T0[:3, :3], T1[:3, :3]])))
+    """``n`` poses after ``T0`` up to ``T1``: linear in position, slerp in rotation (about the
+    one axis that turns ``T0``'s rotation into ``T1``'s, at a constant rate)."""
+    R0 = T0[:3, :3]
+    turn = g.matrix_to_rotvec(T1[:3, :3] @ R0.T)
     for s in np.linspace(0.0, 1.0, n + 1)[1:]:
         T = np.eye(4)
-        T[:3, :3] = slerp([s]).as_matrix()[0]
+        T[:3, :3] = g.rotvec_to_matrix(s * turn) @ R0
         T[:3, 3] = (1.0 - s) * T0[:3, 3] + s * T1[:3, 3]
         yield float(s), T
 
