@@ -1,5 +1,5 @@
-"""What the hand must not run into, from what a camera sees: the rigid parts of the tree near a
-fruit as base-frame points.
+"""What the hand must not run into, from what a camera sees: the tree near a fruit, and the
+other fruit on it, as base-frame points.
 
 A depth frame is back-projected (every ``stride``-th pixel) and expressed in the base frame with
 the camera's calibrated pose; then
@@ -7,13 +7,13 @@ the camera's calibrated pose; then
 - pixels of a leaf's colour are dropped: leaves (and the green stem, which passes between the
   fingers) give way to a hand, and a planner that avoided every leaf would find no way in;
 - points farther than ``radius`` from the fruit are dropped (the hand's paths stay near it);
-- points within ``exclude_radius`` of the fruit's centre are dropped: they are the fruit the
-  hand is to grasp.
+- points within the fruit's radius plus ``exclude_margin`` of its centre (or of another
+  estimate of it) are dropped: they are the fruit the hand is to grasp.
 
-What is left — bark and branches, which stop a hand, and other fruit, which swing away or fall
-— is what :mod:`robot.clearance` checks the hand's straight paths against, one point per
-centimetre cube (:func:`voxel_downsample`). Only what
-the camera sees counts: a branch hidden behind a leaf is not there for the planner.
+What is left — bark and branches, which stop a hand, and other fruit, which a hand knocks off —
+is what :mod:`robot.clearance` checks the hand's paths against, one point per centimetre cube
+(:func:`voxel_downsample`). Only what the camera sees counts: a branch hidden behind a leaf is
+not there for the planner.
 """
 
 from __future__ import annotations
@@ -103,14 +103,8 @@ def obstacle_points(
     s = config.stride
     depth = frame.depth[::s, ::s]
     colour = frame.color[::s, ::s]
-    intr = frame.intrinsics
-    # the strided grid's pixels keep their full-resolution coordinates
-    v, u = np.mgrid[0 : intr.height : s, 0 : intr.width : s]
     keep = (depth > config.min_depth) & ~leaf_colour_mask(colour, config)
-    z = depth[keep].astype(np.float64)
-    p_cam = np.column_stack(
-        [(u[keep] - intr.cx) / intr.fx * z, (v[keep] - intr.cy) / intr.fy * z, z]
-    )
+    p_cam = g.depth_to_points(frame.intrinsics, frame.depth)[::s, ::s][keep]
     p = g.transform_points(frame.T_base_cam, p_cam)
     d = np.linalg.norm(p[:, None, :] - centres[None], axis=2)  # (N, centres)
     near = (d[:, 0] < config.radius) & np.all(d > fruit_radius + config.exclude_margin, axis=1)
