@@ -23,6 +23,7 @@ import numpy as np
 from localisation.association import rough_centre
 from localisation.detection import Detector
 from localisation.localisers import Localiser, NotLocated
+from localisation.obstacles import Obstacles
 from localisation.pipeline import perceive
 from robot.arm import ArmConnectionError, ArmError, MotionStopped, ReflexError
 from robot.grasp import GraspPlan
@@ -67,8 +68,7 @@ class HarvestController(AttemptPhases):
         self.tree_frame = None  # the fixed camera's view at the attempt's start (for the plan)
         self.tree_q: np.ndarray | None = None  # and where the arm was then
         self.view_frame = None  # the arm camera's at the view the target was last seen from
-        self.seen_centre: np.ndarray | None = None  # the target's rough centre seen from there
-        self.obstacles: np.ndarray | None = None  # what the last plan kept the hand clear of
+        self.obstacles: Obstacles | None = None  # what the last plan kept the hand clear of
         self.last_plan: GraspPlan | None = None
         self._blocked: list[np.ndarray] = []  # approach axes blocked at this target
         self._may_defer = False  # this pick may put off a fruit whose way in brushes another
@@ -273,7 +273,9 @@ class HarvestController(AttemptPhases):
                 raise Abort(Outcome.NOT_LOCATED, result.reason)
             a.g = np.asarray(result.g).tolist()
             self._step(State.PLANNING)
-            plan = self._plan(np.asarray(result.g))
+            plan = self._plan(
+                np.asarray(result.g), rough_centre(fruit.eih.surface, self.config.radius)
+            )
             self._step(State.APPROACHING)
             self._approach(plan)
             mark("approach")

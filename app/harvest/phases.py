@@ -6,7 +6,7 @@ moves the arm for one fruit and decides each phase's outcome; the controller (st
 operator, the stop) mixes it in and provides what it uses: ``arm`` (the guarded arm),
 ``gripper``, ``kin``, ``cell``, ``detector``, ``localisers``, ``layout``, ``config``,
 ``on_event``, ``_step``, ``scan_frame``, ``tree_frame``, ``tree_q``, ``view_frame``,
-``seen_centre``, ``obstacles``, ``last_plan``, ``_blocked`` and ``_may_defer``. A phase that
+``obstacles``, ``last_plan``, ``_blocked`` and ``_may_defer``. A phase that
 fails raises :class:`Abort` with the attempt's outcome.
 """
 
@@ -145,15 +145,15 @@ class AttemptPhases:
             n = len(seen.detections.get("eih", []))
             raise NotSeen(Outcome.NO_DETECTION, f"no fruit at the target ({n} eye-in-hand boxes)")
         fruit = min(near_eih, key=lambda f: dist(f, "eih"))
-        self.seen_centre = rough_centre(fruit.eih.surface, r)  # (the plan's obstacles leave
-        # out what is near it too: a method's G may be centimetres off)
         needs = getattr(self.localisers[method], "cameras", ("fix", "eih"))
         if "fix" in needs and fruit.fix is None:
             raise Abort(Outcome.SINGLE_CAMERA, "only the eye-in-hand camera sees the target")
         return fruit
 
-    def _plan(self, G: np.ndarray) -> GraspPlan:
-        self.obstacles = self._obstacles(G)
+    def _plan(self, G: np.ndarray, seen: np.ndarray) -> GraspPlan:
+        """The plan to pick the fruit at ``G``; ``seen`` is its rough centre from the arm
+        camera's surface point (what lies near it is the fruit too, however far off G is)."""
+        self.obstacles = self._obstacles(G, seen)
         try:
             plan = plan_pick(
                 self.kin,
@@ -177,17 +177,16 @@ class AttemptPhases:
             )
         return plan
 
-    def _obstacles(self, G: np.ndarray) -> Obstacles | None:
+    def _obstacles(self, G: np.ndarray, seen: np.ndarray) -> Obstacles | None:
         """What the cameras saw of the tree around G: from the arm camera's view (near, but
         blind nearer than the D415's 0.28 m, where a branch between camera and fruit can be)
         and from the fixed camera at the attempt's start (less the arm, where it was in view)."""
         r, parts = self.config.radius, []
-        also = () if self.seen_centre is None else (self.seen_centre,)
         if self.view_frame is not None:
-            parts.append(obstacle_points(self.view_frame, G, r, also_fruit=also))
+            parts.append(obstacle_points(self.view_frame, G, r, also_fruit=[seen]))
         if self.tree_frame is not None:
-            seen = obstacle_points(self.tree_frame, G, r, also_fruit=also)
-            rigid, fruit = (without_arm(p, self.kin, self.tree_q) for p in (seen.rigid, seen.fruit))
+            tree = obstacle_points(self.tree_frame, G, r, also_fruit=[seen])
+            rigid, fruit = (without_arm(p, self.kin, self.tree_q) for p in (tree.rigid, tree.fruit))
             parts.append(Obstacles(rigid, fruit))
         return Obstacles.merge(parts) if parts else None
 
