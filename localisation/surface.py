@@ -52,6 +52,10 @@ class SurfaceConfig:
             0°), saturation and value (0–1).
         min_colour_fraction: of the box that must be fruit-coloured for the colour gate to
             apply.
+        max_cloud_points: a box bigger than this many pixels gives its cloud from every
+            k-th row and column (k the smallest that fits): a fruit 0.25 m from the camera
+            fills ten thousand pixels, more than a sphere fit needs and slow to deproject in
+            every perception cycle. The surface point still uses every pixel.
     """
 
     patch_fraction: float = 0.12
@@ -68,6 +72,7 @@ class SurfaceConfig:
     min_saturation: float = 0.6
     min_value: float = 0.08
     min_colour_fraction: float = 0.1
+    max_cloud_points: int = 2500
 
 
 @dataclass(frozen=True)
@@ -176,18 +181,21 @@ def frame_surface_point(
 def fruit_colour_mask(rgb: np.ndarray, config: SurfaceConfig = SurfaceConfig()) -> np.ndarray:
     """Which pixels of a ``uint8 (..., 3)`` RGB image have a ripe orange's colour: red the
     largest channel, green above blue (hue 0–60°), hue at most ``max_hue_deg``, saturation and
-    value above their minima."""
-    c = rgb.astype(np.float32) / 255.0
+    value above their minima.
+
+    In integers, without dividing: exact at the thresholds, and several times faster than the
+    float HSV conversion (it runs on every box of every perception cycle).
+    """
+    c = np.asarray(rgb).astype(np.int16)
     r, gr, b = c[..., 0], c[..., 1], c[..., 2]
-    hi, lo = c.max(axis=-1), c.min(axis=-1)
-    chroma = hi - lo
-    hue = 60.0 * (gr - b) / np.maximum(chroma, 1e-6)
+    hi = np.maximum(np.maximum(r, gr), b)
+    chroma = hi - np.minimum(np.minimum(r, gr), b)
     return (
-        (r >= hi)
+        (r == hi)
         & (gr >= b)
-        & (hue <= config.max_hue_deg)
-        & (chroma >= config.min_saturation * np.maximum(hi, 1e-6))
-        & (hi >= config.min_value)
+        & (60 * (gr - b) <= config.max_hue_deg * chroma)  # hue = 60° (g − b) / chroma
+        & (chroma >= config.min_saturation * hi)  # saturation = chroma / value
+        & (hi >= config.min_value * 255)
     )
 
 
@@ -206,7 +214,9 @@ def _robust_depth(depth, u, v, half, min_pixels) -> tuple[float | None, int]:
 def _cloud(patch, intrinsics, box, det: Detection, d_surface: float, config) -> np.ndarray:
     """The cloud from ``patch``, the (gated) depth of the pixels in ``box``."""
     bx0, by0, bx1, by1 = box
-    vs, us = np.mgrid[by0:by1, bx0:bx1]
+    k = max(1, int(np.ceil(np.sqrt(patch.size / config.max_cloud_points))))
+    patch = patch[::k, ::k]
+    vs, us = np.mgrid[by0:by1:k, bx0:bx1:k]
     x0, y0, x1, y1 = det.bbox_xyxy
     cu, cv = (x0 + x1) / 2, (y0 + y1) / 2
     ax, ay = max((x1 - x0) / 2, 1.0), max((y1 - y0) / 2, 1.0)

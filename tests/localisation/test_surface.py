@@ -115,3 +115,26 @@ def test_a_leaf_over_the_box_centre_is_left_out_by_its_colour():
     assert 0 <= sp.depth - (0.6 - 0.035) < 0.01, sp.depth
     dist = np.linalg.norm(sp.cloud_base - c, axis=1)
     assert len(dist) > 100 and np.abs(dist - 0.035).max() < 1e-3  # only the fruit
+
+
+def test_the_colour_gate_is_exact_at_its_saturation_threshold():
+    from localisation.surface import fruit_colour_mask
+
+    # chroma 150 of value 250: saturation exactly 0.6 (a float HSV conversion rounds it below)
+    px = np.array([[(250, 217, 100), (250, 218, 101), (200, 88, 80), (200, 89, 81)]], np.uint8)
+    assert fruit_colour_mask(px).tolist() == [[True, False, True, False]]
+
+
+def test_a_near_fruit_gives_its_cloud_from_a_pixel_grid_and_its_point_from_every_pixel():
+    from localisation.surface import SurfaceConfig
+
+    c = np.array([0.0, 0.0, 0.3])  # fills about 20 000 pixels of the box
+    depth, det = sphere_depth(c, 0.035)
+    full = surface_point(det, depth, K, np.eye(4), SurfaceConfig(max_cloud_points=10**6))
+    thin = surface_point(det, depth, K, np.eye(4), SurfaceConfig(max_cloud_points=2500))
+    assert len(full.cloud_base) > 4 * 2500 and 1000 < len(thin.cloud_base) <= 2500
+    assert thin.depth == full.depth and thin.depth_pixels == full.depth_pixels
+    dist = np.linalg.norm(thin.cloud_base - c, axis=1)
+    assert np.abs(dist - 0.035).max() < 1e-3  # still only the sphere
+    # spread over the whole cap, not one corner of it
+    np.testing.assert_allclose(thin.cloud_base.mean(0), full.cloud_base.mean(0), atol=1e-3)
