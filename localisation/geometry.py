@@ -140,11 +140,17 @@ def is_rigid(T: np.ndarray, tol: float = 1e-6) -> bool:
     if T.shape != (4, 4) or not np.all(np.isfinite(T)):
         return False
     R = T[:3, :3]
-    return (
-        np.allclose(R @ R.T, np.eye(3), atol=tol)
+    # np.allclose's test (|a − b| ≤ atol + 1e-5 |b|) written out: allclose itself costs more
+    # than the whole check, and this runs for every fruit in every perception cycle
+    return bool(
+        (np.abs(R @ R.T - _I3) <= tol + 1e-5 * _I3).all()
         and abs(np.linalg.det(R) - 1.0) < tol
-        and np.allclose(T[3], [0, 0, 0, 1], atol=tol)
+        and (np.abs(T[3] - _LAST_ROW) <= tol + 1e-5 * _LAST_ROW).all()
     )
+
+
+_I3 = np.eye(3)
+_LAST_ROW = np.array([0.0, 0.0, 0.0, 1.0])
 
 
 # ----------------------------------------------------------------------------- rotations

@@ -8,6 +8,7 @@ localiser refuses such input with that message instead of returning a number.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
@@ -65,36 +66,51 @@ class Observation:
         c = getattr(self, f"cloud_{cam}")
         return np.zeros((0, 3)) if c is None else np.asarray(c, dtype=np.float64).reshape(-1, 3)
 
+    @cached_property
+    def problems(self) -> dict[str, str | None]:
+        """Per camera, why its part of the observation cannot be used (None when it can).
+
+        Checked once: every method run on this observation asks (six or more per fruit in each
+        perception cycle). The observation is frozen; its arrays are not to be changed after.
+        """
+        return {cam: _camera_problem(self, cam) for cam in CAMERAS}
+
 
 def check_observation(obs: Observation, cameras: tuple[str, ...] = CAMERAS) -> str | None:
     """Why ``obs`` cannot be used with the given cameras, or None when it can."""
     if not (np.isfinite(obs.radius) and 0.005 < obs.radius < 0.2):
         return f"radius {obs.radius!r} m is not a plausible fruit radius (0.005–0.2 m)"
     for cam in cameras:
-        p, T = obs.point(cam), obs.pose(cam)
-        if p is None:
-            return f"no surface point from the {_name(cam)} camera"
-        if T is None:
-            return f"no pose for the {_name(cam)} camera"
-        p = np.asarray(p, dtype=np.float64)
-        T = np.asarray(T, dtype=np.float64)
-        if p.shape != (3,) or not np.all(np.isfinite(p)):
-            return f"c_{cam} must be 3 finite coordinates, got {np.asarray(p).tolist()}"
-        if not g.is_rigid(T, tol=1e-4):
-            return f"T_base_{cam} is not a finite rigid 4×4 transform"
-        z = g.transform_points(g.invert(T), p)[2]
-        if z <= 0:
-            return f"c_{cam} is behind the {_name(cam)} camera (z = {z:.3f} m in its frame)"
-        r = getattr(obs, f"ray_{cam}")
-        if r is not None:
-            r = np.asarray(r, dtype=np.float64)
-            if r.shape != (3,) or not np.all(np.isfinite(r)) or np.linalg.norm(r) < 1e-9:
-                return f"ray_{cam} must be a finite non-zero 3-vector"
-            if r @ T[:3, 2] <= 0:
-                return f"ray_{cam} points behind the {_name(cam)} camera"
-        c = getattr(obs, f"cloud_{cam}")
-        if c is not None and not np.all(np.isfinite(np.asarray(c, dtype=np.float64))):
-            return f"cloud_{cam} has non-finite points"
+        if (why := obs.problems[cam]) is not None:
+            return why
+    return None
+
+
+def _camera_problem(obs: Observation, cam: str) -> str | None:
+    p, T = obs.point(cam), obs.pose(cam)
+    if p is None:
+        return f"no surface point from the {_name(cam)} camera"
+    if T is None:
+        return f"no pose for the {_name(cam)} camera"
+    p = np.asarray(p, dtype=np.float64)
+    T = np.asarray(T, dtype=np.float64)
+    if p.shape != (3,) or not np.all(np.isfinite(p)):
+        return f"c_{cam} must be 3 finite coordinates, got {np.asarray(p).tolist()}"
+    if not g.is_rigid(T, tol=1e-4):
+        return f"T_base_{cam} is not a finite rigid 4×4 transform"
+    z = g.transform_points(g.invert(T), p)[2]
+    if z <= 0:
+        return f"c_{cam} is behind the {_name(cam)} camera (z = {z:.3f} m in its frame)"
+    r = getattr(obs, f"ray_{cam}")
+    if r is not None:
+        r = np.asarray(r, dtype=np.float64)
+        if r.shape != (3,) or not np.all(np.isfinite(r)) or np.linalg.norm(r) < 1e-9:
+            return f"ray_{cam} must be a finite non-zero 3-vector"
+        if r @ T[:3, 2] <= 0:
+            return f"ray_{cam} points behind the {_name(cam)} camera"
+    c = getattr(obs, f"cloud_{cam}")
+    if c is not None and not np.all(np.isfinite(np.asarray(c, dtype=np.float64))):
+        return f"cloud_{cam} has non-finite points"
     return None
 
 
