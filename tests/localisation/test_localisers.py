@@ -98,3 +98,44 @@ def test_every_localiser_refuses_bad_input(name, case):
         return
     assert isinstance(res, NotLocated), res
     assert message in res.reason
+
+
+@pytest.mark.parametrize("free", [False, True])
+def test_the_sphere_fit_finds_scipys_soft_l1_minimum(free):
+    from scipy.optimize import least_squares
+
+    from localisation.localisers import fit_sphere
+
+    rng = np.random.default_rng(5)
+    obs = make_obs(rng, noise=0.002)
+    pts = np.vstack([obs.cloud_fix, obs.cloud_eih, G + rng.uniform(-0.08, 0.08, (80, 3))])
+    start = G + [0.006, -0.004, 0.008]
+    bounds = (0.3 * R, 3 * R) if free else None
+
+    def residuals(x):
+        return np.linalg.norm(pts - x[:3], axis=1) - (x[3] if free else R)
+
+    x0 = np.append(start, R) if free else start
+    lo_hi = ([-np.inf] * 3 + [bounds[0]], [np.inf] * 3 + [bounds[1]]) if free else (-np.inf, np.inf)
+    ref = least_squares(residuals, x0, loss="soft_l1", f_scale=0.002, bounds=lo_hi, xtol=1e-12)
+    centre, radius = fit_sphere(pts, start, R, radius_bounds=bounds, tol=1e-9)
+    np.testing.assert_allclose(centre, ref.x[:3], atol=1e-6)
+    assert abs(radius - (ref.x[3] if free else R)) < 1e-6
+
+
+def test_the_sphere_fit_thins_a_dense_cloud_without_moving_g():
+    rng = np.random.default_rng(6)
+    cloud = cap(g.look_at(EYE_EIH, G), G, R, 12000, rng, 0.002)
+    dense = make_obs(rng, noise=0.002, cloud_eih=cloud)
+    fit = GEOMETRIC["sphere_fit"]()
+    assert len(dense.cloud_eih) > 5 * fit.max_points
+    thinned = fit.locate(dense).g
+    fit.max_points = 10**6
+    np.testing.assert_allclose(thinned, fit.locate(dense).g, atol=3e-4)
+
+
+def test_points_that_do_not_determine_a_sphere_are_refused():
+    from localisation.localisers import fit_sphere
+
+    same = np.tile(G + [0, 0, -R], (50, 1))  # one point, fifty times
+    assert "do not determine a sphere" in fit_sphere(same, G, R, radius_bounds=(0.01, 0.1))
