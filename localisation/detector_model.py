@@ -3,8 +3,9 @@
 Needs the ``train`` extra (torch); importing this module does not (torch is imported inside the
 functions), so ``localisation`` stays importable without it.
 
-The network takes ``images`` ``float32 [1, 3, 320, 320]`` RGB/255, letterboxed as Ultralytics
-does (grey 114), and gives ``output0`` ``[1, 5, N]``: box centre x, y, width and height in
+The network is exported (:mod:`localisation.detector_export`) with a fixed input ``images``
+``float32 [1, 3, 256, 320]`` RGB/255, a 640×480 camera frame letterboxed as Ultralytics does
+(grey 114), and gives ``output0`` ``[1, 5, N]``: box centre x, y, width and height in
 input pixels, then the sigmoid score of the one class ``orange`` — the YOLOv8 layout (no
 objectness, no NMS), so :class:`localisation.detection.OnnxDetector` runs it unchanged.
 
@@ -49,7 +50,7 @@ class TrainConfig:
     lr: float = 2e-3
     weight_decay: float = 5e-4
     warmup_epochs: float = 1.0
-    canvas: tuple[int, int] = (256, 320)  # (H, W) of training crops; export is 320×320
+    canvas: tuple[int, int] = (256, 320)  # (H, W) of training crops, as exported
     scale: tuple[float, float] = (0.65, 1.5)  # × the letterbox scale
     translate: float = 0.2  # fraction of the canvas
     flip: float = 0.5
@@ -610,49 +611,3 @@ def train(
             Path(metrics_path).write_text(json.dumps(history, indent=2) + "\n")
     history["train_seconds"] = round(time.perf_counter() - t_start, 1)
     return ema.ema, history
-
-
-# --------------------------------------------------------------------------- export
-
-
-def export_onnx(model, path: str | Path, *, metadata: dict | None = None) -> Path:
-    """Export ``model`` as a YOLOv8-layout ONNX: input ``images [1, 3, 320, 320]``, output
-    ``output0 [1, 5, N]``, metadata ``names`` and ``imgsz`` as Ultralytics writes them."""
-    import onnx
-    import torch
-
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    model = model.eval()
-    was = model.export
-    model.export = True
-    try:
-        x = torch.zeros(1, 3, IMGSZ, IMGSZ)
-        torch.onnx.export(
-            model,
-            (x,),
-            str(path),
-            input_names=["images"],
-            output_names=["output0"],
-            opset_version=17,
-            dynamo=False,
-            do_constant_folding=True,
-        )
-    finally:
-        model.export = was
-    proto = onnx.load(str(path))
-    meta = {
-        "description": "pickpoint orange detector (tiny anchor-free YOLO-style, YOLOv8 layout)",
-        "task": "detect",
-        "stride": str(max(STRIDES)),
-        "names": str(NAMES),
-        "imgsz": str([IMGSZ, IMGSZ]),
-        **(metadata or {}),
-    }
-    del proto.metadata_props[:]
-    for k, v in meta.items():
-        entry = proto.metadata_props.add()
-        entry.key, entry.value = k, str(v)
-    onnx.checker.check_model(proto)
-    onnx.save(proto, str(path))
-    return path

@@ -5,6 +5,8 @@
 detector (``localisation.detector_model``, needs the ``train`` extra), exports it to
 ``localisation/models/orange_detector.onnx``, scores it on the held-out images
 (``localisation.detector_eval``) and writes ``orange_detector.json`` beside it.
+``export-detector`` exports a trained model again at another input size, scores it again and
+records how in the same JSON.
 """
 
 from __future__ import annotations
@@ -68,6 +70,23 @@ def register(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--rerender", action="store_true", help="render even if the data exist")
     t.set_defaults(func=run_train)
 
+    e = sub.add_parser(
+        "export-detector",
+        help="export the orange detector again at another input size (train extra)",
+        description="Rebuild the network from an exported ONNX file, export it at --imgsz, "
+        "check that it still gives the same boxes' scores at the old size, and score it on the "
+        "held-out set when that is there. The JSON beside the model records the export.",
+    )
+    e.add_argument("--model", type=Path, default=MODELS / "orange_detector.onnx", help="input")
+    e.add_argument("--out", type=Path, help="output ONNX (default: replace --model)")
+    e.add_argument(
+        "--imgsz", type=int, nargs=2, metavar=("H", "W"), default=None, help="default 256 320"
+    )
+    e.add_argument(
+        "--data", metavar="DIR", type=Path, default=DEFAULT_DATA, help="DIR/heldout scores it"
+    )
+    e.set_defaults(func=run_export)
+
 
 def run_render(args: argparse.Namespace) -> int:
     from robot.sim.images import render_dataset
@@ -110,6 +129,7 @@ def run_train(args: argparse.Namespace) -> int:
         return 2
     from localisation import detector_model as dm
     from localisation.detector_eval import evaluate_detector
+    from localisation.detector_export import EXPORT_HW, export_onnx
 
     t0 = time.perf_counter()
     train_dir, heldout_dir = args.data / "train", args.data / "heldout"
@@ -128,7 +148,7 @@ def run_train(args: argparse.Namespace) -> int:
     config = dm.TrainConfig(epochs=args.epochs, seed=args.seed)
     metrics_path = args.data / "train_metrics.json"
     model, history = dm.train(train, val, config, metrics_path=metrics_path)
-    out = dm.export_onnx(
+    out = export_onnx(
         model,
         args.out,
         metadata={"date": dt.date.today().isoformat(), "train_seed": args.train_seed},
@@ -147,7 +167,7 @@ def run_train(args: argparse.Namespace) -> int:
         "torch": torch.__version__,
         "parameters": history["parameters"],
         "onnx_bytes": out.stat().st_size,
-        "input": [1, 3, dm.IMGSZ, dm.IMGSZ],
+        "input": [1, 3, *EXPORT_HW],
         "train_data": {
             "seed": args.train_seed,
             "images": len(train),
@@ -178,6 +198,65 @@ def run_train(args: argparse.Namespace) -> int:
     )
     for name, r in result["per_scenario"].items():
         print(f"  {name:12s} AP50 {r['ap50']:.4f}  recall {r['recall_visible']:.4f}")
+    return 0
+
+
+def run_export(args: argparse.Namespace) -> int:
+    try:
+        import torch
+    except ImportError:
+        print("pickpoint export-detector: needs torch (the train extra: make train-install)")
+        return 2
+    import numpy as np
+    import onnxruntime as ort
+
+    from localisation.detector_eval import evaluate_detector
+    from localisation.detector_export import EXPORT_HW, export_onnx, from_onnx
+
+    from ..files import write_atomic
+
+    imgsz = tuple(args.imgsz) if args.imgsz else EXPORT_HW
+    out = args.out or args.model
+    before = ort.InferenceSession(str(args.model), providers=["CPUExecutionProvider"])
+    old_hw = tuple(before.get_inputs()[0].shape[2:])
+    model = from_onnx(args.model)
+    x = np.random.default_rng(0).random((1, 3, *old_hw), dtype=np.float32)
+    with torch.no_grad():
+        model.export = True
+        rebuilt = model(torch.from_numpy(x)).numpy()
+    (expected,) = before.run(None, {"images": x})
+    if not np.allclose(rebuilt, expected, atol=1e-3):
+        print(
+            f"pickpoint export-detector: the rebuilt network differs from {args.model} by "
+            f"{np.abs(rebuilt - expected).max():.3g}; not exported"
+        )
+        return 1
+    export_onnx(model, out, imgsz=imgsz, metadata={"date": dt.date.today().isoformat()})
+    summary_path = args.model.with_suffix(".json")
+    summary = json.loads(summary_path.read_text()) if summary_path.is_file() else {}
+    summary.update(model=out.name, onnx_bytes=out.stat().st_size, input=[1, 3, *imgsz])
+    summary.setdefault("exports", []).append(
+        {
+            "date": dt.datetime.now().isoformat(timespec="seconds"),
+            "command": f"pickpoint export-detector --imgsz {imgsz[0]} {imgsz[1]}",
+            "from_input": [1, 3, *old_hw],
+        }
+    )
+    heldout = args.data / "heldout"
+    if heldout.is_dir():
+        result = evaluate_detector(_onnx_detector(out), heldout)
+        summary["exports"][-1]["heldout_before"] = {
+            k: summary.get("heldout", {}).get(k) for k in ("ap50", "median_inference_ms")
+        }
+        summary["heldout"] = result
+        print(
+            f"pickpoint export-detector: {out} at {imgsz[0]}×{imgsz[1]}, held-out AP50 "
+            f"{result['ap50']:.4f}, {result['median_inference_ms']:.1f} ms/frame"
+        )
+    else:
+        summary.pop("heldout", None)
+        print(f"pickpoint export-detector: {out} at {imgsz[0]}×{imgsz[1]}; no {heldout} to score")
+    write_atomic(out.with_suffix(".json"), json.dumps(summary, indent=2, default=float) + "\n")
     return 0
 
 
