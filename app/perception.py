@@ -10,11 +10,13 @@ only reader while it runs; take frames from its snapshots, not from the cameras.
 from __future__ import annotations
 
 import logging
+import os
 import statistics
 import threading
 import time
 from collections import deque
 from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -102,9 +104,12 @@ class PerceptionLoop:
 
     Args:
         cameras: ``{"fix": Camera, "eih": Camera}`` (connected).
-        detector: the detector, used from this loop's thread only.
+        detector: the detector, used from this loop's threads only (onnxruntime sessions may run
+            from two threads at once).
         localisers: called each cycle for the localisers to run (so newly trained ones count).
         max_hz: upper bound on the cycle rate (the cameras' rate bounds it too).
+        parallel_cameras: detect in the two cameras' frames side by side (a second thread);
+            by default when the machine has more than one core.
     """
 
     def __init__(
@@ -116,8 +121,13 @@ class PerceptionLoop:
         max_hz: float = 15.0,
         read_timeout: float = 2.0,
         radius: float = DEFAULT_RADIUS,
+        parallel_cameras: bool | None = None,
     ):
         self.cameras, self.detector, self.localisers = cameras, detector, localisers
+        if parallel_cameras is None:
+            parallel_cameras = (os.cpu_count() or 1) > 1
+        self.parallel_cameras = parallel_cameras
+        self._executor: ThreadPoolExecutor | None = None
         self.radius = radius
         self.period = 1.0 / max_hz
         self.read_timeout = read_timeout
@@ -135,9 +145,15 @@ class PerceptionLoop:
         self._logged_at = 0.0
 
     def start(self) -> None:
+        if self.parallel_cameras:
+            self._executor = ThreadPoolExecutor(1, thread_name_prefix="perception-eih")
         self._thread = threading.Thread(target=self._run, name="perception", daemon=True)
         self._thread.start()
-        log.info("perception loop started (at most %.0f Hz)", 1 / self.period)
+        log.info(
+            "perception loop started (at most %.0f Hz, cameras %s)",
+            1 / self.period,
+            "side by side" if self.parallel_cameras else "in turn",
+        )
 
     def stop(self, timeout: float = 5.0) -> None:
         self._stop.set()
@@ -145,6 +161,8 @@ class PerceptionLoop:
             self._thread.join(timeout)
             if self._thread.is_alive():
                 log.warning("the perception loop did not stop within %.0f s", timeout)
+        if self._executor is not None:
+            self._executor.shutdown(wait=False, cancel_futures=True)
         with self._new:
             self._new.notify_all()
 
@@ -213,7 +231,13 @@ class PerceptionLoop:
             self.last_frame_at[key] = time.time()
         capture_ms = (time.perf_counter() - t0) * 1e3
         t1 = time.perf_counter()
-        result = perceive(frames, self.detector, self.localisers(), radius=self.radius)
+        result = perceive(
+            frames,
+            self.detector,
+            self.localisers(),
+            radius=self.radius,
+            executor=self._executor,
+        )
         timings = {"capture": capture_ms, **result.timings_ms}
         timings["cycle"] = capture_ms + (time.perf_counter() - t1) * 1e3
         self._timings.append(timings)

@@ -2,12 +2,17 @@
 
 Pure: it takes frames that already carry their calibrated poses, and returns what it saw; the
 service's loop, data collection and the harvest controller all call :func:`perceive`.
+
+The two cameras' detection and surface points are independent; given an executor, the arm
+camera's run on it while the fixed camera's run in the caller's thread (onnxruntime and most
+of numpy's work release the GIL, so on two cores the two overlap).
 """
 
 from __future__ import annotations
 
 import time
 from collections.abc import Mapping, Sequence
+from concurrent.futures import Executor
 from dataclasses import dataclass, field
 
 from .association import associate, observation
@@ -52,25 +57,28 @@ def perceive(
     radius: float = DEFAULT_RADIUS,
     gate: float = 0.04,
     surface_config: SurfaceConfig | None = None,
+    executor: Executor | None = None,
 ) -> Perception:
-    """Run one cycle on ``frames`` (keys ``"fix"`` and ``"eih"``; either may be None)."""
+    """Run one cycle on ``frames`` (keys ``"fix"`` and ``"eih"``; either may be None).
+
+    ``timings_ms`` has each camera's ``detect_*`` and ``surface_*``, ``cameras`` (the wall time
+    of both, which is their sum unless ``executor`` ran them side by side), ``associate`` and
+    ``localise``.
+    """
     surface_config = surface_config or SurfaceConfig()
     timings: dict[str, float] = {}
     detections: dict[str, list[Detection]] = {}
     sights: dict[str, list[CameraSight]] = {}
     rejected: dict[str, list[CameraSight]] = {}
-    for cam in ("fix", "eih"):
-        frame = frames.get(cam)
-        t0 = time.perf_counter()
-        detections[cam] = detector.detect(frame.color) if frame is not None else []
-        t1 = time.perf_counter()
-        good, bad = [], []
-        for det in detections[cam]:
-            s = CameraSight(det, frame_surface_point(det, frame, surface_config))
-            (good if isinstance(s.surface, SurfacePoint) else bad).append(s)
-        sights[cam], rejected[cam] = good, bad
-        timings[f"detect_{cam}"] = (t1 - t0) * 1e3
-        timings[f"surface_{cam}"] = (time.perf_counter() - t1) * 1e3
+    t0 = time.perf_counter()
+    args = (detector, surface_config)
+    eih = executor.submit(_camera, frames.get("eih"), *args) if executor is not None else None
+    runs = {"fix": _camera(frames.get("fix"), *args)}
+    runs["eih"] = eih.result() if eih is not None else _camera(frames.get("eih"), *args)
+    for cam, (dets, good, bad, t_detect, t_surface) in runs.items():
+        detections[cam], sights[cam], rejected[cam] = dets, good, bad
+        timings[f"detect_{cam}"], timings[f"surface_{cam}"] = t_detect, t_surface
+    timings["cameras"] = (time.perf_counter() - t0) * 1e3
     t0 = time.perf_counter()
     matches = associate(
         [s.surface for s in sights["fix"]],
@@ -99,3 +107,16 @@ def perceive(
         )
     timings["localise"] = (time.perf_counter() - t0) * 1e3
     return Perception(fruits, detections, rejected, timings)
+
+
+def _camera(frame: RGBDFrame | None, detector: Detector, config: SurfaceConfig):
+    """One camera's detections, split into those with and without a surface point, and the
+    milliseconds each step took."""
+    t0 = time.perf_counter()
+    detections = detector.detect(frame.color) if frame is not None else []
+    t1 = time.perf_counter()
+    good, bad = [], []
+    for det in detections:
+        s = CameraSight(det, frame_surface_point(det, frame, config))
+        (good if isinstance(s.surface, SurfacePoint) else bad).append(s)
+    return detections, good, bad, (t1 - t0) * 1e3, (time.perf_counter() - t1) * 1e3
