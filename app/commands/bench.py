@@ -17,11 +17,15 @@ from pathlib import Path
 
 import numpy as np
 
+from .bench_perception import bench_perception
 from .bench_service import bench_service
 
 log = logging.getLogger(__name__)
 
-BENCHMARKS: dict[str, Callable[[argparse.Namespace], dict]] = {"service": bench_service}
+BENCHMARKS: dict[str, Callable[[argparse.Namespace], dict]] = {
+    "perception": bench_perception,
+    "service": bench_service,
+}
 
 
 def benchmark(name: str):

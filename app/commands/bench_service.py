@@ -1,7 +1,8 @@
 """``pickpoint bench service``: the service's figures on the simulated rig.
 
-1. One perception cycle with the frames in hand (captured once from the rig, replayed): median
-   ms and each stage's share (detect, surface, associate, localise), the enabled default methods.
+1. One perception cycle with the frames in hand (:mod:`.bench_perception`: captured once from
+   the rig, replayed with the rig stopped): median ms and each stage's share (detect, surface,
+   associate, localise), the default methods, at home and at the observation poses.
 2. ``POST /localise`` throughput on a running ``pickpoint serve`` (a child process joined to the
    same rig): one observation per request and batches of 100, one keep-alive connection.
 3. WebSocket telemetry with 5 clients: messages per second per client and latency (publish time
@@ -30,65 +31,30 @@ import numpy as np
 
 log = logging.getLogger(__name__)
 
-STAGES = {
-    "detect": ("detect_fix", "detect_eih"),
-    "surface": ("surface_fix", "surface_eih"),
-    "associate": ("associate",),
-    "localise": ("localise",),
-}
-
 
 def bench_service(args: argparse.Namespace) -> dict:
     from robot.rig import sim_rig
 
     from .bench import machine
+    from .bench_perception import capture_frames, perception_cycle
 
     host, port = args.host or "127.0.0.88", args.port or 1388
     phase_s = max(args.seconds / 4, 2.0)
     with sim_rig(args.scenario, host=host, port=port) as rig:
-        perception = _perception_cycle(rig, min(args.n, 200))
-        with _service(host, port) as base:
-            localise = {
-                "1_per_request": _localise(base, 1, phase_s, args.seed),
-                "100_per_request": _localise(base, 100, phase_s, args.seed),
-            }
-            telemetry = _telemetry(base, 5, phase_s)
+        frames = capture_frames(rig)
+    perception = perception_cycle(frames, min(args.n, 200))
+    with sim_rig(args.scenario, host=host, port=port), _service(host, port) as base:
+        localise = {
+            "1_per_request": _localise(base, 1, phase_s, args.seed),
+            "100_per_request": _localise(base, 100, phase_s, args.seed),
+        }
+        telemetry = _telemetry(base, 5, phase_s)
     return {
         "benchmark": "service",
         "machine": machine(),
         "perception_cycle": perception,
         "localise": localise,
         "websocket_telemetry": telemetry,
-    }
-
-
-def _perception_cycle(rig, cycles: int) -> dict:
-    from app.cell import Cell
-    from localisation.detection import DEFAULT_MODEL, OnnxDetector
-    from localisation.localisers import GEOMETRIC
-    from localisation.pipeline import perceive
-
-    with Cell.simulated(rig) as cell:
-        frames = [cell.capture(fresh=True) for _ in range(3)]
-    detector = OnnxDetector(DEFAULT_MODEL, classes=["orange"], threads=1)
-    localisers = [cls() for cls in GEOMETRIC.values()]
-    perceive(frames[0], detector, localisers)  # warm up
-    totals, stages, fruits = [], {k: [] for k in STAGES}, []
-    for i in range(cycles):
-        t0 = time.perf_counter()
-        result = perceive(frames[i % len(frames)], detector, localisers)
-        totals.append((time.perf_counter() - t0) * 1e3)
-        for stage, keys in STAGES.items():
-            stages[stage].append(sum(result.timings_ms[k] for k in keys))
-        fruits.append(len(result.fruits))
-    median = {k: statistics.median(v) for k, v in stages.items()}
-    return {
-        "cycles": cycles,
-        "methods": list(GEOMETRIC),
-        "fruits_per_cycle": statistics.median(fruits),
-        "median_ms": round(statistics.median(totals), 2),
-        "stage_median_ms": {k: round(v, 2) for k, v in median.items()},
-        "stage_share": {k: round(v / sum(median.values()), 3) for k, v in median.items()},
     }
 
 
