@@ -22,7 +22,7 @@ import itertools
 
 import numpy as np
 
-from .motion_checks import interpolate
+from .motion_checks import interpolated
 
 FINGER_OPENING = 0.08  # m between the fingertip pads of the open hand
 FINGER_THICKNESS = 0.022  # m, along y
@@ -44,11 +44,11 @@ def hand_boxes(opening: float = FINGER_OPENING) -> list[tuple[tuple[float, float
     return [PALM, WRIST, *fingers]
 
 
-def _poses(T_from: np.ndarray, T_to: np.ndarray, step: float) -> list[np.ndarray]:
+def _poses(T_from: np.ndarray, T_to: np.ndarray, step: float) -> np.ndarray:
     """TCP poses every ``step`` along the straight line, both ends included (the path that
     :func:`robot.motion_checks.interpolate` gives the arm's own checks)."""
     n = max(1, int(np.ceil(np.linalg.norm(T_to[:3, 3] - T_from[:3, 3]) / step)))
-    return [T_from, *(T for _, T in interpolate(T_from, T_to, n))]
+    return np.concatenate([T_from[None], interpolated(T_from, T_to, n)])
 
 
 def path_hits(
@@ -61,8 +61,38 @@ def path_hits(
     step: float = STEP,
 ) -> int:
     """How many of ``points`` (base frame) the hand touches moving its TCP straight from
-    ``T_from`` to ``T_to``; ``carrying`` is the radius of a fruit held at the TCP."""
-    return poses_hits(points, _poses(T_from, T_to, step), carrying=carrying, margin=margin)
+    ``T_from`` to ``T_to``; ``carrying`` is the radius of a fruit held at the TCP.
+
+    A path that does not turn the hand (the ways in, the pulls) is swept exactly: each box
+    slides along the line, and a point is touched when the fractions of the path at which it
+    lies within the box on every axis overlap. A turning one is sampled every ``step``."""
+    if not np.allclose(T_from[:3, :3], T_to[:3, :3], rtol=0.0, atol=1e-9):
+        return poses_hits(points, _poses(T_from, T_to, step), carrying=carrying, margin=margin)
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    a, b = T_from[:3, 3], T_to[:3, 3]
+    near = points[
+        np.all((points >= np.minimum(a, b) - REACH) & (points <= np.maximum(a, b) + REACH), axis=1)
+    ]
+    if len(near) == 0:
+        return 0
+    R = T_from[:3, :3]
+    q = (near - a) @ R  # (N, 3) in the TCP frame at the start; at fraction s: q − s v
+    v = R.T @ (b - a)
+    boxes = np.array(hand_boxes(), dtype=np.float64)  # (k, 3, 2)
+    lo, hi = boxes[:, :, 0] - margin, boxes[:, :, 1] + margin  # (k, 3)
+    qq = q[:, None, :]  # (N, 1, 3)
+    moving = np.abs(v) > 1e-12
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s0, s1 = (qq - hi) / v, (qq - lo) / v  # lo ≤ q − s v ≤ hi, where v ≠ 0
+    first = np.where(moving, np.minimum(s0, s1), np.where((qq >= lo) & (qq <= hi), 0.0, 2.0))
+    last = np.where(moving, np.maximum(s0, s1), np.where((qq >= lo) & (qq <= hi), 1.0, -1.0))
+    enter, leave = np.maximum(first.max(axis=2), 0.0), np.minimum(last.min(axis=2), 1.0)
+    inside = (enter <= leave).any(axis=1)
+    if carrying is not None:  # the fruit in the hand: the segment's nearest point to each
+        s = np.clip(q @ v / max(float(v @ v), 1e-18), 0.0, 1.0)
+        gap = q - s[:, None] * v
+        inside |= np.einsum("nj,nj->n", gap, gap) < (carrying + margin) ** 2
+    return int(inside.sum())
 
 
 def poses_hits(
@@ -75,24 +105,26 @@ def poses_hits(
     """How many of ``points`` the hand touches at any of the TCP ``poses`` (a path sampled
     finely enough that the hand's boxes overlap from one to the next)."""
     points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-    T = np.array(poses, dtype=np.float64)  # (P, 4, 4)
+    T = np.asarray(poses, dtype=np.float64).reshape(-1, 4, 4)  # (P, 4, 4)
     if len(points) == 0 or len(T) == 0:
         return 0
-    # no part of the hand is farther than REACH from its TCP
-    lo_box, hi_box = T[:, :3, 3].min(axis=0) - REACH, T[:, :3, 3].max(axis=0) + REACH
+    # no part of the hand is farther than REACH from its TCP: only those (pose, point) pairs
+    tcp = T[:, :3, 3]
+    lo_box, hi_box = tcp.min(axis=0) - REACH, tcp.max(axis=0) + REACH
     near = points[np.all((points >= lo_box) & (points <= hi_box), axis=1)]
     if len(near) == 0:
         return 0
+    offset = near[None] - tcp[:, None]  # (P, N, 3)
+    pose, point = np.nonzero(np.einsum("pnj,pnj->pn", offset, offset) <= REACH**2)
+    if len(point) == 0:
+        return 0
+    p = np.einsum("mj,mjk->mk", offset[pose, point], T[pose, :3, :3])  # in the TCP frame
     boxes = np.array(hand_boxes(), dtype=np.float64)  # (k, 3, 2)
     lo, hi = boxes[:, :, 0] - margin, boxes[:, :, 1] + margin
-    # every point in every pose's TCP frame: (P, N, 3)
-    p = np.matmul(near[None] - T[:, None, :3, 3], T[:, :3, :3])
-    inside = np.zeros(p.shape[:2], dtype=bool)
-    for k in range(len(boxes)):
-        inside |= np.all((p >= lo[k]) & (p <= hi[k]), axis=2)
+    inside = np.all((p[:, None] >= lo) & (p[:, None] <= hi), axis=2).any(axis=1)
     if carrying is not None:
-        inside |= np.einsum("pnj,pnj->pn", p, p) < (carrying + margin) ** 2
-    return int(inside.any(axis=0).sum())
+        inside |= np.einsum("mj,mj->m", p, p) < (carrying + margin) ** 2
+    return len(np.unique(point[inside]))
 
 
 def blocked(points: np.ndarray | None, T_from, T_to, *, carrying: float | None = None) -> int:

@@ -69,13 +69,33 @@ def check_linear_path(
 def interpolate(T0: np.ndarray, T1: np.ndarray, n: int) -> Iterator[tuple[float, np.ndarray]]:
     """``n`` poses after ``T0`` up to ``T1``: linear in position, slerp in rotation (about the
     one axis that turns ``T0``'s rotation into ``T1``'s, at a constant rate)."""
+    fractions = np.linspace(0.0, 1.0, n + 1)[1:]
+    for s, T in zip(fractions, interpolated(T0, T1, n), strict=True):
+        yield float(s), T
+
+
+def interpolated(T0: np.ndarray, T1: np.ndarray, n: int) -> np.ndarray:
+    """The poses of :func:`interpolate` as one ``(n, 4, 4)`` array (Rodrigues' formula for
+    every step at once: the hand's clearance checks sweep dozens of paths a plan)."""
+    s = np.linspace(0.0, 1.0, n + 1)[1:]
     R0 = T0[:3, :3]
     turn = g.matrix_to_rotvec(T1[:3, :3] @ R0.T)
-    for s in np.linspace(0.0, 1.0, n + 1)[1:]:
-        T = np.eye(4)
-        T[:3, :3] = g.rotvec_to_matrix(s * turn) @ R0
-        T[:3, 3] = (1.0 - s) * T0[:3, 3] + s * T1[:3, 3]
-        yield float(s), T
+    theta = float(np.linalg.norm(turn))
+    out = np.zeros((n, 4, 4))
+    out[:, 3, 3] = 1.0
+    if theta < 1e-8:  # (rotvec_to_matrix's second-order expansion, for each step)
+        K = g.skew(turn)
+        out[:, :3, :3] = (
+            np.eye(3) + s[:, None, None] * K + 0.5 * (s**2)[:, None, None] * (K @ K)
+        ) @ R0
+    else:
+        K = g.skew(turn / theta)
+        a = s * theta
+        out[:, :3, :3] = (
+            np.eye(3) + np.sin(a)[:, None, None] * K + (1 - np.cos(a))[:, None, None] * (K @ K)
+        ) @ R0
+    out[:, :3, 3] = (1.0 - s)[:, None] * T0[:3, 3] + s[:, None] * T1[:3, 3]
+    return out
 
 
 def mm(T: np.ndarray) -> str:

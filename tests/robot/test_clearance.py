@@ -79,3 +79,34 @@ def test_the_arm_is_not_its_own_obstacle(kin):
     far = np.array([[0.6, 0.3, 0.4], [0.55, -0.25, 0.7]])
     kept = without_arm(np.vstack([on_arm, far]), kin, Q_PARK)
     assert len(kept) == 2 and np.allclose(kept, far)
+
+
+def test_a_straight_path_is_swept_exactly_where_two_centimetre_samples_miss_the_edges():
+    from robot.clearance import _poses, poses_hits
+
+    rng = np.random.default_rng(0)
+    missed_by_samples = 0
+    for _ in range(40):
+        start = g.look_at(G - rng.uniform([0.2, -0.1, -0.1], [0.4, 0.1, 0.1]), G)
+        end = g.make_transform(start[:3, :3], G + rng.normal(0, 0.02, 3))  # a slanted way in
+        points = G + rng.normal(0, 0.08, (600, 3))
+        for carrying in (None, 0.035):
+            exact = path_hits(points, start, end, carrying=carrying)
+            fine = poses_hits(points, _poses(start, end, 0.0005), carrying=carrying)
+            coarse = poses_hits(points, _poses(start, end, 0.02), carrying=carrying)
+            assert abs(exact - fine) <= 1 and exact >= coarse  # (1: a point on a box's face)
+            missed_by_samples += exact > coarse
+    assert missed_by_samples > 10  # points grazing a finger's side between two samples
+
+
+def test_a_turning_path_turns_about_one_axis_at_a_constant_rate():
+    from robot.motion_checks import interpolated
+
+    start = g.look_at(G - [0.3, 0.0, 0.0], G)
+    end = g.make_transform(g.rot_z(0.6) @ start[:3, :3], G)
+    poses = interpolated(start, end, 9)
+    turn = g.matrix_to_rotvec(end[:3, :3] @ start[:3, :3].T)
+    for k, T in enumerate(poses, 1):  # Rodrigues' formula at k/9 of the turn, one at a time
+        np.testing.assert_allclose(T[:3, :3], g.rotvec_to_matrix(k / 9 * turn) @ start[:3, :3])
+        np.testing.assert_allclose(T[:3, 3], start[:3, 3] + k / 9 * (G - start[:3, 3]))
+    np.testing.assert_allclose(poses[-1], end, atol=1e-12)
