@@ -138,7 +138,7 @@ def plan_pick(
     when none of those is clear either, the reachable one that touches the fewest points, the
     joint motion to its pre-grasp from ``q_now`` included (its ``clearance_hits`` of the
     tree's rigid parts and ``fruit_hits`` of other fruit; fewer rigid ones break a tie)."""
-    why, unreachable, kept_out = "no IK solution", True, None
+    solver = _Solver(kin, keepout, workspace, q_now, obstacles)
     cos_avoid = np.cos(np.radians(AVOID_WITHIN_DEG))
     candidates: list[GraspPlan] = []
     for more in (False, True):
@@ -150,35 +150,24 @@ def plan_pick(
             except ValueError as e:
                 raise PlanError(str(e), unreachable=True) from None
             if any(float(plans[0].axis @ a) > cos_avoid for a in avoid):
-                why, unreachable = "every way in left was blocked before", False
+                solver.why, solver.unreachable = "every way in left was blocked before", False
                 continue
             candidates.append(_clearest(plans, obstacles, radius))
+            if _clear(candidates[-1]):  # (sorted below, the clear ones stay in this order)
+                found = solver.solve(len(candidates) - 1, candidates[-1])
+                if found is not None and _clear(found):  # and its joint motion is clear too
+                    return found
     # the clear ways in in order of preference, then the others by what they touch: a fruit
     # the hand brushes is knocked off as surely as a branch stops it (seen in the trial)
-    candidates.sort(key=_score)  # (stable: among equals, the order above)
+    order = sorted(range(len(candidates)), key=lambda i: _score(candidates[i]))  # (stable)
     best: GraspPlan | None = None
-    for plan in candidates:
+    for i in order:
+        plan = candidates[i]
         if best is not None and _score(plan) >= _score(best):
             break  # (sorted: no later one touches less, whatever its joint motion)
-        for seed in (q_now, *SEEDS):
-            ik = kin.ik(plan.T_pregrasp, seed, max_restarts=2, **IK_TOLERANCE)
-            if not ik.success:
-                why = f"pre-grasp pose out of reach: {ik.message}"
-                continue
-            try:
-                q_grasp = check_linear_path(kin, workspace, ik.q, plan.T_grasp)
-                check_linear_path(kin, workspace, q_grasp, plan.T_detach)
-                for q in (ik.q, q_grasp):
-                    keepout.check_configuration(q, "grasp pose refused")
-            except LimitError as e:
-                why, unreachable = str(e), False
-                if isinstance(e, KeepOutError):
-                    kept_out = kept_out or why
-                continue
-            found = _with_joint_move(plan, ik.q, kin, q_now, obstacles)
-            if best is None or _score(found) < _score(best):
-                best = found
-            break
+        found = solver.solve(i, plan)
+        if found is not None and (best is None or _score(found) < _score(best)):
+            best = found
         if best is not None and _score(best) == _score(plan):
             break  # its joint motion touches nothing more: the best there is
     if best is not None:
@@ -197,7 +186,46 @@ def plan_pick(
                 best.fruit_hits,
             )
         return best
-    raise PlanError(kept_out or why, unreachable=unreachable)  # the tree matters most
+    # the tree matters most
+    raise PlanError(solver.kept_out or solver.why, unreachable=solver.unreachable)
+
+
+class _Solver:
+    """A candidate's pre-grasp configuration (IK from the arm's configuration, then from the
+    seeds) whose straight paths in and out are continuous and clear of the keep-out zones,
+    with its joint motion's hits added; each candidate solved once. Keeps why the last one
+    failed, for the refusal."""
+
+    def __init__(self, kin, keepout, workspace, q_now, obstacles: Obstacles | None):
+        self.kin, self.keepout, self.workspace = kin, keepout, workspace
+        self.q_now, self.obstacles = q_now, obstacles
+        self.why, self.unreachable, self.kept_out = "no IK solution", True, None
+        self._done: dict[int, GraspPlan | None] = {}
+
+    def solve(self, key: int, plan: GraspPlan) -> GraspPlan | None:
+        if key not in self._done:
+            self._done[key] = self._solve(plan)
+        return self._done[key]
+
+    def _solve(self, plan: GraspPlan) -> GraspPlan | None:
+        kin = self.kin
+        for seed in (self.q_now, *SEEDS):
+            ik = kin.ik(plan.T_pregrasp, seed, max_restarts=2, **IK_TOLERANCE)
+            if not ik.success:
+                self.why = f"pre-grasp pose out of reach: {ik.message}"
+                continue
+            try:
+                q_grasp = check_linear_path(kin, self.workspace, ik.q, plan.T_grasp)
+                check_linear_path(kin, self.workspace, q_grasp, plan.T_detach)
+                for q in (ik.q, q_grasp):
+                    self.keepout.check_configuration(q, "grasp pose refused")
+            except LimitError as e:
+                self.why, self.unreachable = str(e), False
+                if isinstance(e, KeepOutError):
+                    self.kept_out = self.kept_out or self.why
+                continue
+            return _with_joint_move(plan, ik.q, kin, self.q_now, self.obstacles)
+        return None
 
 
 def _clear(plan: GraspPlan) -> bool:
