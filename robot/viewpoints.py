@@ -77,10 +77,11 @@ def plan_viewpoint(
     """
     workspace = workspace or limits.Workspace()
     T_cam_flange = g.invert(np.asarray(T_flange_cam, dtype=np.float64))
-    best: tuple[float, Viewpoint] | None = None
-    tried = 0
+    rows, tried = [], 0  # per elevation and azimuth, the poses in the workspace
+    azimuths, rolls = list(azimuths), list(rolls)
     for el in elevations:
         for az in azimuths:
+            row = []
             for roll in rolls:
                 tried += 1
                 T_cam = camera_pose_looking_at(target, distance, el, az, roll)
@@ -92,7 +93,16 @@ def plan_viewpoint(
                     workspace.check(T_tcp, kin.T_flange_tcp)
                 except limits.LimitError:
                     continue
-                ik = kin.ik(T_tcp, q_now, max_restarts=2)
+                row.append((T_tcp, T_cam, el, az, roll))
+            rows.append(row)
+    # IK from q_now alone first: a pose it reaches is near q_now, and most that it does not
+    # reach are out of reach (a failed solve with restarts costs ten times a successful one);
+    # the random restarts only when no pose is reached so
+    for restarts in (0, 2):
+        best: tuple[float, Viewpoint] | None = None
+        for row in rows:
+            for T_tcp, T_cam, el, az, roll in row:
+                ik = kin.ik(T_tcp, q_now, max_restarts=restarts)
                 if not ik.success:
                     continue
                 cost = float(np.abs(ik.q - q_now).max())
@@ -100,12 +110,12 @@ def plan_viewpoint(
                     best = (cost, Viewpoint(ik.q, T_tcp, T_cam, el, az, roll))
             if best is not None and best[0] < 1.0:
                 return best[1]  # good enough; avoid solving every candidate
-    if best is None:
-        raise NoViewpoint(
-            f"no observation pose reaches fruit at {np.round(target, 3).tolist()} m "
-            f"({tried} candidates at {distance:.2f} m)"
-        )
-    return best[1]
+        if best is not None:
+            return best[1]
+    raise NoViewpoint(
+        f"no observation pose reaches fruit at {np.round(target, 3).tolist()} m "
+        f"({tried} candidates at {distance:.2f} m)"
+    )
 
 
 def line_of_sight_viewpoint(
