@@ -124,7 +124,13 @@ class Arm(Protocol):
         asynchronous: bool = False,
     ) -> np.ndarray: ...
     def wait(self, timeout: float | None = None) -> bool: ...
-    def wait_settled(self, tolerance_rad: float = 1e-3, timeout: float = 3.0) -> bool: ...
+    def wait_settled(
+        self,
+        tolerance_rad: float = 1e-3,
+        timeout: float = 3.0,
+        *,
+        until: Callable[[ArmState], bool] | None = None,
+    ) -> bool: ...
     def stop(self) -> None: ...
     def recover(self) -> bool: ...
 
@@ -326,11 +332,20 @@ class FrankyArm:
             raise
         return done
 
-    def wait_settled(self, tolerance_rad: float = 1e-3, timeout: float = 3.0) -> bool:
+    def wait_settled(
+        self,
+        tolerance_rad: float = 1e-3,
+        timeout: float = 3.0,
+        *,
+        until: Callable[[ArmState], bool] | None = None,
+    ) -> bool:
         """Wait for the motion to end and the joints to rest; False on timeout.
 
         At rest every |dq| < ``tolerance_rad / SETTLE_TIME_CONSTANT_S`` and q moved less than
         that over :data:`SETTLE_POLL_S`, so less than about ``tolerance_rad`` is still to go.
+        With ``until``, it returns True as soon as ``until(state)`` holds, at rest or not (the
+        TCP near enough its goal, say: franky-sim ends a motion with up to 0.02 rad still to
+        settle, which takes half a second more).
         """
         deadline = time.monotonic() + timeout
         if not self.wait(timeout):
@@ -339,6 +354,8 @@ class FrankyArm:
         q_prev = None
         while True:
             s = self.state()
+            if until is not None and until(s):
+                return True
             if (
                 q_prev is not None
                 and np.max(np.abs(s.dq)) < v_max

@@ -48,6 +48,10 @@ class HarvestConfig:
     target_gate: float = 0.06  # m: the eye-in-hand fruit must be this near the target
     detach_tolerance: float = 0.01  # m the TCP may lag the pull target (else the stem held)
     approach_tolerance: float = 0.02  # m the hand may stop short of G (else it was blocked)
+    grasp_ready: float = 0.002  # m from G: the hand closes, the arm still settling
+    # the arm camera's pose is read with its frame: each joint resting to under 10 mrad/s
+    # turns under 0.5 mrad in a 50 ms frame delay (0.2 mm at 0.4 m)
+    view_settle_rad: float = 3e-3
     bin_clearance: float = 0.18  # m above the bin's rim for the release
     radius: float = DEFAULT_RADIUS
     observe: str = "approach"  # first view: "approach" (on the grasp axis) or "above"
@@ -101,7 +105,7 @@ class AttemptPhases:
                 log.info("view %d of %s: %s", n + 1, np.round(target, 3).tolist(), e)
                 continue
             self.arm.move_joints(vp.q, dynamics_factor=self.config.transit_factor)
-            self.arm.wait_settled()
+            self.arm.wait_settled(tolerance_rad=self.config.view_settle_rad)
             mark("observe")
             self._step(State.PERCEIVING)
             try:
@@ -197,9 +201,10 @@ class AttemptPhases:
         if not straight_in(self.kin, ws, plan, state.q, state.T_base_tcp, self.obstacles):
             self.arm.move_joints(plan.q_pregrasp, dynamics_factor=self.config.transit_factor)
         self.arm.move_linear(plan.T_grasp, dynamics_factor=self._near_tree_factor(plan))
+        # the closing hand tolerates a tremor and the last millimetres
         self.arm.wait_settled(
-            tolerance_rad=5e-3, timeout=0.5
-        )  # the closing hand tolerates a tremor
+            tolerance_rad=5e-3, timeout=0.5, until=_near(plan.G, self.config.grasp_ready)
+        )
         short = np.linalg.norm(self.arm.state().T_base_tcp[:3, 3] - plan.G)
         if short > self.config.approach_tolerance:  # a branch held the hand back
             self._blocked.append(plan.axis)
@@ -234,7 +239,8 @@ class AttemptPhases:
             T = plan.T_detach.copy()
             T[:3, :3] = g.rotvec_to_matrix(np.radians(twist_deg) * plan.axis) @ T[:3, :3]
             self.arm.move_linear(T, dynamics_factor=self._near_tree_factor(plan))
-            self.arm.wait_settled(timeout=1.0)
+            # caught up with the pull: the stem broke (a stem that holds keeps the TCP behind)
+            self.arm.wait_settled(timeout=1.0, until=_near(T[:3, 3], self.config.detach_tolerance))
             lag = np.linalg.norm(self.arm.state().T_base_tcp[:3, 3] - T[:3, 3])
             if self.gripper.width() < HOLDING_MIN_WIDTH:
                 raise Abort(Outcome.NOT_DETACHED, "the fruit slipped out of the hand pulling")
@@ -276,3 +282,8 @@ class AttemptPhases:
                 self.arm.move_linear(back, dynamics_factor=self.config.approach_factor)
         except (LimitError, ArmError, GripperError) as e:
             log.warning("backing off after a failed attempt: %s", e)
+
+
+def _near(p: np.ndarray, within: float):
+    """``until`` for :meth:`robot.arm.Arm.wait_settled`: the TCP within ``within`` of ``p``."""
+    return lambda s: float(np.linalg.norm(s.T_base_tcp[:3, 3] - p)) <= within

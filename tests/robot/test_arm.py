@@ -152,6 +152,26 @@ def test_joint_move_reaches_target(home):
     assert err < 1e-3
 
 
+def test_waiting_until_the_tcp_is_near_its_goal_ends_before_the_joints_rest(home, kin):
+    T0 = home.state().T_base_tcp
+    goal = T0.copy()
+    goal[:3, 3] += [0.0, 0.12, -0.08]
+    home.move_linear(goal)
+    seen = []
+
+    def near(s):
+        seen.append(np.abs(s.dq).max())
+        return np.linalg.norm(s.T_base_tcp[:3, 3] - goal[:3, 3]) < 2e-3
+
+    t0 = home.state().time_s
+    assert home.wait_settled(tolerance_rad=1e-4, until=near)
+    early = home.state().time_s - t0
+    assert np.linalg.norm(home.state().T_base_tcp[:3, 3] - goal[:3, 3]) < 2.5e-3
+    assert home.wait_settled(tolerance_rad=1e-4)  # the rest of the settling, for comparison
+    log.info("until near: %.3f s of robot time, the rest %.3f s", early, home.state().time_s - t0)
+    assert seen[-1] > 1e-4 / 0.3  # it returned with the joints still moving faster than at rest
+
+
 def test_move_to_pose_within_1mm(home, kin):
     T = kin.fk(Q_HOME) @ rot_z(0.3)
     T[:3, 3] += [0.05, -0.1, -0.12]
