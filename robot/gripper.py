@@ -87,7 +87,9 @@ class Gripper(Protocol):
     def state(self) -> GripperState: ...
     def width(self) -> float: ...
     def move(self, width: float, speed: float = limits.HAND_MAX_SPEED) -> float: ...
-    def open(self, speed: float = limits.HAND_MAX_SPEED) -> float: ...
+    def open(
+        self, speed: float = limits.HAND_MAX_SPEED, *, until_width: float | None = None
+    ) -> float: ...
     def grasp(
         self,
         *,
@@ -173,10 +175,17 @@ class FrankyGripper:
         self._run(f"moving to {width * 1e3:.1f} mm", lambda g: g.move_async(width, speed), speed)
         return self.width()
 
-    def open(self, speed: float = limits.HAND_MAX_SPEED) -> float:
-        """Open fully; returns the width reached, m."""
+    def open(
+        self, speed: float = limits.HAND_MAX_SPEED, *, until_width: float | None = None
+    ) -> float:
+        """Open fully; returns the width reached, m.
+
+        With ``until_width`` (m), return as soon as the fingers are that wide and let the
+        opening finish by itself (franky's next hand command waits for it): franky-sim's
+        fingers let go of a fruit at once but take 0.28 s to creep the last few millimetres.
+        """
         speed = _clip_speed(speed)
-        self._run("opening", lambda g: g.open_async(speed), speed)
+        self._run("opening", lambda g: g.open_async(speed), speed, until_width=until_width)
         return self.width()
 
     def grasp(
@@ -229,8 +238,11 @@ class FrankyGripper:
         except franky_errors(self._franky) as e:
             raise GripperError(f"{action} failed on the Franka Hand at {self.host}: {e}") from e
 
-    def _run(self, action: str, start: Any, speed: float) -> None:
-        """Start an asynchronous command and wait for it, watching for stop() and a timeout.
+    def _run(
+        self, action: str, start: Any, speed: float, *, until_width: float | None = None
+    ) -> None:
+        """Start an asynchronous command and wait for it, watching for stop() and a timeout
+        (or, with ``until_width``, only until the fingers are that wide).
 
         The time allowed (travel at ``speed`` plus :data:`COMMAND_MARGIN_S`) runs on the hand's
         own clock, so that a simulated hand running slower than real time on a loaded machine
@@ -250,7 +262,10 @@ class FrankyGripper:
                 raise GripperStopped(f"{action} was stopped by stop()")
             if done:
                 break
-            if self.state().time_s > hand_deadline or time.monotonic() > wall_deadline:
+            state = self.state()
+            if until_width is not None and state.width_m >= until_width:
+                return  # (the command goes on; franky waits for it before the next)
+            if state.time_s > hand_deadline or time.monotonic() > wall_deadline:
                 self._call("stopping after a timeout", lambda g: g.stop())
                 raise GripperError(f"{action} did not finish within {timeout:.1f} s")
         ok = self._call(action, lambda g: future.get())

@@ -143,3 +143,14 @@ def test_bad_speed_is_refused(gripper):
 def test_connection_error_names_the_host():
     with pytest.raises(GripperError, match=r"127\.0\.0\.59"):
         FrankyGripper("127.0.0.59").connect()
+
+
+def test_an_opening_can_return_once_the_fingers_are_wide_enough(gripper):
+    gripper.move(0.04)
+    t0 = gripper.state().time_s
+    reached = gripper.open(until_width=0.046)
+    early = gripper.state().time_s - t0
+    assert 0.046 <= reached < limits.HAND_MAX_WIDTH - 0.002  # it did not wait for the rest
+    gripper.move(0.05)  # the next command waits for the opening, then runs
+    assert gripper.width() == pytest.approx(0.05, abs=2e-3)
+    assert early < 0.2, early  # from 40 mm at 0.05 m/s a finger: 0.06 s; the whole opening 0.4 s
