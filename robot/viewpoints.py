@@ -9,7 +9,7 @@ configuration wins. Nothing here moves the arm.
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -35,6 +35,7 @@ class Viewpoint:
     elevation_deg: float
     azimuth_deg: float
     roll_deg: float
+    approach: tuple[float, float] | None = None  # (yaw°, pitch°) of the grasp axis it is on
 
 
 class NoViewpoint(RuntimeError):
@@ -173,25 +174,37 @@ def approach_viewpoint(
     *,
     standoff: float = OBSERVE_STANDOFF,
     workspace: limits.Workspace | None = None,
+    approaches: Sequence[tuple[float, float]] = ((0.0, 0.0),),
 ) -> Viewpoint:
-    """The observation pose on the grasp's approach axis: the hand already pointing at the
+    """The observation pose on a grasp's approach axis: the hand already pointing at the
     fruit ``standoff`` away, so the straight approach can start from where it looked (one motion
     fewer per fruit). The arm camera, aimed 0.35 m beyond the TCP, sees the fruit near the image
-    centre, slightly from the side.
+    centre, slightly from the side. ``approaches`` are the ``(yaw°, pitch°)`` of
+    :func:`robot.grasp.plan_grasp` to try in order (a near fruit's straight one puts the hand
+    too close to the base); the view records the one it is on.
 
     Raises:
-        NoViewpoint: when the pose is outside the workspace or IK finds no solution.
+        NoViewpoint: when every pose is outside the workspace or IK finds no solution.
     """
     from .grasp import plan_grasp
 
     workspace = workspace or limits.Workspace()
-    try:
-        T_tcp = plan_grasp(np.asarray(target, float), standoff=standoff).T_pregrasp
-        workspace.check(T_tcp, kin.T_flange_tcp)
-    except (ValueError, limits.LimitError) as e:
-        raise NoViewpoint(f"no approach-axis view of {np.round(target, 3).tolist()} m: {e}") from e
-    ik = kin.ik(T_tcp, q_now, max_restarts=3)
-    if not ik.success:
-        raise NoViewpoint(f"approach-axis view of {np.round(target, 3).tolist()} m: {ik.message}")
-    T_cam = T_tcp @ g.invert(kin.T_flange_tcp) @ np.asarray(T_flange_cam, float)
-    return Viewpoint(ik.q, T_tcp, T_cam, 0.0, 0.0, 0.0)
+    why = []
+    for yaw, pitch in approaches:
+        try:
+            T_tcp = plan_grasp(
+                np.asarray(target, float), standoff=standoff, yaw_deg=yaw, pitch_deg=pitch
+            ).T_pregrasp
+            workspace.check(T_tcp, kin.T_flange_tcp)
+        except (ValueError, limits.LimitError) as e:
+            why.append(str(e))
+            continue
+        ik = kin.ik(T_tcp, q_now, max_restarts=3)
+        if not ik.success:
+            why.append(ik.message)
+            continue
+        T_cam = T_tcp @ g.invert(kin.T_flange_tcp) @ np.asarray(T_flange_cam, float)
+        return Viewpoint(ik.q, T_tcp, T_cam, pitch, yaw, 0.0, approach=(yaw, pitch))
+    raise NoViewpoint(
+        f"no approach-axis view of {np.round(target, 3).tolist()} m: {why[0] if why else ''}"
+    )

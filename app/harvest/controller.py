@@ -68,6 +68,7 @@ class HarvestController(AttemptPhases):
         self.tree_frame = None  # the fixed camera's view at the attempt's start (for the plan)
         self.tree_q: np.ndarray | None = None  # and where the arm was then
         self.view_frame = None  # the arm camera's at the view the target was last seen from
+        self.view_approach: tuple[float, float] | None = None  # the grasp axis it is on
         self.obstacles: Obstacles | None = None  # what the last plan kept the hand clear of
         self.last_plan: GraspPlan | None = None
         self._blocked: list[np.ndarray] = []  # approach axes blocked at this target

@@ -6,8 +6,8 @@ moves the arm for one fruit and decides each phase's outcome; the controller (st
 operator, the stop) mixes it in and provides what it uses: ``arm`` (the guarded arm),
 ``gripper``, ``kin``, ``cell``, ``detector``, ``localisers``, ``layout``, ``config``,
 ``on_event``, ``_step``, ``scan_frame``, ``tree_frame``, ``tree_q``, ``view_frame``,
-``obstacles``, ``last_plan``, ``_blocked`` and ``_may_defer``. A phase that
-fails raises :class:`Abort` with the attempt's outcome.
+``view_approach``, ``obstacles``, ``last_plan``, ``_blocked`` and ``_may_defer``. A phase
+that fails raises :class:`Abort` with the attempt's outcome.
 """
 
 from __future__ import annotations
@@ -36,6 +36,7 @@ log = logging.getLogger(__name__)
 
 TWIST_DEG = 35.0  # wrist twist about the approach axis when a straight pull does not detach
 OPEN_WIDTH = 0.075  # m: a hand this wide (of 80 mm) clears a 70 mm orange; else open it first
+RELEASED = 0.006  # m wider than it held the fruit: the fingers have let go of it
 
 
 @dataclass(frozen=True)
@@ -105,6 +106,7 @@ class AttemptPhases:
                 log.info("view %d of %s: %s", n + 1, np.round(target, 3).tolist(), e)
                 continue
             self.arm.move_joints(vp.q, dynamics_factor=self.config.transit_factor)
+            self.view_approach = vp.approach
             self.arm.wait_settled(tolerance_rad=self.config.view_settle_rad)
             mark("observe")
             self._step(State.PERCEIVING)
@@ -168,6 +170,7 @@ class AttemptPhases:
                 avoid=self._blocked,
                 obstacles=self.obstacles,
                 radius=self.config.radius,
+                prefer=self.view_approach,
             )
         except PlanError as e:
             raise Abort(Outcome.UNREACHABLE if e.unreachable else Outcome.REFUSED, str(e)) from e
@@ -261,9 +264,10 @@ class AttemptPhases:
         self.arm.move_to_pose(self.bin_pose(), dynamics_factor=self.config.carry_factor)
         # released while still swinging, a fruit can fly past the bin (seen on a loaded machine)
         self.arm.wait_settled(tolerance_rad=0.02, timeout=2.0)
-        if self.gripper.width() < HOLDING_MIN_WIDTH:
+        held = self.gripper.width()
+        if held < HOLDING_MIN_WIDTH:
             raise Abort(Outcome.DROPPED, "the hand was empty over the bin")
-        self.gripper.open()
+        self.gripper.open(until_width=held + RELEASED)  # the fruit falls; the hand opens on
 
     def _open_hand(self) -> None:
         if self.gripper.width() < OPEN_WIDTH:

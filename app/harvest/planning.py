@@ -77,7 +77,7 @@ def observation_viewpoint(
     """Raises :class:`NoViewpoint` when no candidate is reachable."""
     if retry == 0 and first == "approach":
         try:
-            return approach_viewpoint(kin, target, T_flange_cam, q_now)
+            return approach_viewpoint(kin, target, T_flange_cam, q_now, approaches=_approaches())
         except NoViewpoint:
             return plan_viewpoint(kin, target, T_flange_cam, q_now, elevations=ELEVATIONS)
     if retry == 0:
@@ -124,12 +124,15 @@ def plan_pick(
     avoid: Sequence[np.ndarray] = (),
     obstacles: Obstacles | None = None,
     radius: float = DEFAULT_RADIUS,
+    prefer: tuple[float, float] | None = None,
 ) -> GraspPlan:
     """The grasp of the fruit at ``G`` with a checked pre-grasp configuration, or PlanError.
 
     Approaches come from the robot's side: horizontal, straight from the base or turned 25° to
     either side, then tilted down. ``avoid`` holds approach axes that were blocked (the hand
-    stopped short of the fruit): those and any within 12° of them are skipped.
+    stopped short of the fruit): those and any within 12° of them are skipped. ``prefer``,
+    the ``(yaw°, pitch°)`` of the approach the arm already looks along (its view), goes first:
+    when it is clear, the hand goes straight in from where it is.
 
     ``obstacles`` (what the cameras saw of the tree: :func:`localisation.obstacles.
     obstacle_points`) rank the ways in: the first approach whose straight way in, and one of
@@ -144,7 +147,7 @@ def plan_pick(
     for more in (False, True):
         if more and (obstacles is None or any(_clear(p) for p in candidates)):
             break
-        for yaw, pitch in _approaches(more):
+        for yaw, pitch in _approaches(more, first=prefer):
             try:
                 plans = [plan_grasp(G, pitch_deg=pitch, yaw_deg=yaw, pull_up=u) for u in PULLS_UP]
             except ValueError as e:
@@ -270,15 +273,19 @@ def _clearest(plans: list[GraspPlan], obstacles: Obstacles | None, radius: float
     return min(scored, key=_score)  # (the first of equals)
 
 
-def _approaches(more: bool = False) -> list[tuple[float, float]]:
+def _approaches(
+    more: bool = False, first: tuple[float, float] | None = None
+) -> list[tuple[float, float]]:
     """Horizontal first, turned to either side before tilting down: a hand tilted down over a
-    low fruit brings its palm to the branch the fruit hangs from. With ``more``, the ways in
-    tried only when none of those is clear: turned further, and from below."""
+    low fruit brings its palm to the branch the fruit hangs from; ``first`` (one of them)
+    before all. With ``more``, the ways in tried only when none of those is clear: turned
+    further, and from below."""
     if more:
         return [(yaw, pitch) for pitch in MORE_PITCHES_DEG for yaw in MORE_YAWS_DEG] + [
             (yaw, pitch) for pitch in FROM_BELOW_PITCHES_DEG for yaw in APPROACH_YAWS_DEG
         ]
-    return [(yaw, pitch) for pitch in APPROACH_PITCHES_DEG for yaw in APPROACH_YAWS_DEG]
+    ways = [(yaw, pitch) for pitch in APPROACH_PITCHES_DEG for yaw in APPROACH_YAWS_DEG]
+    return sorted(ways, key=lambda w: w != first)  # (stable)
 
 
 def straight_in(
