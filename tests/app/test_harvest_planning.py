@@ -188,3 +188,27 @@ def test_a_joint_motion_through_a_branch_counts_against_its_way_in(kin):
     plan = plan_pick(kin, KeepOut([], kin), Workspace(), G, Q_PARK, obstacles=rigid(branch))
     assert plan.clearance_hits == 0
     assert joint_move_hits(branch, kin, Q_PARK, plan.q_pregrasp) == 0
+
+
+def test_a_near_fruit_is_viewed_from_a_turned_axis_and_that_axis_is_planned_first(kin):
+    from app.harvest.planning import observation_viewpoint
+    from robot.sim.scenario import load_scenario
+    from robot.sim.world import nominal_extrinsics
+    from robot.viewpoints import NoViewpoint, approach_viewpoint
+
+    _, T_flange_eih = nominal_extrinsics(load_scenario("default"))
+    G = np.array([0.5, 0.0, 0.5])  # a near fruit: its straight view is too close to the base
+    with pytest.raises(NoViewpoint, match="too close to the base"):
+        approach_viewpoint(kin, G, T_flange_eih, Q_PARK)
+    vp = observation_viewpoint(kin, G, T_flange_eih, Q_PARK)
+    assert vp.approach is not None and vp.approach != (0.0, 0.0)
+    yaw, pitch = vp.approach
+    on_axis = plan_grasp(G, yaw_deg=yaw, pitch_deg=pitch)
+    # the view is on that approach line, the hand along it
+    d = G - vp.T_base_tcp[:3, 3]
+    assert np.linalg.norm(d - (d @ on_axis.axis) * on_axis.axis) < 1e-3
+    ko, ws = KeepOut([], kin), Workspace()
+    plain = plan_pick(kin, ko, ws, G, vp.q)
+    preferred = plan_pick(kin, ko, ws, G, vp.q, prefer=vp.approach)
+    assert np.allclose(preferred.axis, on_axis.axis) and not np.allclose(plain.axis, on_axis.axis)
+    assert straight_in(kin, ws, preferred, vp.q, vp.T_base_tcp)  # no joint motion first
