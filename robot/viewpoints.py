@@ -166,6 +166,9 @@ def line_of_sight_viewpoint(
 OBSERVE_STANDOFF = 0.30  # m from the fruit to the TCP on the approach axis
 
 
+MAX_VIEW_JOINT_MOVE = 2.0  # rad on any joint: a farther IK branch swings the arm through the cell
+
+
 def approach_viewpoint(
     kin: FR3Kinematics,
     target: np.ndarray,
@@ -175,21 +178,25 @@ def approach_viewpoint(
     standoff: float = OBSERVE_STANDOFF,
     workspace: limits.Workspace | None = None,
     approaches: Sequence[tuple[float, float]] = ((0.0, 0.0),),
+    max_joint_move: float = MAX_VIEW_JOINT_MOVE,
 ) -> Viewpoint:
     """The observation pose on a grasp's approach axis: the hand already pointing at the
     fruit ``standoff`` away, so the straight approach can start from where it looked (one motion
     fewer per fruit). The arm camera, aimed 0.35 m beyond the TCP, sees the fruit near the image
     centre, slightly from the side. ``approaches`` are the ``(yaw°, pitch°)`` of
     :func:`robot.grasp.plan_grasp` to try in order (a near fruit's straight one puts the hand
-    too close to the base); the view records the one it is on.
+    too close to the base); the view records the one it is on. IK starts from ``q_now``, and
+    from random configurations only when no approach is reached so; a solution more than
+    ``max_joint_move`` from ``q_now`` on any joint is not taken (seen: a turned view 5.3 rad
+    away, on the far side of joint 1).
 
     Raises:
-        NoViewpoint: when every pose is outside the workspace or IK finds no solution.
+        NoViewpoint: when every pose is outside the workspace, out of reach or too far off.
     """
     from .grasp import plan_grasp
 
     workspace = workspace or limits.Workspace()
-    why = []
+    poses, why = [], []
     for yaw, pitch in approaches:
         try:
             T_tcp = plan_grasp(
@@ -199,12 +206,19 @@ def approach_viewpoint(
         except (ValueError, limits.LimitError) as e:
             why.append(str(e))
             continue
-        ik = kin.ik(T_tcp, q_now, max_restarts=3)
-        if not ik.success:
-            why.append(ik.message)
-            continue
-        T_cam = T_tcp @ g.invert(kin.T_flange_tcp) @ np.asarray(T_flange_cam, float)
-        return Viewpoint(ik.q, T_tcp, T_cam, pitch, yaw, 0.0, approach=(yaw, pitch))
+        poses.append((yaw, pitch, T_tcp))
+    for restarts in (0, 3):
+        for yaw, pitch, T_tcp in poses:
+            ik = kin.ik(T_tcp, q_now, max_restarts=restarts)
+            if not ik.success:
+                why.append(ik.message)
+                continue
+            move = float(np.abs(ik.q - np.asarray(q_now, float)).max())
+            if move > max_joint_move:
+                why.append(f"the IK solution is {move:.1f} rad away on a joint")
+                continue
+            T_cam = T_tcp @ g.invert(kin.T_flange_tcp) @ np.asarray(T_flange_cam, float)
+            return Viewpoint(ik.q, T_tcp, T_cam, pitch, yaw, 0.0, approach=(yaw, pitch))
     raise NoViewpoint(
         f"no approach-axis view of {np.round(target, 3).tolist()} m: {why[0] if why else ''}"
     )

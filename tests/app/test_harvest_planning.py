@@ -97,7 +97,9 @@ def test_views_are_tried_on_axis_then_along_the_fixed_cameras_ray_then_from_the_
     target = np.array([0.55, 0.10, 0.70])
     views = observation_views(kin, target, T_flange_eih, T_base_fix[:3, 3])
     first = views[0](Q_PARK)
-    assert np.allclose(first.q, approach_viewpoint(kin, target, T_flange_eih, Q_PARK).q)
+    assert first.approach is not None  # on one of the grasp's ways in
+    on_axis = approach_viewpoint(kin, target, T_flange_eih, Q_PARK, approaches=[first.approach])
+    assert np.allclose(first.q, on_axis.q)
     poses = [v(Q_PARK).T_base_cam for v in views]
     assert len(poses) == 3 and all(
         np.linalg.norm(poses[i][:3, 3] - poses[i + 1][:3, 3]) > 0.05 for i in range(2)
@@ -212,3 +214,19 @@ def test_a_near_fruit_is_viewed_from_a_turned_axis_and_that_axis_is_planned_firs
     preferred = plan_pick(kin, ko, ws, G, vp.q, prefer=vp.approach)
     assert np.allclose(preferred.axis, on_axis.axis) and not np.allclose(plain.axis, on_axis.axis)
     assert straight_in(kin, ws, preferred, vp.q, vp.T_base_tcp)  # no joint motion first
+
+
+def test_a_view_on_a_far_ik_branch_is_not_taken(kin):
+    from robot.sim.scenario import load_scenario
+    from robot.sim.world import nominal_extrinsics
+    from robot.viewpoints import MAX_VIEW_JOINT_MOVE, NoViewpoint, approach_viewpoint
+
+    _, T_flange_eih = nominal_extrinsics(load_scenario("default"))
+    q_bin = np.array([0.8089, -1.6607, -1.5803, -2.5766, -0.0404, 4.4917, 2.2836])  # over the bin
+    G = np.array([0.589, 0.237, 0.363])  # a trial's fruit: turned 25°, IK found joint 1 at -2.3
+    with pytest.raises(NoViewpoint):
+        approach_viewpoint(kin, G, T_flange_eih, q_bin, approaches=[(25.0, 0.0)])
+    vp = approach_viewpoint(
+        kin, G, T_flange_eih, q_bin, approaches=[(25.0, 0.0), (-25.0, 0.0), (0.0, 20.0)]
+    )
+    assert np.abs(vp.q - q_bin).max() <= MAX_VIEW_JOINT_MOVE and vp.approach == (0.0, 20.0)
