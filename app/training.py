@@ -12,8 +12,6 @@ import datetime as dt
 import itertools
 import logging
 import re
-import shutil
-import tempfile
 import threading
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -111,7 +109,7 @@ class Trainer:
             held_out = held_out_med(obs, g, task.method, task.seed)
             learner = LearnedLocaliser(task.method, seed=task.seed).fit(obs, g)
             extra = {"dataset": task.dataset, "dataset_path": str(path), "evaluation": held_out}
-            folder = self._save(lambda d: save_learner(learner, d, extra=extra), task.method)
+            folder = save_learner(learner, self.models_dir, extra=extra)  # swapped in whole
             dataset_id = self.store.upsert_dataset(
                 name=task.dataset,
                 path=str(path),
@@ -139,18 +137,3 @@ class Trainer:
         self.events.publish(
             "model.trained", {"task": task.id, "method": task.method, "path": str(folder)}
         )
-
-    def _save(self, save, method: str) -> Path:
-        """Save into a fresh folder beside the models, then swap it in for the old one."""
-        self.models_dir.mkdir(parents=True, exist_ok=True)
-        final = self.models_dir / method
-        with tempfile.TemporaryDirectory(dir=self.models_dir, prefix=".training-") as tmp:
-            new = save(Path(tmp))
-            old = None
-            if final.exists():
-                old = Path(tmp) / "previous"
-                final.rename(old)
-            new.rename(final)
-            if old is not None:
-                shutil.rmtree(old)
-        return final

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import datetime as dt
 import json
+import tempfile
 import threading
 from pathlib import Path
 
@@ -26,7 +27,10 @@ TRUSTED_PREFIXES = ("sklearn.",)
 
 
 def save_learner(learner: LearnedLocaliser, directory: Path, extra: dict | None = None) -> Path:
-    """Write ``learner`` (fitted) to ``directory/<name>/``; returns that folder."""
+    """Write ``learner`` (fitted) to ``directory/<name>/``; returns that folder.
+
+    The files are written into a fresh folder beside it, which then takes the old one's place
+    whole: a save that fails half way leaves the learner saved before as it was."""
     import skops.io as sio
 
     from .onnx_graphs import learner_model
@@ -34,23 +38,29 @@ def save_learner(learner: LearnedLocaliser, directory: Path, extra: dict | None 
     if not learner.fitted:
         raise ValueError(f"learner {learner.name!r} is not fitted")
     out = Path(directory) / learner.name
-    out.mkdir(parents=True, exist_ok=True)
-    sio.dump(learner.models, out / "model.skops")
-    model = learner_model(learner.name, learner.models)
-    (out / "model.onnx").write_bytes(model.SerializeToString())
-    meta = {
-        "method": learner.name,
-        "seed": learner.seed,
-        "training": learner.training,
-        "onnx": ["model.onnx"],
-        "onnx_input": GRAPH_INPUT,
-        "features": "learned_full: c_fix, c_eih (mm), ray_fix, ray_eih (×35)"
-        if learner.name == "learned_full"
-        else "per axis a: (a_fix, a_eih) in mm → a_G in mm",
-        "saved": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
-        **(extra or {}),
-    }
-    (out / "meta.json").write_text(json.dumps(meta, indent=2))
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(dir=out.parent, prefix=f".{learner.name}-") as tmp:
+        new = Path(tmp) / "new"
+        new.mkdir()
+        sio.dump(learner.models, new / "model.skops")
+        model = learner_model(learner.name, learner.models)
+        (new / "model.onnx").write_bytes(model.SerializeToString())
+        meta = {
+            "method": learner.name,
+            "seed": learner.seed,
+            "training": learner.training,
+            "onnx": ["model.onnx"],
+            "onnx_input": GRAPH_INPUT,
+            "features": "learned_full: c_fix, c_eih (mm), ray_fix, ray_eih (×35)"
+            if learner.name == "learned_full"
+            else "per axis a: (a_fix, a_eih) in mm → a_G in mm",
+            "saved": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
+            **(extra or {}),
+        }
+        (new / "meta.json").write_text(json.dumps(meta, indent=2))
+        if out.exists():
+            out.rename(Path(tmp) / "previous")  # (removed with the temporary folder)
+        new.rename(out)
     return out
 
 

@@ -171,6 +171,27 @@ def test_unfitted_learners_are_not_saved(tmp_path):
         save_learner(LearnedLocaliser("lr"), tmp_path)
 
 
+def test_a_save_that_fails_half_way_leaves_the_saved_learner_as_it_was(tmp_path, monkeypatch):
+    import localisation.onnx_graphs as graphs
+
+    obs, g_true = dataset(60, 1)
+    first = save_learner(LearnedLocaliser("lr", seed=1).fit(obs, g_true), tmp_path)
+    before = {p.name: p.read_bytes() for p in first.iterdir()}
+
+    def broken(*_):
+        raise RuntimeError("disk full")
+
+    monkeypatch.setattr(graphs, "learner_model", broken)
+    with pytest.raises(RuntimeError, match="disk full"):
+        save_learner(LearnedLocaliser("lr", seed=2).fit(obs, g_true), tmp_path)
+    assert {p.name: p.read_bytes() for p in first.iterdir()} == before
+    assert [p.name for p in tmp_path.iterdir()] == ["lr"]  # no half-written folder beside it
+    monkeypatch.undo()
+    again = save_learner(LearnedLocaliser("lr", seed=3).fit(obs, g_true), tmp_path)
+    assert again == first and load_learner(again).seed == 3
+    assert [p.name for p in tmp_path.iterdir()] == ["lr"]
+
+
 def test_shipped_learners_load_and_predict():
     from localisation.serving import SHIPPED_LEARNERS, load_localisers
 
