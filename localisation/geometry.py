@@ -77,8 +77,10 @@ def pixel_ray(intrinsics: Intrinsics, uv: np.ndarray) -> np.ndarray:
     return p / np.linalg.norm(p, axis=-1, keepdims=True)
 
 
-def depth_to_points(intrinsics: Intrinsics, depth: np.ndarray) -> np.ndarray:
-    """Back-project a whole depth image: ``(H, W)`` metres → ``(H, W, 3)`` camera-frame points.
+def depth_to_points(intrinsics: Intrinsics, depth: np.ndarray, stride: int = 1) -> np.ndarray:
+    """Back-project a whole depth image: ``(H, W)`` metres → ``(H, W, 3)`` camera-frame points;
+    with ``stride``, only every ``stride``-th row and column (``depth[::stride, ::stride]``'s
+    pixels, at their full-resolution coordinates).
 
     Pixels without depth (0) give ``(0, 0, 0)``.
     """
@@ -87,9 +89,11 @@ def depth_to_points(intrinsics: Intrinsics, depth: np.ndarray) -> np.ndarray:
         raise GeometryError(
             f"depth is {w}×{h} but intrinsics are {intrinsics.width}×{intrinsics.height}"
         )
-    u = np.arange(w, dtype=np.float64)[None, :]
-    v = np.arange(h, dtype=np.float64)[:, None]
-    z = depth.astype(np.float64)
+    if stride < 1:
+        raise GeometryError(f"stride must be ≥ 1, got {stride}")
+    u = np.arange(0, w, stride, dtype=np.float64)[None, :]
+    v = np.arange(0, h, stride, dtype=np.float64)[:, None]
+    z = depth[::stride, ::stride].astype(np.float64)
     return np.stack(
         [(u - intrinsics.cx) / intrinsics.fx * z, (v - intrinsics.cy) / intrinsics.fy * z, z],
         axis=-1,

@@ -104,7 +104,7 @@ def obstacle_points(
     depth = frame.depth[::s, ::s]
     colour = frame.color[::s, ::s]
     keep = (depth > config.min_depth) & ~leaf_colour_mask(colour, config)
-    p_cam = g.depth_to_points(frame.intrinsics, frame.depth)[::s, ::s][keep]
+    p_cam = g.depth_to_points(frame.intrinsics, frame.depth, stride=s)[keep]
     p = g.transform_points(frame.T_base_cam, p_cam)
     d = np.linalg.norm(p[:, None, :] - centres[None], axis=2)  # (N, centres)
     near = (d[:, 0] < config.radius) & np.all(d > fruit_radius + config.exclude_margin, axis=1)

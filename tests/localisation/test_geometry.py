@@ -69,6 +69,15 @@ def test_depth_to_points_matches_deproject():
     np.testing.assert_allclose(pts[v, u], g.deproject(D415, np.array([u, v]), depth[v, u]))
 
 
+def test_depth_to_points_on_a_pixel_grid_keeps_full_resolution_coordinates():
+    depth = np.random.default_rng(1).uniform(0.3, 2.0, (480, 640)).astype(np.float32)
+    every = g.depth_to_points(D415, depth)
+    for stride in (2, 3):
+        np.testing.assert_array_equal(
+            g.depth_to_points(D415, depth, stride), every[::stride, ::stride]
+        )
+
+
 @given(T=transforms(), p=arrays(np.float64, (4, 3), elements=finite))
 def test_transform_inverse_round_trips(T, p):
     np.testing.assert_allclose(g.invert(T) @ T, np.eye(4), atol=1e-9)
