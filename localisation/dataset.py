@@ -100,10 +100,10 @@ class DatasetWriter:
 
     def close(self) -> None:
         self._file.close()
-        _atomic_write(self.dir / "clouds.npz", lambda f: np.savez_compressed(f, **self.clouds))
+        atomic_write(self.dir / "clouds.npz", lambda f: np.savez_compressed(f, **self.clouds))
         self.metadata["n_samples"] = self.count
         text = json.dumps(self.metadata, indent=2).encode()
-        _atomic_write(self.dir / "metadata.json", lambda f: f.write(text))
+        atomic_write(self.dir / "metadata.json", lambda f: f.write(text))
 
 
 def load_dataset(path: Path) -> tuple[list[Observation], np.ndarray, dict]:
@@ -160,7 +160,7 @@ def _fmt(v) -> str:
     return repr(float(v))
 
 
-def _atomic_write(path: Path, write) -> None:
+def atomic_write(path: Path, write) -> None:
     """Write through ``write(binary_file)`` to a temporary file, then rename it into place."""
     tmp = path.with_name(path.name + ".tmp")
     with tmp.open("wb") as f:

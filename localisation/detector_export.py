@@ -15,11 +15,13 @@ the folded biases. Exporting it again gives the same weights at any other input 
 
 from __future__ import annotations
 
+import io
 import logging
 from pathlib import Path
 
 import numpy as np
 
+from .dataset import atomic_write
 from .detector_model import NAMES, STRIDES, _modules
 
 log = logging.getLogger(__name__)
@@ -44,37 +46,36 @@ def export_onnx(
     model = model.eval()
     was = model.export
     model.export = True
-    tmp = path.with_name(path.name + ".part")
+    buffer = io.BytesIO()
     try:
         torch.onnx.export(
             model,
             (torch.zeros(1, 3, h, w),),
-            str(tmp),
+            buffer,
             input_names=["images"],
             output_names=["output0"],
             opset_version=17,
             dynamo=False,
             do_constant_folding=True,
         )
-        proto = onnx.load(str(tmp))
-        meta = {
-            "description": "pickpoint orange detector (tiny anchor-free YOLO-style, YOLOv8 layout)",
-            "task": "detect",
-            "stride": str(max(STRIDES)),
-            "names": str(NAMES),
-            "imgsz": str([h, w]),
-            **(metadata or {}),
-        }
-        del proto.metadata_props[:]
-        for k, v in meta.items():
-            entry = proto.metadata_props.add()
-            entry.key, entry.value = k, str(v)
-        onnx.checker.check_model(proto)
-        onnx.save(proto, str(tmp))
-        tmp.replace(path)  # a half-written model never replaces a good one
     finally:
         model.export = was
-        tmp.unlink(missing_ok=True)
+    proto = onnx.load_from_string(buffer.getvalue())
+    meta = {
+        "description": "pickpoint orange detector (tiny anchor-free YOLO-style, YOLOv8 layout)",
+        "task": "detect",
+        "stride": str(max(STRIDES)),
+        "names": str(NAMES),
+        "imgsz": str([h, w]),
+        **(metadata or {}),
+    }
+    del proto.metadata_props[:]
+    for k, v in meta.items():
+        entry = proto.metadata_props.add()
+        entry.key, entry.value = k, str(v)
+    onnx.checker.check_model(proto)
+    # exported and checked in memory: a failed export never replaces a good model
+    atomic_write(path, lambda f: f.write(proto.SerializeToString()))
     return path
 
 
