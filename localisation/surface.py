@@ -19,12 +19,12 @@ Missing or implausible depth gives a :class:`NoSurfacePoint` with a reason, neve
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from enum import StrEnum
 
 import numpy as np
 
-from . import geometry as g
 from .types import Detection, Intrinsics, RGBDFrame
 
 
@@ -131,8 +131,8 @@ def surface_point(
     box = depth[by0:by1, bx0:bx1]
     if color is not None:
         fruit = fruit_colour_mask(color[by0:by1, bx0:bx1], config)
-        if fruit.mean() >= config.min_colour_fraction:
-            box = np.where(fruit, box, 0.0)
+        if np.count_nonzero(fruit) / fruit.size >= config.min_colour_fraction:
+            box = np.where(fruit, box, np.float32(0.0))
     bu, bv = u - bx0, v - by0  # the centre in the box's pixels
     d, n = _robust_depth(box, bu, bv, side * config.patch_fraction, config.min_patch_pixels)
     if d is None:
@@ -154,16 +154,21 @@ def surface_point(
             NoDepthReason.IMPLAUSIBLE_SIZE,
             f"box {x1 - x0:.0f} px wide at {d:.3f} m is {size * 1e3:.0f} mm: not a fruit",
         )
-    p_cam = g.deproject(intrinsics, np.array([u, v]), d)
+    # In scalars and in place: this runs for every box of every perception cycle, and the
+    # general functions of ``geometry`` cost more in checks and dispatch than in arithmetic.
     T = np.asarray(T_base_cam, dtype=np.float64)
+    R, t = T[:3, :3], T[:3, 3]
+    x, y = (u - intrinsics.cx) / intrinsics.fx, (v - intrinsics.cy) / intrinsics.fy
+    p_cam = np.array([x * d, y * d, d])
+    ray = R @ np.array([x, y, 1.0])
     cloud = _cloud(box, intrinsics, (bx0, by0, bx1, by1), detection, d, config)
     return SurfacePoint(
         uv=(float(u), float(v)),
         depth=float(d),
         p_cam=p_cam,
-        p_base=g.transform_points(T, p_cam),
-        ray_base=g.rotate_vectors(T, g.pixel_ray(intrinsics, np.array([u, v]))),
-        cloud_base=g.transform_points(T, cloud) if len(cloud) else np.zeros((0, 3)),
+        p_base=R @ p_cam + t,
+        ray_base=ray / math.sqrt(ray @ ray),
+        cloud_base=cloud @ R.T + t if len(cloud) else np.zeros((0, 3)),
         depth_pixels=n,
     )
 
@@ -186,50 +191,53 @@ def fruit_colour_mask(rgb: np.ndarray, config: SurfaceConfig = SurfaceConfig()) 
     In integers, without dividing: exact at the thresholds, and several times faster than the
     float HSV conversion (it runs on every box of every perception cycle).
     """
-    c = np.asarray(rgb).astype(np.int16)
-    r, gr, b = c[..., 0], c[..., 1], c[..., 2]
-    hi = np.maximum(np.maximum(r, gr), b)
-    chroma = hi - np.minimum(np.minimum(r, gr), b)
-    return (
-        (r == hi)
-        & (gr >= b)
-        & (60 * (gr - b) <= config.max_hue_deg * chroma)  # hue = 60° (g − b) / chroma
-        & (chroma >= config.min_saturation * hi)  # saturation = chroma / value
-        & (hi >= config.min_value * 255)
-    )
+    rgb = np.asarray(rgb)
+    r, gr, b = rgb[..., 0], rgb[..., 1], rgb[..., 2]
+    # red the largest channel and green above blue is r ≥ g ≥ b: then the value is r and the
+    # chroma r − b, and the comparisons need no conversion
+    mask = (r >= gr) & (gr >= b) & (r >= config.min_value * 255)
+    r, b = r.astype(np.int16), b.astype(np.int16)
+    chroma = r - b
+    mask &= 60 * (gr - b) <= config.max_hue_deg * chroma  # hue = 60° (g − b) / chroma
+    mask &= chroma >= config.min_saturation * r  # saturation = chroma / value
+    return mask
 
 
 def _robust_depth(depth, u, v, half, min_pixels) -> tuple[float | None, int]:
     h, w = depth.shape
     r = max(half, 1.5)
-    xa, xb = max(int(np.floor(u - r)), 0), min(int(np.ceil(u + r)) + 1, w)
-    ya, yb = max(int(np.floor(v - r)), 0), min(int(np.ceil(v + r)) + 1, h)
+    xa, xb = max(math.floor(u - r), 0), min(math.ceil(u + r) + 1, w)
+    ya, yb = max(math.floor(v - r), 0), min(math.ceil(v + r) + 1, h)
     patch = depth[ya:yb, xa:xb]
-    valid = patch[(patch > 0) & np.isfinite(patch)]
-    if valid.size < min_pixels or valid.size == 0:
-        return None, int(valid.size)
-    return float(np.median(valid)), int(valid.size)
+    valid = patch[(patch > 0) & (patch < np.inf)]  # NaN fails both
+    n = valid.size
+    if n < min_pixels or n == 0:
+        return None, n
+    valid.sort()
+    return float((valid[(n - 1) // 2] + valid[n // 2]) / 2), n  # the median, as np.median
 
 
 def _cloud(patch, intrinsics, box, det: Detection, d_surface: float, config) -> np.ndarray:
-    """The cloud from ``patch``, the (gated) depth of the pixels in ``box``."""
+    """The cloud from ``patch``, the (gated) depth of the pixels in ``box``, in the camera
+    frame."""
     bx0, by0, bx1, by1 = box
-    k = max(1, int(np.ceil(np.sqrt(patch.size / config.max_cloud_points))))
+    k = max(1, math.ceil(math.sqrt(patch.size / config.max_cloud_points)))
     patch = patch[::k, ::k]
-    vs, us = np.mgrid[by0:by1:k, bx0:bx1:k]
     x0, y0, x1, y1 = det.bbox_xyxy
     cu, cv = (x0 + x1) / 2, (y0 + y1) / 2
     ax, ay = max((x1 - x0) / 2, 1.0), max((y1 - y0) / 2, 1.0)
-    inside = ((us + 0.5 - cu) / ax) ** 2 + ((vs + 0.5 - cv) / ay) ** 2 <= 1.0
-    keep = (
-        inside
-        & (patch > d_surface - config.front_margin)
-        & (patch < d_surface + 2 * config.max_radius)
-    )
-    if not keep.any():
-        return np.zeros((0, 3))
-    uv = np.column_stack([us[keep], vs[keep]]).astype(np.float64)
-    return g.deproject(intrinsics, uv, patch[keep].astype(np.float64))
+    us = np.arange(bx0, bx1, k, dtype=np.float64)
+    vs = np.arange(by0, by1, k, dtype=np.float64)
+    inside = ((us + 0.5 - cu) / ax)[None, :] ** 2 + ((vs + 0.5 - cv) / ay)[:, None] ** 2 <= 1.0
+    inside &= patch > d_surface - config.front_margin
+    inside &= patch < d_surface + 2 * config.max_radius
+    iv, iu = np.nonzero(inside)
+    z = patch[iv, iu].astype(np.float64)
+    out = np.empty((len(z), 3))
+    np.multiply((us[iu] - intrinsics.cx) / intrinsics.fx, z, out=out[:, 0])
+    np.multiply((vs[iv] - intrinsics.cy) / intrinsics.fy, z, out=out[:, 1])
+    out[:, 2] = z
+    return out
 
 
 def _box(det: Detection) -> str:
