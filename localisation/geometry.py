@@ -141,20 +141,22 @@ def rotate_vectors(T_or_R: np.ndarray, v: np.ndarray) -> np.ndarray:
 def is_rigid(T: np.ndarray, tol: float = 1e-6) -> bool:
     """True when ``T`` is a finite 4×4 rigid transform (orthonormal, det +1, last row 0 0 0 1)."""
     T = np.asarray(T, dtype=np.float64)
-    if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+    if T.shape != (4, 4) or not np.isfinite(T).all():
         return False
     R = T[:3, :3]
-    # np.allclose's test (|a − b| ≤ atol + 1e-5 |b|) written out: allclose itself costs more
-    # than the whole check, and this runs for every fruit in every perception cycle
-    return bool(
-        (np.abs(R @ R.T - _I3) <= tol + 1e-5 * _I3).all()
-        and abs(np.linalg.det(R) - 1.0) < tol
-        and (np.abs(T[3] - _LAST_ROW) <= tol + 1e-5 * _LAST_ROW).all()
+    # np.allclose's test (|a − b| ≤ atol + 1e-5 |b|) written out, and the determinant in
+    # scalars: allclose and det cost more than the whole check, which runs for every fruit in
+    # every perception cycle
+    if not (np.abs(R @ R.T - _I3) <= tol + 1e-5 * _I3).all():
+        return False
+    (a, b, c), (d, e, f), (g, h, i), last = T[:3, :3].tolist() + [T[3].tolist()]
+    det = a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
+    return abs(det - 1.0) < tol and all(
+        abs(x - y) <= tol + 1e-5 * y for x, y in zip(last, (0.0, 0.0, 0.0, 1.0), strict=True)
     )
 
 
 _I3 = np.eye(3)
-_LAST_ROW = np.array([0.0, 0.0, 0.0, 1.0])
 
 
 # ----------------------------------------------------------------------------- rotations

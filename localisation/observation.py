@@ -7,6 +7,7 @@ localiser refuses such input with that message instead of returning a number.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from functools import cached_property
 
@@ -75,10 +76,21 @@ class Observation:
         """
         return {cam: _camera_problem(self, cam) for cam in CAMERAS}
 
+    def fused_cloud(self, max_points: int) -> np.ndarray:
+        """Both cameras' clouds stacked, at most ``max_points`` of them, evenly spaced through
+        the stack; computed once per ``max_points`` (the sphere fits share it)."""
+        cache = self.__dict__.setdefault("_fused", {})  # frozen: only the instance dict
+        if max_points not in cache:
+            pts = np.vstack([self.cloud(c) for c in CAMERAS])
+            if len(pts) > max_points:
+                pts = pts[np.linspace(0, len(pts) - 1, max_points).round().astype(int)]
+            cache[max_points] = pts
+        return cache[max_points]
+
 
 def check_observation(obs: Observation, cameras: tuple[str, ...] = CAMERAS) -> str | None:
     """Why ``obs`` cannot be used with the given cameras, or None when it can."""
-    if not (np.isfinite(obs.radius) and 0.005 < obs.radius < 0.2):
+    if not (math.isfinite(obs.radius) and 0.005 < obs.radius < 0.2):
         return f"radius {obs.radius!r} m is not a plausible fruit radius (0.005–0.2 m)"
     for cam in cameras:
         if (why := obs.problems[cam]) is not None:
@@ -94,22 +106,23 @@ def _camera_problem(obs: Observation, cam: str) -> str | None:
         return f"no pose for the {_name(cam)} camera"
     p = np.asarray(p, dtype=np.float64)
     T = np.asarray(T, dtype=np.float64)
-    if p.shape != (3,) or not np.all(np.isfinite(p)):
+    if p.shape != (3,) or not np.isfinite(p).all():
         return f"c_{cam} must be 3 finite coordinates, got {np.asarray(p).tolist()}"
     if not g.is_rigid(T, tol=1e-4):
         return f"T_base_{cam} is not a finite rigid 4×4 transform"
-    z = g.transform_points(g.invert(T), p)[2]
+    axis = T[:3, 2]
+    z = float((p - T[:3, 3]) @ axis)  # the point's depth in the camera frame
     if z <= 0:
         return f"c_{cam} is behind the {_name(cam)} camera (z = {z:.3f} m in its frame)"
     r = getattr(obs, f"ray_{cam}")
     if r is not None:
         r = np.asarray(r, dtype=np.float64)
-        if r.shape != (3,) or not np.all(np.isfinite(r)) or np.linalg.norm(r) < 1e-9:
+        if r.shape != (3,) or not np.isfinite(r).all() or r @ r < 1e-18:
             return f"ray_{cam} must be a finite non-zero 3-vector"
-        if r @ T[:3, 2] <= 0:
+        if r @ axis <= 0:
             return f"ray_{cam} points behind the {_name(cam)} camera"
     c = getattr(obs, f"cloud_{cam}")
-    if c is not None and not np.all(np.isfinite(np.asarray(c, dtype=np.float64))):
+    if c is not None and not np.isfinite(np.asarray(c, dtype=np.float64)).all():
         return f"cloud_{cam} has non-finite points"
     return None
 

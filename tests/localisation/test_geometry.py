@@ -155,3 +155,19 @@ def test_intrinsics_validate_and_scale():
     k2 = k.scaled(1280, 960)
     assert k2.fx == pytest.approx(2 * k.fx)
     assert (k2.cx + 0.5) == pytest.approx(2 * (k.cx + 0.5))
+
+
+@pytest.mark.parametrize(
+    "edit",
+    [
+        lambda T: T @ np.diag([1.0, 1.0, -1.0, 1.0]),  # a reflection: det −1
+        lambda T: T @ np.diag([1.001, 1.0, 1.0, 1.0]),  # a stretch
+        lambda T: T + np.eye(4)[3] * 0.0 + np.outer(np.eye(4)[3], [0, 0, 0.01, 0]),  # last row
+        lambda T: np.where(np.eye(4, dtype=bool), np.nan, T),  # not finite
+        lambda T: T[:3],  # not 4×4
+    ],
+)
+def test_a_transform_that_is_not_rigid_is_refused(edit):
+    T = g.make_transform(g.rotvec_to_matrix(np.array([0.3, -1.1, 0.4])), [0.2, -0.1, 0.9])
+    assert g.is_rigid(T)
+    assert not g.is_rigid(edit(T))

@@ -134,6 +134,39 @@ def test_the_sphere_fit_thins_a_dense_cloud_without_moving_g():
     np.testing.assert_allclose(thinned, fit.locate(dense).g, atol=3e-4)
 
 
+def test_the_sphere_fit_from_far_off_reaches_the_same_minimum_as_from_near():
+    # a near fruit's two caps and background behind it: the reweighted steps shrink slowly
+    # from a start 15 mm off, and the extrapolated steps must land on the same fixed point
+    from scipy.optimize import least_squares
+
+    from localisation.localisers import fit_sphere
+
+    rng = np.random.default_rng(8)
+    obs = make_obs(rng, noise=0.0015)
+    behind = G + [0.0, 0.0, 0.05] + rng.normal(0, 0.01, (300, 3))
+    pts = np.vstack([obs.cloud_fix, obs.cloud_eih, behind])
+    ref = least_squares(
+        lambda x: np.linalg.norm(pts - x, axis=1) - R, G, loss="soft_l1", f_scale=0.002, xtol=1e-12
+    ).x
+    for offset in ([0.015, 0.0, 0.0], [0.0, -0.01, 0.011], [0.002, 0.001, 0.0]):
+        centre, _ = fit_sphere(pts, G + offset, R, tol=1e-9)
+        np.testing.assert_allclose(centre, ref, atol=1e-6)
+        centre, _ = fit_sphere(pts, G + offset, R)  # the default tolerance: within 0.05 mm
+        assert np.linalg.norm(centre - ref) < 5e-5
+
+
+def test_both_sphere_fits_share_one_fused_cloud():
+    rng = np.random.default_rng(9)
+    obs = make_obs(rng, noise=0.001, cloud_eih=cap(g.look_at(EYE_EIH, G), G, R, 3000, rng))
+    pts = obs.fused_cloud(2000)
+    assert len(pts) == 2000 and obs.fused_cloud(2000) is pts  # computed once
+    every = np.vstack([obs.cloud_fix, obs.cloud_eih])
+    np.testing.assert_array_equal(pts[[0, -1]], every[[0, -1]])  # spread over both clouds
+    np.testing.assert_array_equal(obs.fused_cloud(10**6), every)
+    for name in ("sphere_fit", "sphere_fit_free"):
+        assert GEOMETRIC[name]().locate(obs)
+
+
 def test_points_that_do_not_determine_a_sphere_are_refused():
     from localisation.localisers import fit_sphere
 
