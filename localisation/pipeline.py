@@ -3,9 +3,11 @@
 Pure: it takes frames that already carry their calibrated poses, and returns what it saw; the
 service's loop, data collection and the harvest controller all call :func:`perceive`.
 
-The two cameras' detection and surface points are independent; given an executor, the arm
-camera's run on it while the fixed camera's run in the caller's thread (onnxruntime and most
-of numpy's work release the GIL, so on two cores the two overlap).
+The two cameras' detections are independent; given an executor, the arm camera's run on it
+while the fixed camera's run in the caller's thread. onnxruntime releases the GIL, so on two
+cores the two inferences overlap. The surface points are many small numpy calls that hold the
+GIL between them: run on two threads at once they wait for each other and take longer than in
+turn, so both cameras' are computed in the caller's thread, as are the localisers.
 """
 
 from __future__ import annotations
@@ -62,8 +64,8 @@ def perceive(
     """Run one cycle on ``frames`` (keys ``"fix"`` and ``"eih"``; either may be None).
 
     ``timings_ms`` has each camera's ``detect_*`` and ``surface_*``, ``cameras`` (the wall time
-    of both, which is their sum unless ``executor`` ran them side by side), ``associate`` and
-    ``localise``.
+    of both cameras' steps: their sum, unless ``executor`` ran the detections side by side),
+    ``associate`` and ``localise``.
     """
     surface_config = surface_config or SurfaceConfig()
     timings: dict[str, float] = {}
@@ -71,13 +73,14 @@ def perceive(
     sights: dict[str, list[CameraSight]] = {}
     rejected: dict[str, list[CameraSight]] = {}
     t0 = time.perf_counter()
-    args = (detector, surface_config)
-    eih = executor.submit(_camera, frames.get("eih"), *args) if executor is not None else None
-    runs = {"fix": _camera(frames.get("fix"), *args)}
-    runs["eih"] = eih.result() if eih is not None else _camera(frames.get("eih"), *args)
-    for cam, (dets, good, bad, t_detect, t_surface) in runs.items():
-        detections[cam], sights[cam], rejected[cam] = dets, good, bad
-        timings[f"detect_{cam}"], timings[f"surface_{cam}"] = t_detect, t_surface
+    eih = executor.submit(_detect, frames.get("eih"), detector) if executor is not None else None
+    found = {"fix": _detect(frames.get("fix"), detector)}
+    found["eih"] = eih.result() if eih is not None else _detect(frames.get("eih"), detector)
+    for cam, (dets, t_detect) in found.items():
+        t1 = time.perf_counter()
+        detections[cam], timings[f"detect_{cam}"] = dets, t_detect
+        sights[cam], rejected[cam] = _surface_points(dets, frames.get(cam), surface_config)
+        timings[f"surface_{cam}"] = (time.perf_counter() - t1) * 1e3
     timings["cameras"] = (time.perf_counter() - t0) * 1e3
     t0 = time.perf_counter()
     matches = associate(
@@ -109,14 +112,19 @@ def perceive(
     return Perception(fruits, detections, rejected, timings)
 
 
-def _camera(frame: RGBDFrame | None, detector: Detector, config: SurfaceConfig):
-    """One camera's detections, split into those with and without a surface point, and the
-    milliseconds each step took."""
+def _detect(frame: RGBDFrame | None, detector: Detector) -> tuple[list[Detection], float]:
+    """One camera's detections and the milliseconds they took."""
     t0 = time.perf_counter()
     detections = detector.detect(frame.color) if frame is not None else []
-    t1 = time.perf_counter()
+    return detections, (time.perf_counter() - t0) * 1e3
+
+
+def _surface_points(
+    detections: list[Detection], frame: RGBDFrame | None, config: SurfaceConfig
+) -> tuple[list[CameraSight], list[CameraSight]]:
+    """The detections with a surface point, and those without."""
     good, bad = [], []
     for det in detections:
         s = CameraSight(det, frame_surface_point(det, frame, config))
         (good if isinstance(s.surface, SurfacePoint) else bad).append(s)
-    return detections, good, bad, (t1 - t0) * 1e3, (time.perf_counter() - t1) * 1e3
+    return good, bad
