@@ -9,6 +9,8 @@ Every function accepts a single point ``(3,)`` or a batch ``(N, 3)`` and returns
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from .types import Intrinsics
@@ -139,24 +141,32 @@ def rotate_vectors(T_or_R: np.ndarray, v: np.ndarray) -> np.ndarray:
 
 
 def is_rigid(T: np.ndarray, tol: float = 1e-6) -> bool:
-    """True when ``T`` is a finite 4×4 rigid transform (orthonormal, det +1, last row 0 0 0 1)."""
+    """True when ``T`` is a finite 4×4 rigid transform (orthonormal, det +1, last row 0 0 0 1).
+
+    Each entry of ``R Rᵀ`` and of the last row is compared as np.allclose does
+    (``|a − b| ≤ tol + 1e-5 |b|``). In scalars: a dozen numpy calls on 4×4 arrays cost more
+    than the arithmetic, and this runs for every fruit in every perception cycle.
+    """
     T = np.asarray(T, dtype=np.float64)
-    if T.shape != (4, 4) or not np.isfinite(T).all():
+    if T.shape != (4, 4):
         return False
-    R = T[:3, :3]
-    # np.allclose's test (|a − b| ≤ atol + 1e-5 |b|) written out, and the determinant in
-    # scalars: allclose and det cost more than the whole check, which runs for every fruit in
-    # every perception cycle
-    if not (np.abs(R @ R.T - _I3) <= tol + 1e-5 * _I3).all():
+    rows = T.tolist()
+    if not all(math.isfinite(x) for row in rows for x in row):
         return False
-    (a, b, c), (d, e, f), (g, h, i), last = T[:3, :3].tolist() + [T[3].tolist()]
+    (a, b, c, _), (d, e, f, _), (g, h, i, _), last = rows
+    R = ((a, b, c), (d, e, f), (g, h, i))
+    for m in range(3):
+        for n in range(m, 3):
+            dot = R[m][0] * R[n][0] + R[m][1] * R[n][1] + R[m][2] * R[n][2]
+            want = 1.0 if m == n else 0.0
+            if abs(dot - want) > tol + 1e-5 * want:
+                return False
     det = a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
     return abs(det - 1.0) < tol and all(
         abs(x - y) <= tol + 1e-5 * y for x, y in zip(last, (0.0, 0.0, 0.0, 1.0), strict=True)
     )
 
 
-_I3 = np.eye(3)
 
 
 # ----------------------------------------------------------------------------- rotations

@@ -19,9 +19,11 @@ Missing or implausible depth gives a :class:`NoSurfacePoint` with a reason, neve
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from enum import StrEnum
+from fractions import Fraction
 
 import numpy as np
 
@@ -189,18 +191,32 @@ def fruit_colour_mask(rgb: np.ndarray, config: SurfaceConfig = SurfaceConfig()) 
     value above their minima.
 
     In integers, without dividing: exact at the thresholds, and several times faster than the
-    float HSV conversion (it runs on every box of every perception cycle).
+    float HSV conversion (it runs on every box of every perception cycle). The hue and
+    saturation thresholds are taken as the fractions they are written as (0.6 is 3/5, 50° is
+    50/60 of the way to yellow), so the comparisons stay in 16-bit integers.
     """
     rgb = np.asarray(rgb)
     r, gr, b = rgb[..., 0], rgb[..., 1], rgb[..., 2]
     # red the largest channel and green above blue is r ≥ g ≥ b: then the value is r and the
-    # chroma r − b, and the comparisons need no conversion
+    # chroma r − b, and these comparisons need no conversion
     mask = (r >= gr) & (gr >= b) & (r >= config.min_value * 255)
-    r, b = r.astype(np.int16), b.astype(np.int16)
+    (hue_num, hue_den), (sat_num, sat_den), dtype = _colour_ratios(config)
+    r, gr, b = r.astype(dtype), gr.astype(dtype), b.astype(dtype)
     chroma = r - b
-    mask &= 60 * (gr - b) <= config.max_hue_deg * chroma  # hue = 60° (g − b) / chroma
-    mask &= chroma >= config.min_saturation * r  # saturation = chroma / value
+    mask &= hue_den * (gr - b) <= hue_num * chroma  # hue = 60° (g − b) / chroma
+    mask &= sat_den * chroma >= sat_num * r  # saturation = chroma / value
     return mask
+
+
+@functools.lru_cache(maxsize=16)
+def _colour_ratios(config: SurfaceConfig):
+    """``max_hue_deg / 60`` and ``min_saturation`` as integer fractions, and an integer type
+    in which 255 times any of their terms fits."""
+    hue = Fraction(config.max_hue_deg / 60).limit_denominator(1000)
+    sat = Fraction(config.min_saturation).limit_denominator(1000)
+    terms = (hue.numerator, hue.denominator, sat.numerator, sat.denominator)
+    dtype = np.int16 if 255 * max(terms) <= np.iinfo(np.int16).max else np.int64
+    return (hue.numerator, hue.denominator), (sat.numerator, sat.denominator), dtype
 
 
 def _robust_depth(depth, u, v, half, min_pixels) -> tuple[float | None, int]:
