@@ -125,6 +125,30 @@ def test_the_colour_gate_is_exact_at_its_saturation_threshold():
     assert fruit_colour_mask(px).tolist() == [[True, False, True, False]]
 
 
+@pytest.mark.parametrize(
+    "hue, saturation, value",
+    [(50.0, 0.6, 0.08), (40.0, 0.5, 0.2), (33.3, 0.123, 0.05)],  # the last needs 64-bit terms
+)
+def test_the_colour_gate_is_the_hsv_definition(hue, saturation, value):
+    import colorsys
+
+    from localisation.surface import SurfaceConfig, fruit_colour_mask
+
+    config = SurfaceConfig(max_hue_deg=hue, min_saturation=saturation, min_value=value)
+    rgb = np.random.default_rng(3).integers(0, 256, (20000, 3))
+    rgb[::2, 0] = rgb[::2].max(axis=1)  # half of them reddish, near the thresholds
+    want, near = [], []
+    for r, g_, b in rgb / 255:
+        h, s, v = colorsys.rgb_to_hsv(r, g_, b)
+        h_deg = h * 360
+        want.append(h_deg <= hue and s >= saturation and v >= value and (r >= g_ >= b))
+        near.append(min(abs(h_deg - hue), abs(s - saturation) * 100, abs(v - value) * 100) < 1e-6)
+    got = fruit_colour_mask(rgb.astype(np.uint8)[None], config)[0]
+    far = ~np.array(near)
+    assert np.array_equal(got[far], np.array(want)[far])
+    assert np.array(want)[far].sum() > 1000  # and many of them are fruit-coloured
+
+
 def test_a_near_fruit_gives_its_cloud_from_a_pixel_grid_and_its_point_from_every_pixel():
     from localisation.surface import SurfaceConfig
 
