@@ -92,6 +92,9 @@ def from_onnx(path: str | Path):
 
     proto = onnx.load(str(path))
     weights = {i.name: numpy_helper.to_array(i) for i in proto.graph.initializer}
+    for node in proto.graph.node:  # the exporter shares equal tensors through Identity nodes
+        if node.op_type == "Identity" and node.input[0] in weights:
+            weights[node.output[0]] = weights[node.input[0]]
     convs: dict[str, tuple[np.ndarray, np.ndarray]] = {}
     for node in proto.graph.node:
         if node.op_type == "Conv":
@@ -106,7 +109,13 @@ def from_onnx(path: str | Path):
         neck, nc = int(convs["lat5.conv"][0].shape[0]), int(convs["cls.0"][0].shape[0])
     except KeyError as e:
         raise ValueError(f"{path}: not a pickpoint detector (no convolution {e})") from None
-    model = _modules()["TinyDetector"](width, neck, nc)
+    # YOLOv8's SiLU is exported as Sigmoid and Mul; a ReLU network has no Sigmoid but the
+    # scores' own (one per level, after the class convolutions)
+    sigmoids = sum(node.op_type == "Sigmoid" for node in proto.graph.node)
+    activation = "relu" if any(n.op_type == "Relu" for n in proto.graph.node) else "silu"
+    if activation == "relu" and sigmoids > len(STRIDES) + 1:
+        raise ValueError(f"{path}: both ReLU and SiLU activations; not a pickpoint detector")
+    model = _modules()["TinyDetector"](width, neck, nc, activation)
     modules = dict(model.named_modules())
     with torch.no_grad():
         for name, (w, b) in convs.items():

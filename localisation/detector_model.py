@@ -10,6 +10,10 @@ input pixels, then the sigmoid score of the one class ``orange`` — the YOLOv8 
 objectness, no NMS), so :class:`localisation.detection.OnnxDetector` runs it unchanged.
 
 - Backbone: Conv-BN-SiLU, five stride-2 steps, a residual block after each of the last four.
+  onnxruntime fuses a ReLU into its convolution, where SiLU is a separate pass over every
+  feature map (a seventh of the inference time at 256×320). ``activation="relu"`` trains that
+  network: 11 % faster, but held-out AP50 0.945 against SiLU's 0.950 (with ``neck=32`` as
+  well, 27 % faster and 0.940), so the shipped detector keeps SiLU.
 - Neck: a small FPN + PAN over strides 8, 16 and 32.
 - Head per level: a shared 3×3 conv, then box distances (left, top, right, bottom) as
   ``softplus · stride`` from each cell centre, and one class logit.
@@ -65,6 +69,7 @@ class TrainConfig:
     seed: int = 0
     width: tuple[int, ...] = (16, 24, 48, 96, 128)  # channels at strides 2…32
     neck: int = 48
+    activation: str = "silu"  # as YOLOv8; or "relu" (see the module)
     val_every: int = 1
     threads: int = 1
     extra: dict = field(default_factory=dict)
@@ -79,6 +84,8 @@ def _modules():
     import torch
     import torch.nn.functional as F
     from torch import nn
+
+    ACTIVATIONS = {"relu": nn.ReLU, "silu": nn.SiLU}
 
     class Conv(nn.Module):
         def __init__(self, c_in: int, c_out: int, k: int = 3, s: int = 1):
@@ -102,8 +109,12 @@ def _modules():
             return x + self.b(self.a(x))
 
     class TinyDetector(nn.Module):
-        def __init__(self, width=(16, 24, 48, 96, 128), neck: int = 48, nc: int = 1):
+        def __init__(
+            self, width=(16, 24, 48, 96, 128), neck: int = 48, nc: int = 1, activation="silu"
+        ):
             super().__init__()
+            if activation not in ACTIVATIONS:
+                raise ValueError(f"activation {activation!r}: one of {', '.join(ACTIVATIONS)}")
             c1, c2, c3, c4, c5 = width
             self.nc = nc
             self.stem = Conv(3, c1, 3, 2)
@@ -129,6 +140,10 @@ def _modules():
                 nn.init.constant_(conv.bias, math.log(5 / nc / (640 / s) ** 2))
             for conv in self.box:
                 nn.init.constant_(conv.bias, 1.0)
+            for m in self.modules():
+                if isinstance(m, Conv):
+                    m.act = ACTIVATIONS[activation]()
+            self.activation = activation
             self.export = False
 
         def features(self, x):
@@ -180,7 +195,9 @@ def _modules():
 def build_model(config: TrainConfig | None = None):
     """A fresh :class:`TinyDetector` (torch ``nn.Module``)."""
     config = config or TrainConfig()
-    return _modules()["TinyDetector"](tuple(config.width), config.neck, len(NAMES))
+    return _modules()["TinyDetector"](
+        tuple(config.width), config.neck, len(NAMES), config.activation
+    )
 
 
 def count_parameters(model) -> int:

@@ -62,6 +62,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--epochs", type=int, default=30, help="default 30")
     t.add_argument("--seed", type=int, default=0, help="training seed")
     t.add_argument(
+        "--activation",
+        choices=("silu", "relu"),
+        default="silu",
+        help="the network's activation (default silu, as YOLOv8; relu is faster, less accurate)",
+    )
+    t.add_argument("--neck", type=int, default=48, help="neck and head channels (default 48)")
+    t.add_argument(
         "--out",
         type=Path,
         default=MODELS / "orange_detector.onnx",
@@ -145,7 +152,9 @@ def run_train(args: argparse.Namespace) -> int:
     world_of = {s.name: int(s.name.split("_s")[-1].split("_")[0]) for s in samples}
     train = [s for s in samples if world_of[s.name] not in val_worlds]
     val = [s for s in samples if world_of[s.name] in val_worlds]
-    config = dm.TrainConfig(epochs=args.epochs, seed=args.seed)
+    config = dm.TrainConfig(
+        epochs=args.epochs, seed=args.seed, activation=args.activation, neck=args.neck
+    )
     metrics_path = args.data / "train_metrics.json"
     model, history = dm.train(train, val, config, metrics_path=metrics_path)
     out = export_onnx(
@@ -162,7 +171,8 @@ def run_train(args: argparse.Namespace) -> int:
         "command": "pickpoint train-detector "
         f"--train-images {args.train_images} --heldout-images {args.heldout_images} "
         f"--train-seed {args.train_seed} --heldout-seed {args.heldout_seed} "
-        f"--epochs {args.epochs} --seed {args.seed}",
+        f"--epochs {args.epochs} --seed {args.seed} --activation {args.activation} "
+        f"--neck {args.neck}",
         "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
         "torch": torch.__version__,
         "parameters": history["parameters"],

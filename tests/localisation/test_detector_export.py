@@ -45,3 +45,23 @@ def test_an_input_that_is_not_a_stride_multiple_is_refused(tmp_path):
     with pytest.raises(ValueError, match="multiples of 32"):
         export_onnx(from_onnx(DEFAULT_MODEL), tmp_path / "x.onnx", imgsz=(250, 320))
     assert not list(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize("activation, neck", [("relu", 32), ("silu", 48)])
+def test_either_activation_survives_the_round_trip(tmp_path, activation, neck):
+    from localisation.detector_model import TrainConfig, build_model
+
+    model = build_model(TrainConfig(activation=activation, neck=neck))
+    gen = torch.Generator().manual_seed(1)
+    with torch.no_grad():  # batch norms that do something; the box biases stay equal (1.0),
+        for m in model.modules():  # which the exporter shares through Identity nodes
+            if isinstance(m, torch.nn.BatchNorm2d):
+                m.running_mean.copy_(torch.rand(m.num_features, generator=gen) * 0.2 - 0.1)
+                m.running_var.copy_(torch.rand(m.num_features, generator=gen) + 0.5)
+    path = export_onnx(model, tmp_path / "net.onnx")
+    rebuilt = from_onnx(path)
+    assert rebuilt.activation == activation
+    x = np.random.default_rng(2).random((1, 3, *EXPORT_HW), dtype=np.float32)
+    with torch.no_grad():
+        rebuilt.export = True
+        np.testing.assert_allclose(rebuilt(torch.from_numpy(x)).numpy(), _run(path, x), atol=1e-3)
