@@ -50,9 +50,9 @@ def test_pick_one_fruit_into_the_bin(rig, controller):
     controller.gripper.open()
     target = _target_for(controller, mocap, 5)  # the free fruit low on the right
     centre = np.array(next(f["centre"] for f in mocap.fruits() if f["id"] == 5))
-    # analytical: the method the 27-position trial found most reliable (sphere_fit misses this
-    # fruit from some starting poses although its G is within a millimetre; open in issue 7)
-    attempts = controller.pick(target, "analytical")
+    # sphere_fit: on this uncalibrated cell analytical's G is 10-11 mm off this fruit, more
+    # than the 5 mm the open hand has to spare either side, and it missed half its grasps
+    attempts = controller.pick(target, "sphere_fit")
     assert attempts[-1].outcome is Outcome.PICKED, [(a.outcome, a.detail) for a in attempts]
     end = time.monotonic() + 10  # the fruit falls into the bin (the sim may be slow)
     while not (fruit := next(f for f in mocap.fruits() if f["id"] == 5))["in_bin"]:
@@ -60,7 +60,7 @@ def test_pick_one_fruit_into_the_bin(rig, controller):
             break
         time.sleep(0.2)
     assert not fruit["attached"] and fruit["in_bin"], (fruit, attempts)
-    assert np.linalg.norm(np.array(attempts[-1].g) - centre) < 0.02  # G on the fruit
+    assert np.linalg.norm(np.array(attempts[-1].g) - centre) < 0.01  # G on the fruit
     assert attempts[-1].cycle_time_s is not None and attempts[-1].cycle_time_s < 15
     kinds = [k for k, _ in controller.events]
     assert "attempt" in kinds and "plan" in kinds
