@@ -22,6 +22,8 @@ from __future__ import annotations
 import csv
 import dataclasses
 import json
+import os
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -161,11 +163,19 @@ def _fmt(v) -> str:
 
 
 def atomic_write(path: Path, write) -> None:
-    """Write through ``write(binary_file)`` to a temporary file, then rename it into place."""
-    tmp = path.with_name(path.name + ".tmp")
-    with tmp.open("wb") as f:
-        write(f)
-    tmp.replace(path)
+    """Write through ``write(binary_file)`` to a temporary file in the same folder, then
+    rename it into place: no reader ever sees half a file, and on failure the old file (if
+    any) is untouched and the temporary one removed."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            write(f)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
 
 
 def with_extrinsics(
