@@ -42,7 +42,6 @@ def export_onnx(
     if h % max(STRIDES) or w % max(STRIDES) or h <= 0 or w <= 0:
         raise ValueError(f"input {h}×{w} must be positive multiples of {max(STRIDES)}")
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     model = model.eval()
     was = model.export
     model.export = True

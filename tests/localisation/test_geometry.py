@@ -162,7 +162,7 @@ def test_intrinsics_validate_and_scale():
     [
         lambda T: T @ np.diag([1.0, 1.0, -1.0, 1.0]),  # a reflection: det −1
         lambda T: T @ np.diag([1.001, 1.0, 1.0, 1.0]),  # a stretch
-        lambda T: T + np.eye(4)[3] * 0.0 + np.outer(np.eye(4)[3], [0, 0, 0.01, 0]),  # last row
+        lambda T: T + np.outer(np.eye(4)[3], [0, 0, 0.01, 0]),  # last row not 0 0 0 1
         lambda T: np.where(np.eye(4, dtype=bool), np.nan, T),  # not finite
         lambda T: T[:3],  # not 4×4
     ],
