@@ -183,22 +183,35 @@ def fit_sphere(
     r = float(radius)
     free = radius_bounds is not None
     k = 4 if free else 3  # the parameters: c, and r when free
-    # rows: ∂e/∂c (3), then ∂e/∂r = −1 when free, then e itself; one product (A w) Aᵀ gives
-    # both the normal matrix and the right-hand side
-    A = np.empty((k + 1, P.shape[1]))
-    A[3:k] = -1.0
-    d = np.empty_like(P)
+    # The residual's gradient rows are (c − p)/n for c and −1 for r (n = |c − p|). Scaled by n
+    # they are the rows of B: c − p, then n when free, then e·n for the right-hand side; so
+    # one product B (w/n²) Bᵀ gives the normal matrix and the right-hand side without
+    # normalising the 3 × N differences, with the r row and column's sign to flip.
+    B = np.empty((k + 1, P.shape[1]))
+    d, e = B[:3], B[k]
+    n2, n, q = (np.empty(P.shape[1]) for _ in range(3))
+    inv_s2 = 1.0 / (scale * scale)
     last = None
     for _ in range(max_iterations):
         np.subtract(c[:, None], P, out=d)
-        n = np.sqrt(np.einsum("ij,ij->j", d, d))
-        np.divide(d, np.maximum(n, 1e-12), out=A[:3])
-        w = np.subtract(n, r, out=A[k]) / scale
-        w *= w
-        w += 1.0
-        np.sqrt(w, out=w)
-        np.divide(1.0, w, out=w)
-        M = (A * w) @ A.T
+        np.einsum("ij,ij->j", d, d, out=n2)
+        np.sqrt(n2, out=n)
+        np.maximum(n2, 1e-24, out=n2)  # a point at the centre: its column of B is 0
+        np.subtract(n, r, out=e)
+        # q = w/n², the weight w = 1/√(1 + e²/s²)
+        np.multiply(e, e, out=q)
+        q *= inv_s2
+        q += 1.0
+        np.sqrt(q, out=q)
+        q *= n2
+        np.divide(1.0, q, out=q)
+        e *= n
+        if free:
+            B[3] = n
+        M = (B * q) @ B.T
+        if free:
+            M[3] *= -1.0
+            M[:, 3] *= -1.0
         _, step, info = lapack.dposv(M[:k, :k], -M[:k, k])  # Cholesky: 3 µs, not 8
         if info != 0:
             return "sphere fit: the points do not determine a sphere"
