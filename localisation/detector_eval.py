@@ -188,6 +188,40 @@ def recall_at(
 # --------------------------------------------------------------------------- datasets
 
 
+def centre_errors(
+    detections: Sequence,
+    ground_truth: Sequence,
+    visible_fraction: Sequence,
+    *,
+    min_visible_fraction: float = 0.5,
+    iou: float = 0.5,
+    score_threshold: float = 0.25,
+    ignore: Sequence | None = None,
+) -> np.ndarray:
+    """Pixels between each found box's centre and its true box's, for the boxes at least
+    ``min_visible_fraction`` visible that a detection at ``score_threshold`` overlaps by
+    ``iou``: the box centre is where the surface point is deprojected, so this is the error
+    the detector hands to localisation."""
+    errors = []
+    for i, (dets, gt) in enumerate(zip(detections, ground_truth, strict=True)):
+        boxes, scores = _as_dets(dets)
+        boxes = boxes[scores >= score_threshold]
+        gt = np.asarray(gt, np.float64).reshape(-1, 4)
+        use = np.asarray(visible_fraction[i]) >= min_visible_fraction
+        if ignore is not None:
+            use &= ~np.asarray(ignore[i], bool)
+        if not len(boxes) or not use.any():
+            continue
+        ious = iou_matrix(gt[use], boxes)
+        best = ious.argmax(axis=1)
+        hit = ious[np.arange(len(best)), best] >= iou
+        d = (gt[use][hit, :2] + gt[use][hit, 2:]) / 2 - (
+            boxes[best[hit], :2] + boxes[best[hit], 2:]
+        ) / 2
+        errors.extend(np.hypot(d[:, 0], d[:, 1]))
+    return np.asarray(errors, np.float64)
+
+
 def load_ground_truth(data_dir: str | Path) -> list[dict]:
     """Per image of a rendered dataset: ``{"name", "image" (path), "scenario", "camera",
     "boxes" (M, 4), "ignore" (M,), "visible_fraction" (M,), "distance_m" (M,)}``."""
@@ -230,9 +264,10 @@ def evaluate_detector(
     short); recall is counted at ``recall_score_threshold``, the operating point.
 
     Returns:
-        ``{"images", "boxes", "ap50", "recall_visible", "per_scenario": {name: {...}},
-        "per_camera": {...}, "median_inference_ms", ...}`` where ``recall_visible`` is the
-        recall for fruit at least ``min_visible_fraction`` visible.
+        ``{"images", "boxes", "ap50", "recall_visible", "centre_error_px", "per_scenario":
+        {name: {...}}, "per_camera": {...}, "median_inference_ms", ...}`` where
+        ``recall_visible`` is the recall for fruit at least ``min_visible_fraction`` visible and
+        ``centre_error_px`` the median and 95th percentile of :func:`centre_errors`.
     """
     import cv2
 
@@ -256,6 +291,15 @@ def evaluate_detector(
         g = [gts[i]["boxes"] for i in idx]
         ign = [gts[i]["ignore"] for i in idx]
         vf = [gts[i]["visible_fraction"] for i in idx]
+        centre = centre_errors(
+            d,
+            g,
+            vf,
+            min_visible_fraction=min_visible_fraction,
+            iou=iou,
+            score_threshold=recall_score_threshold,
+            ignore=ign,
+        )
         return {
             "images": len(idx),
             "boxes": int(sum((~x).sum() for x in ign)),
@@ -272,6 +316,10 @@ def evaluate_detector(
             "visible_boxes": sum(
                 int(((v >= min_visible_fraction) & ~x).sum()) for v, x in zip(vf, ign, strict=True)
             ),
+            "centre_error_px": {
+                "median": float(np.median(centre)) if len(centre) else float("nan"),
+                "p95": float(np.percentile(centre, 95)) if len(centre) else float("nan"),
+            },
         }
 
     everything = list(range(len(gts)))

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from localisation.detector_eval import average_precision, iou_matrix, recall_at
+from localisation.detector_eval import average_precision, centre_errors, iou_matrix, recall_at
 from localisation.types import Detection
 
 A = (10.0, 10.0, 50.0, 50.0)
@@ -91,3 +91,14 @@ def test_recall_counts_only_well_visible_fruit_at_the_operating_point():
     assert recall_at(dets, gt, vf, score_threshold=0.25) == pytest.approx(0.5)
     assert recall_at(dets, gt, vf, score_threshold=0.05) == pytest.approx(1.0)
     assert recall_at(dets, gt, vf, min_visible_fraction=0.1) == pytest.approx(2 / 3)
+
+
+def test_centre_errors_of_found_well_visible_boxes():
+    gt = [np.array([A, B, C])]
+    vf = [np.array([0.9, 0.9, 0.2])]
+    # A found 3 px right and 4 px down, B only below the operating point, C too hidden
+    dets = [[((13.0, 14.0, 53.0, 54.0), 0.9), (B, 0.1), (C, 0.8)]]
+    assert centre_errors(dets, gt, vf).tolist() == pytest.approx([5.0])
+    assert sorted(centre_errors(dets, gt, vf, score_threshold=0.05)) == pytest.approx([0, 5])
+    # a box shifted by its own width overlaps nothing: no error, not a huge one
+    assert len(centre_errors([[(shifted(A, 40), 0.9)]], [np.array([A])], [np.array([1.0])])) == 0
