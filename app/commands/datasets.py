@@ -6,7 +6,9 @@ detector (``localisation.detector_model``, needs the ``train`` extra), exports i
 ``localisation/models/orange_detector.onnx``, scores it on the held-out images
 (``localisation.detector_eval``) and writes ``orange_detector.json`` beside it.
 ``export-detector`` exports a trained model again at another input size, scores it again and
-records how in the same JSON.
+records how in the same JSON. ``quantize-detector`` writes the 8-bit model the cell runs
+(``localisation.detector_quantize``), calibrated on the training images, and scores it beside
+the float one; ``train-detector`` does this too after each training.
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ log = logging.getLogger(__name__)
 
 DEFAULT_DATA = Path("/tmp/pickpoint-data")
 MODELS = Path(__file__).resolve().parents[2] / "localisation" / "models"
+FLOAT_NAME, INT8_NAME = "orange_detector.onnx", "orange_detector_int8.onnx"
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -71,8 +74,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     t.add_argument(
         "--out",
         type=Path,
-        default=MODELS / "orange_detector.onnx",
-        help="the ONNX file; its metadata JSON goes beside it (default: the shipped model)",
+        default=MODELS / FLOAT_NAME,
+        help="the float ONNX file; its metadata JSON goes beside it, and its 8-bit version "
+        "(NAME_int8.onnx) too (default: the shipped model)",
     )
     t.add_argument("--rerender", action="store_true", help="render even if the data exist")
     t.set_defaults(func=run_train)
@@ -84,7 +88,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "check that it still gives the same boxes' scores at the old size, and score it on the "
         "held-out set when that is there. The JSON beside the model records the export.",
     )
-    e.add_argument("--model", type=Path, default=MODELS / "orange_detector.onnx", help="input")
+    e.add_argument("--model", type=Path, default=MODELS / FLOAT_NAME, help="input")
     e.add_argument("--out", type=Path, help="output ONNX (default: replace --model)")
     e.add_argument(
         "--imgsz", type=int, nargs=2, metavar=("H", "W"), default=None, help="default 256 320"
@@ -93,6 +97,26 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--data", metavar="DIR", type=Path, default=DEFAULT_DATA, help="DIR/heldout scores it"
     )
     e.set_defaults(func=run_export)
+
+    q = sub.add_parser(
+        "quantize-detector",
+        help="write the 8-bit orange detector the cell runs, from the float one",
+        description="Quantise the float detector's weights (int8, per channel) and activations "
+        "(uint8, ranges calibrated on DIR/train's images), keeping its output convolutions in "
+        "float, and score both models on DIR/heldout when that is there. The JSON beside the "
+        "output records how and the scores.",
+    )
+    q.add_argument("--model", type=Path, default=MODELS / FLOAT_NAME, help="the float model")
+    q.add_argument("--out", type=Path, default=MODELS / INT8_NAME, help="the 8-bit model")
+    q.add_argument(
+        "--data",
+        metavar="DIR",
+        type=Path,
+        default=DEFAULT_DATA,
+        help=f"DIR/train calibrates, DIR/heldout scores (default {DEFAULT_DATA})",
+    )
+    q.add_argument("--images", type=int, default=64, help="calibration images (default 64)")
+    q.set_defaults(func=run_quantize)
 
 
 def run_render(args: argparse.Namespace) -> int:
@@ -208,6 +232,69 @@ def run_train(args: argparse.Namespace) -> int:
     )
     for name, r in result["per_scenario"].items():
         print(f"  {name:12s} AP50 {r['ap50']:.4f}  recall {r['recall_visible']:.4f}")
+    int8 = out.with_name(f"{out.stem}_int8.onnx")
+    return quantize_and_score(out, int8, train_dir, heldout_dir, summary["command"])
+
+
+def run_quantize(args: argparse.Namespace) -> int:
+    from localisation.detection import DetectionError
+
+    if args.images < 1:
+        print(f"pickpoint quantize-detector: --images must be ≥ 1, got {args.images}")
+        return 2
+    train = args.data / "train"
+    try:
+        return quantize_and_score(
+            args.model,
+            args.out,
+            train,
+            args.data / "heldout",
+            f"pickpoint quantize-detector --images {args.images}",
+            images=args.images,
+        )
+    except (DetectionError, FileNotFoundError, ValueError) as e:
+        print(f"pickpoint quantize-detector: {e}")
+        return 2
+
+
+def quantize_and_score(
+    model: Path, out: Path, train: Path, heldout: Path, command: str, *, images: int = 64
+) -> int:
+    """Quantise ``model`` to ``out`` with ``train``'s images, score both on ``heldout`` when it
+    is there, and write ``out``'s JSON; the exit status."""
+    from localisation.detector_eval import evaluate_detector
+    from localisation.detector_quantize import quantize_detector
+
+    from ..files import write_atomic
+
+    calibration = sorted((train / "images").glob("*.png"))
+    if not calibration:
+        raise FileNotFoundError(f"no calibration images: {train}/images/*.png (render-dataset)")
+    how = quantize_detector(model, out, calibration, max_images=images)
+    summary = {
+        "model": out.name,
+        "date": dt.datetime.now().isoformat(timespec="seconds"),
+        "command": command,
+        "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
+        "onnx_bytes": out.stat().st_size,
+        "quantisation": how,
+    }
+    if heldout.is_dir():
+        # both in this run, so that their inference times are the same machine's
+        scores = {
+            "float": evaluate_detector(_onnx_detector(model), heldout),
+            "int8": evaluate_detector(_onnx_detector(out), heldout),
+        }
+        summary["heldout"] = scores["int8"]
+        summary["heldout_float"] = scores["float"]
+        for name, r in scores.items():
+            print(
+                f"  {name:5s} AP50 {r['ap50']:.4f}  recall {r['recall_visible']:.4f}  box centre "
+                f"error median {r['centre_error_px']['median']:.2f} px  "
+                f"{r['median_inference_ms']:.1f} ms/frame"
+            )
+    write_atomic(out.with_suffix(".json"), json.dumps(summary, indent=2, default=float) + "\n")
+    print(f"pickpoint quantize-detector: {out} ({summary['onnx_bytes'] / 1e6:.2f} MB)")
     return 0
 
 

@@ -27,7 +27,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--model",
         metavar="PATH",
-        help="YOLOv8 ONNX model (default: the shipped localisation/models/orange_detector.onnx)",
+        help="YOLOv8 ONNX model (default: the shipped 8-bit orange detector)",
     )
     p.add_argument(
         "--colour",

@@ -6,7 +6,7 @@ import pytest
 torch = pytest.importorskip("torch")
 ort = pytest.importorskip("onnxruntime")
 
-from localisation.detection import DEFAULT_MODEL, OnnxDetector  # noqa: E402
+from localisation.detection import FLOAT_MODEL, OnnxDetector  # noqa: E402
 from localisation.detector_export import EXPORT_HW, export_onnx, from_onnx  # noqa: E402
 
 from .test_pipeline import frame  # noqa: E402
@@ -19,21 +19,21 @@ def _run(path, x):
 
 
 def test_the_rebuilt_network_is_the_shipped_one(tmp_path):
-    model = from_onnx(DEFAULT_MODEL)
+    model = from_onnx(FLOAT_MODEL)
     x = np.random.default_rng(0).random((1, 3, *EXPORT_HW), dtype=np.float32)
     with torch.no_grad():
         model.export = True
         rebuilt = model(torch.from_numpy(x)).numpy()
-    np.testing.assert_allclose(rebuilt, _run(DEFAULT_MODEL, x), atol=1e-3)
+    np.testing.assert_allclose(rebuilt, _run(FLOAT_MODEL, x), atol=1e-3)
     again = export_onnx(model, tmp_path / "again.onnx")  # same size: the same graph's numbers
-    np.testing.assert_array_equal(_run(again, x), _run(DEFAULT_MODEL, x))
+    np.testing.assert_array_equal(_run(again, x), _run(FLOAT_MODEL, x))
 
 
 def test_an_export_at_another_size_finds_the_same_fruit(tmp_path):
-    square = export_onnx(from_onnx(DEFAULT_MODEL), tmp_path / "square.onnx", imgsz=(320, 320))
+    square = export_onnx(from_onnx(FLOAT_MODEL), tmp_path / "square.onnx", imgsz=(320, 320))
     image = frame("eih").color
     boxes = {}
-    for path in (DEFAULT_MODEL, square):
+    for path in (FLOAT_MODEL, square):
         detector = OnnxDetector(path)
         boxes[detector.input_hw] = np.array([d.bbox_xyxy for d in detector.detect(image)])
     a, b = boxes[EXPORT_HW], boxes[(320, 320)]
@@ -43,7 +43,7 @@ def test_an_export_at_another_size_finds_the_same_fruit(tmp_path):
 
 def test_an_input_that_is_not_a_stride_multiple_is_refused(tmp_path):
     with pytest.raises(ValueError, match="multiples of 32"):
-        export_onnx(from_onnx(DEFAULT_MODEL), tmp_path / "x.onnx", imgsz=(250, 320))
+        export_onnx(from_onnx(FLOAT_MODEL), tmp_path / "x.onnx", imgsz=(250, 320))
     assert not list(tmp_path.iterdir())
 
 
