@@ -24,14 +24,13 @@ Methods here (names as used in every output):
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import ClassVar, Protocol, runtime_checkable
 
 import numpy as np
-from scipy.linalg import lapack
 
 from .observation import CAMERAS, Observation, check_observation
+from .spherefit import fit_sphere
 
 
 @dataclass(frozen=True)
@@ -125,10 +124,11 @@ class SphereFit(GeometricLocaliser):
     """Robust sphere fit to both clouds (either alone when the other is empty).
 
     The loss is soft-L1 with a 2 mm scale (residuals beyond ~2 mm count linearly), minimised by
-    iteratively reweighted Gauss–Newton (:func:`fit_sphere`) from ``analytical_ray``. A close
-    fruit fills ten thousand depth pixels; the fit uses at most ``max_points`` of them, evenly
-    spaced through the clouds, which moves G by under 0.12 mm on the collected data set and
-    keeps the fit near a millisecond (it runs for every fruit in every perception cycle).
+    iteratively reweighted Gauss–Newton (``localisation.spherefit``) from ``analytical_ray``. A
+    close fruit fills ten thousand depth pixels; the fit uses at most ``max_points`` of them,
+    evenly spaced through the clouds, which moves G by under 0.12 mm on the collected data set
+    and keeps the fit near a fifth of a millisecond (it runs for every fruit in every
+    perception cycle).
     """
 
     name = "sphere_fit"
@@ -151,89 +151,6 @@ class SphereFit(GeometricLocaliser):
         if np.linalg.norm(g - start) > 3 * r0:
             return "sphere fit moved more than three radii from the analytical estimate"
         return g
-
-
-def fit_sphere(
-    pts: np.ndarray,
-    centre: np.ndarray,
-    radius: float,
-    *,
-    radius_bounds: tuple[float, float] | None = None,
-    scale: float = 0.002,
-    tol: float = 1e-5,
-    max_iterations: int = 100,
-) -> tuple[np.ndarray, float] | str:
-    """The sphere minimising ``Σ ρ(|p − c| − r)``, soft-L1 ``ρ(e) = 2 s² (√(1 + e²/s²) − 1)``.
-
-    The radius stays ``radius`` unless ``radius_bounds`` frees it within them. Each step is the
-    Gauss–Newton step of the residuals weighted by ``ρ'/(2e) = 1/√(1 + e²/s²)``; a fixed point
-    is a stationary point of the loss, the minimum scipy's ``least_squares(loss="soft_l1")``
-    finds (within 1.3 µm of it on the collected data set at ``tol`` 1e-6, a few times faster).
-    Stops when a step is under ``tol`` metres. Returns ``(centre, radius)``, or why there is
-    none.
-
-    These reweighted steps shrink geometrically, by a ratio near 0.6 on a near fruit's clouds,
-    along one direction. When two steps in a row point the same way, the second is extended
-    by the sum of the series it starts (Aitken's extrapolation): a third fewer steps there, and
-    closer to the minimum. Only a plain step under ``tol`` ends the fit, so what it returns is
-    the same fixed point.
-    """
-    P = np.ascontiguousarray(np.asarray(pts, dtype=np.float64).T)  # (3, N): long inner loops
-    c = np.array(centre, dtype=np.float64)
-    r = float(radius)
-    free = radius_bounds is not None
-    k = 4 if free else 3  # the parameters: c, and r when free
-    # The residual's gradient rows are (c − p)/n for c and −1 for r (n = |c − p|). Scaled by n
-    # they are the rows of B: c − p, then n when free, then e·n for the right-hand side; so
-    # one product B (w/n²) Bᵀ gives the normal matrix and the right-hand side without
-    # normalising the 3 × N differences, with the r row and column's sign to flip.
-    B = np.empty((k + 1, P.shape[1]))
-    d, e = B[:3], B[k]
-    n2, n, q = (np.empty(P.shape[1]) for _ in range(3))
-    inv_s2 = 1.0 / (scale * scale)
-    last = None
-    for _ in range(max_iterations):
-        np.subtract(c[:, None], P, out=d)
-        np.einsum("ij,ij->j", d, d, out=n2)
-        np.sqrt(n2, out=n)
-        np.maximum(n2, 1e-24, out=n2)  # a point at the centre: its column of B is 0
-        np.subtract(n, r, out=e)
-        # q = w/n², the weight w = 1/√(1 + e²/s²)
-        np.multiply(e, e, out=q)
-        q *= inv_s2
-        q += 1.0
-        np.sqrt(q, out=q)
-        q *= n2
-        np.divide(1.0, q, out=q)
-        e *= n
-        if free:
-            B[3] = n
-        M = (B * q) @ B.T
-        if free:
-            M[3] *= -1.0
-            M[:, 3] *= -1.0
-        _, step, info = lapack.dposv(M[:k, :k], -M[:k, k])  # Cholesky: 3 µs, not 8
-        if info != 0:
-            return "sphere fit: the points do not determine a sphere"
-        size = math.sqrt(step @ step)
-        if size < tol:
-            return c + step[:3], _bounded(r + float(step[k - 1]), radius_bounds) if free else r
-        extend = 1.0
-        if last is not None:
-            ratio = size / last[1]
-            if ratio < 0.9 and step @ last[0] > 0.9 * size * last[1]:
-                extend = 1.0 / (1.0 - ratio)
-        last = None if extend != 1.0 else (step, size)  # a new series after each extension
-        c += extend * step[:3]
-        if free:
-            r = _bounded(r + extend * float(step[3]), radius_bounds)
-        if not math.isfinite(c.sum()):
-            return "sphere fit diverged"
-    return f"sphere fit did not converge in {max_iterations} steps"
-
-
-def _bounded(x: float, bounds: tuple[float, float]) -> float:
-    return min(max(x, bounds[0]), bounds[1])
 
 
 class SphereFitFree(SphereFit):

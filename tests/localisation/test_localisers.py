@@ -104,7 +104,7 @@ def test_every_localiser_refuses_bad_input(name, case):
 def test_the_sphere_fit_finds_scipys_soft_l1_minimum(free):
     from scipy.optimize import least_squares
 
-    from localisation.localisers import fit_sphere
+    from localisation.spherefit import fit_sphere
 
     rng = np.random.default_rng(5)
     obs = make_obs(rng, noise=0.002)
@@ -139,7 +139,7 @@ def test_the_sphere_fit_from_far_off_reaches_the_same_minimum_as_from_near():
     # from a start 15 mm off, and the extrapolated steps must land on the same fixed point
     from scipy.optimize import least_squares
 
-    from localisation.localisers import fit_sphere
+    from localisation.spherefit import fit_sphere
 
     rng = np.random.default_rng(8)
     obs = make_obs(rng, noise=0.0015)
@@ -168,7 +168,7 @@ def test_both_sphere_fits_share_one_fused_cloud():
 
 
 def test_points_that_do_not_determine_a_sphere_are_refused():
-    from localisation.localisers import fit_sphere
+    from localisation.spherefit import fit_sphere
 
     same = np.tile(G + [0, 0, -R], (50, 1))  # one point, fifty times
     assert "do not determine a sphere" in fit_sphere(same, G, R, radius_bounds=(0.01, 0.1))
