@@ -20,6 +20,7 @@ $(STAMP): pyproject.toml requirements.lock scripts/system-deps.sh
 	$(BIN)/python -m pip install --quiet --disable-pip-version-check uv==$(UV_VERSION)
 	$(BIN)/uv pip install --quiet --python $(BIN)/python -r requirements.lock
 	$(BIN)/uv pip install --quiet --python $(BIN)/python --no-deps -e .
+	$(BIN)/python -m localisation.jit
 	@touch $@
 
 install: $(STAMP)

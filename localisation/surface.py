@@ -27,6 +27,7 @@ from fractions import Fraction
 
 import numpy as np
 
+from . import surface_pixels as pixels
 from .types import Detection, Intrinsics, RGBDFrame
 
 
@@ -132,9 +133,8 @@ def surface_point(
     side = min(x1 - x0, y1 - y0)
     box = depth[by0:by1, bx0:bx1]
     if color is not None:
-        fruit = fruit_colour_mask(color[by0:by1, bx0:bx1], config)
-        if np.count_nonzero(fruit) / fruit.size >= config.min_colour_fraction:
-            box = np.where(fruit, box, np.float32(0.0))
+        gate = _colour_gate(config)
+        box = pixels.gated_depth(color[by0:by1, bx0:bx1], box, *gate, config.min_colour_fraction)
     bu, bv = u - bx0, v - by0  # the centre in the box's pixels
     d, n = _robust_depth(box, bu, bv, side * config.patch_fraction, config.min_patch_pixels)
     if d is None:
@@ -158,19 +158,18 @@ def surface_point(
         )
     # In scalars and in place: this runs for every box of every perception cycle, and the
     # general functions of ``geometry`` cost more in checks and dispatch than in arithmetic.
-    T = np.asarray(T_base_cam, dtype=np.float64)
+    T = np.ascontiguousarray(T_base_cam, dtype=np.float64)
     R, t = T[:3, :3], T[:3, 3]
     x, y = (u - intrinsics.cx) / intrinsics.fx, (v - intrinsics.cy) / intrinsics.fy
     p_cam = np.array([x * d, y * d, d])
     ray = R @ np.array([x, y, 1.0])
-    cloud = _cloud(box, intrinsics, (bx0, by0, bx1, by1), detection, d, config)
     return SurfacePoint(
         uv=(float(u), float(v)),
         depth=float(d),
         p_cam=p_cam,
         p_base=R @ p_cam + t,
         ray_base=ray / math.sqrt(ray @ ray),
-        cloud_base=cloud @ R.T + t if len(cloud) else np.zeros((0, 3)),
+        cloud_base=_cloud(box, intrinsics, (bx0, by0), detection, d, config, R, t),
         depth_pixels=n,
     )
 
@@ -190,33 +189,27 @@ def fruit_colour_mask(rgb: np.ndarray, config: SurfaceConfig = SurfaceConfig()) 
     largest channel, green above blue (hue 0–60°), hue at most ``max_hue_deg``, saturation and
     value above their minima.
 
-    In integers, without dividing: exact at the thresholds, and several times faster than the
-    float HSV conversion (it runs on every box of every perception cycle). The hue and
-    saturation thresholds are taken as the fractions they are written as (0.6 is 3/5, 50° is
-    50/60 of the way to yellow), so the comparisons stay in 16-bit integers.
+    Red the largest channel and green above blue is r ≥ g ≥ b: then the value is r, the chroma
+    r − b, and the thresholds are compared in integers without dividing, exact at the
+    thresholds. The hue and saturation thresholds are taken as the fractions they are written
+    as (0.6 is 3/5, 50° is 50/60 of the way to yellow).
     """
     rgb = np.asarray(rgb)
-    r, gr, b = rgb[..., 0], rgb[..., 1], rgb[..., 2]
-    # red the largest channel and green above blue is r ≥ g ≥ b: then the value is r and the
-    # chroma r − b, and these comparisons need no conversion
-    mask = (r >= gr) & (gr >= b) & (r >= config.min_value * 255)
-    (hue_num, hue_den), (sat_num, sat_den), dtype = _colour_ratios(config)
-    r, gr, b = r.astype(dtype), gr.astype(dtype), b.astype(dtype)
-    chroma = r - b
-    mask &= hue_den * (gr - b) <= hue_num * chroma  # hue = 60° (g − b) / chroma
-    mask &= sat_den * chroma >= sat_num * r  # saturation = chroma / value
-    return mask
+    flat = np.ascontiguousarray(rgb.reshape(-1, 3))
+    return pixels.colour_mask(flat, *_colour_gate(config)).reshape(rgb.shape[:-1])
 
 
 @functools.lru_cache(maxsize=16)
-def _colour_ratios(config: SurfaceConfig):
-    """``max_hue_deg / 60`` and ``min_saturation`` as integer fractions, and an integer type
-    in which 255 times any of their terms fits."""
+def _colour_gate(config: SurfaceConfig) -> tuple[float, tuple[int, int], tuple[int, int]]:
+    """The gate's thresholds as :mod:`surface_pixels` takes them: the minimum red value
+    (0–255), and ``max_hue_deg / 60`` and ``min_saturation`` as integer fractions."""
     hue = Fraction(config.max_hue_deg / 60).limit_denominator(1000)
     sat = Fraction(config.min_saturation).limit_denominator(1000)
-    terms = (hue.numerator, hue.denominator, sat.numerator, sat.denominator)
-    dtype = np.int16 if 255 * max(terms) <= np.iinfo(np.int16).max else np.int64
-    return (hue.numerator, hue.denominator), (sat.numerator, sat.denominator), dtype
+    return (
+        config.min_value * 255,
+        (hue.numerator, hue.denominator),
+        (sat.numerator, sat.denominator),
+    )
 
 
 def _robust_depth(depth, u, v, half, min_pixels) -> tuple[float | None, int]:
@@ -233,27 +226,21 @@ def _robust_depth(depth, u, v, half, min_pixels) -> tuple[float | None, int]:
     return float((valid[(n - 1) // 2] + valid[n // 2]) / 2), n  # the median, as np.median
 
 
-def _cloud(patch, intrinsics, box, det: Detection, d_surface: float, config) -> np.ndarray:
-    """The cloud from ``patch``, the (gated) depth of the pixels in ``box``, in the camera
-    frame."""
-    bx0, by0, bx1, by1 = box
-    k = max(1, math.ceil(math.sqrt(patch.size / config.max_cloud_points)))
-    patch = patch[::k, ::k]
+def _cloud(depth, intrinsics, corner, det: Detection, d_surface: float, config, R, t):
+    """The base-frame cloud from ``depth``, the (gated) depth of the box whose top-left pixel
+    is ``corner``: its pixels inside the box's inscribed ellipse, from every k-th row and
+    column when the box has more than ``max_cloud_points`` pixels, whose depth lies between
+    ``front_margin`` in front of the surface point and two ``max_radius`` behind it."""
+    k = max(1, math.ceil(math.sqrt(depth.size / config.max_cloud_points)))
     x0, y0, x1, y1 = det.bbox_xyxy
-    cu, cv = (x0 + x1) / 2, (y0 + y1) / 2
-    ax, ay = max((x1 - x0) / 2, 1.0), max((y1 - y0) / 2, 1.0)
-    us = np.arange(bx0, bx1, k, dtype=np.float64)
-    vs = np.arange(by0, by1, k, dtype=np.float64)
-    inside = ((us + 0.5 - cu) / ax)[None, :] ** 2 + ((vs + 0.5 - cv) / ay)[:, None] ** 2 <= 1.0
-    inside &= patch > d_surface - config.front_margin
-    inside &= patch < d_surface + 2 * config.max_radius
-    iv, iu = np.nonzero(inside)
-    z = patch[iv, iu].astype(np.float64)
-    out = np.empty((len(z), 3))
-    np.multiply((us[iu] - intrinsics.cx) / intrinsics.fx, z, out=out[:, 0])
-    np.multiply((vs[iv] - intrinsics.cy) / intrinsics.fy, z, out=out[:, 1])
-    out[:, 2] = z
-    return out
+    centre = np.array([(x0 + x1) / 2, (y0 + y1) / 2])
+    axes = np.array([max((x1 - x0) / 2, 1.0), max((y1 - y0) / 2, 1.0)])
+    # the image is float32, and numpy compares it with a Python float in float32
+    window = np.array(
+        [d_surface - config.front_margin, d_surface + 2 * config.max_radius], dtype=np.float32
+    )
+    K = np.array([intrinsics.fx, intrinsics.fy, intrinsics.cx, intrinsics.cy])
+    return pixels.cloud(depth, corner[0], corner[1], k, centre, axes, window, K, R, t)
 
 
 def _box(det: Detection) -> str:

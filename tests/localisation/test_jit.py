@@ -1,0 +1,15 @@
+"""The numba kernels compile for the argument types the project gives them."""
+
+from localisation.jit import warm_up
+
+
+def test_every_kernel_compiles_for_the_project_types():
+    kernels = warm_up()
+    # those called from Python (their callees compile into them)
+    names = {k.split(":")[0] for k in kernels} - {"localisation.spherefit._cholesky_solve"}
+    assert names == {
+        "localisation.spherefit._fit",
+        "localisation.surface_pixels.colour_mask",
+        "localisation.surface_pixels.gated_depth",
+        "localisation.surface_pixels.cloud",
+    }
