@@ -108,8 +108,8 @@ class PerceptionLoop:
             from two threads at once).
         localisers: called each cycle for the localisers to run (so newly trained ones count).
         max_hz: upper bound on the cycle rate (the cameras' rate bounds it too).
-        parallel_cameras: detect in the two cameras' frames side by side (a second thread);
-            by default when the machine has more than one core.
+        parallel_cameras: run the two cameras' detections and surface points side by side (a
+            second thread); by default when the machine has more than one core.
     """
 
     def __init__(

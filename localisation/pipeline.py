@@ -3,11 +3,11 @@
 Pure: it takes frames that already carry their calibrated poses, and returns what it saw; the
 service's loop, data collection and the harvest controller all call :func:`perceive`.
 
-The two cameras' detections are independent; given an executor, the arm camera's run on it
-while the fixed camera's run in the caller's thread. onnxruntime releases the GIL, so on two
-cores the two inferences overlap. The surface points are many small numpy calls that hold the
-GIL between them: run on two threads at once they wait for each other and take longer than in
-turn, so both cameras' are computed in the caller's thread, as are the localisers.
+The two cameras' steps (detections, then surface points) are independent; given an executor,
+the arm camera's runs on it while the fixed camera's runs in the caller's thread. onnxruntime
+releases the GIL, and so do the compiled pixel loops of the surface points
+(``localisation.surface_pixels``), so on two cores the two cameras' steps overlap. The
+association and the localisers run in the caller's thread once both are done.
 """
 
 from __future__ import annotations
@@ -16,6 +16,7 @@ import time
 from collections.abc import Mapping, Sequence
 from concurrent.futures import Executor
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 from .association import associate, observation
 from .detection import Detector
@@ -64,7 +65,7 @@ def perceive(
     """Run one cycle on ``frames`` (keys ``"fix"`` and ``"eih"``; either may be None).
 
     ``timings_ms`` has each camera's ``detect_*`` and ``surface_*``, ``cameras`` (the wall time
-    of both cameras' steps: their sum, unless ``executor`` ran the detections side by side),
+    of both cameras' steps: their sum, unless ``executor`` ran them side by side),
     ``associate`` and ``localise``.
     """
     surface_config = surface_config or SurfaceConfig()
@@ -73,14 +74,16 @@ def perceive(
     sights: dict[str, list[CameraSight]] = {}
     rejected: dict[str, list[CameraSight]] = {}
     t0 = time.perf_counter()
-    eih = executor.submit(_detect, frames.get("eih"), detector) if executor is not None else None
-    found = {"fix": _detect(frames.get("fix"), detector)}
-    found["eih"] = eih.result() if eih is not None else _detect(frames.get("eih"), detector)
-    for cam, (dets, t_detect) in found.items():
-        t1 = time.perf_counter()
-        detections[cam], timings[f"detect_{cam}"] = dets, t_detect
-        sights[cam], rejected[cam] = _surface_points(dets, frames.get(cam), surface_config)
-        timings[f"surface_{cam}"] = (time.perf_counter() - t1) * 1e3
+
+    def step(cam: str) -> _CameraStep:
+        return _camera(frames.get(cam), detector, surface_config)
+
+    eih = executor.submit(step, "eih") if executor is not None else None
+    steps = {"fix": step("fix")}
+    steps["eih"] = eih.result() if eih is not None else step("eih")
+    for cam, step in steps.items():
+        detections[cam], sights[cam], rejected[cam] = step.detections, step.good, step.bad
+        timings[f"detect_{cam}"], timings[f"surface_{cam}"] = step.detect_ms, step.surface_ms
     timings["cameras"] = (time.perf_counter() - t0) * 1e3
     t0 = time.perf_counter()
     matches = associate(
@@ -112,11 +115,21 @@ def perceive(
     return Perception(fruits, detections, rejected, timings)
 
 
-def _detect(frame: RGBDFrame | None, detector: Detector) -> tuple[list[Detection], float]:
-    """One camera's detections and the milliseconds they took."""
+class _CameraStep(NamedTuple):
+    detections: list[Detection]
+    good: list[CameraSight]  # with a surface point
+    bad: list[CameraSight]  # without
+    detect_ms: float
+    surface_ms: float
+
+
+def _camera(frame: RGBDFrame | None, detector: Detector, config: SurfaceConfig) -> _CameraStep:
+    """One camera's detections and their surface points, and the milliseconds each took."""
     t0 = time.perf_counter()
     detections = detector.detect(frame.color) if frame is not None else []
-    return detections, (time.perf_counter() - t0) * 1e3
+    t1 = time.perf_counter()
+    good, bad = _surface_points(detections, frame, config)
+    return _CameraStep(detections, good, bad, (t1 - t0) * 1e3, (time.perf_counter() - t1) * 1e3)
 
 
 def _surface_points(
