@@ -1,4 +1,4 @@
-"""Detector evaluation: AP50 and recall against the rig's labelled images (numpy only).
+"""Detector evaluation: AP50, recall and box-centre error against the rig's labelled images.
 
 Ground truth comes from a dataset written by ``robot.sim.images.render_dataset``: per image a
 JSON sidecar whose labels carry the visible box ``bbox_xyxy``, ``visible_fraction`` and
@@ -185,9 +185,6 @@ def recall_at(
     return found / total if total else float("nan")
 
 
-# --------------------------------------------------------------------------- datasets
-
-
 def centre_errors(
     detections: Sequence,
     ground_truth: Sequence,
@@ -220,6 +217,9 @@ def centre_errors(
         ) / 2
         errors.extend(np.hypot(d[:, 0], d[:, 1]))
     return np.asarray(errors, np.float64)
+
+
+# --------------------------------------------------------------------------- datasets
 
 
 def load_ground_truth(data_dir: str | Path) -> list[dict]:

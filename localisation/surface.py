@@ -235,7 +235,7 @@ def _cloud(depth, intrinsics, corner, det: Detection, d_surface: float, config, 
     x0, y0, x1, y1 = det.bbox_xyxy
     centre = np.array([(x0 + x1) / 2, (y0 + y1) / 2])
     axes = np.array([max((x1 - x0) / 2, 1.0), max((y1 - y0) / 2, 1.0)])
-    # the image is float32, and numpy compares it with a Python float in float32
+    # compared in the depth image's float32, as numpy compared it with a Python float
     window = np.array(
         [d_surface - config.front_margin, d_surface + 2 * config.max_radius], dtype=np.float32
     )
