@@ -35,7 +35,8 @@ def fit_sphere(
 ) -> tuple[np.ndarray, float] | str:
     """The sphere minimising ``Σ ρ(|p − c| − r)``, soft-L1 ``ρ(e) = 2 s² (√(1 + e²/s²) − 1)``.
 
-    The radius stays ``radius`` unless ``radius_bounds`` frees it within them. Each step is the
+    The radius stays ``radius`` unless ``radius_bounds`` frees it within them (a radius that
+    reaches a bound stays there while the steps push past it). Each step is the
     Gauss–Newton step of the residuals weighted by ``ρ'/(2e) = 1/√(1 + e²/s²)``; a fixed point
     is a stationary point of the loss, the minimum scipy's ``least_squares(loss="soft_l1")``
     finds (within 1.3 µm of it on the collected data set at ``tol`` 1e-6, a few times faster).
@@ -52,7 +53,8 @@ def fit_sphere(
     c = np.array(centre, dtype=np.float64).reshape(3)
     free = radius_bounds is not None
     lo, hi = (float(radius_bounds[0]), float(radius_bounds[1])) if free else (0.0, 0.0)
-    status, r = _fit(P, c, float(radius), free, lo, hi, 1.0 / (scale * scale), tol, max_iterations)
+    inv_s2 = 1.0 / (float(scale) * float(scale))
+    status, r = _fit(P, c, float(radius), free, lo, hi, inv_s2, float(tol), int(max_iterations))
     if status == SINGULAR:
         return "sphere fit: the points do not determine a sphere"
     if status == DIVERGED:
@@ -109,6 +111,12 @@ def _fit(P, c, r, free, lo, hi, inv_s2, tol, max_iterations):  # pragma: no cove
             b[3] = ew
         if not _cholesky_solve(A, b, k, step):
             return SINGULAR, r
+        if free and ((r >= hi and step[3] > 0.0) or (r <= lo and step[3] < 0.0)):
+            # the radius is held at a bound it pushes against: the centre's step alone, so that
+            # the fit can end there (the full step would never shrink)
+            if not _cholesky_solve(A, b, 3, step):
+                return SINGULAR, r
+            step[3] = 0.0
         size = 0.0
         for j in range(k):
             size += step[j] * step[j]
@@ -135,7 +143,8 @@ def _fit(P, c, r, free, lo, hi, inv_s2, tol, max_iterations):  # pragma: no cove
             c[j] += extend * step[j]
         if free:
             r = min(max(r + extend * step[3], lo), hi)
-        if not math.isfinite(c[0] + c[1] + c[2]):
+        # not math.isfinite: under reassociation numba folds its x − x to 0
+        if not abs(c[0] + c[1] + c[2]) < math.inf:
             return DIVERGED, r
     return NOT_CONVERGED, r
 
@@ -149,7 +158,7 @@ def _cholesky_solve(A, b, k, x):  # pragma: no cover (compiled)
         s = A[j, j]
         for m in range(j):
             s -= L[j, m] * L[j, m]
-        if not s > 0.0:
+        if s <= 0.0:  # a NaN goes on, and the fit ends as diverged, as LAPACK's did
             return False
         L[j, j] = math.sqrt(s)
         for i in range(j + 1, k):

@@ -172,3 +172,21 @@ def test_points_that_do_not_determine_a_sphere_are_refused():
 
     same = np.tile(G + [0, 0, -R], (50, 1))  # one point, fifty times
     assert "do not determine a sphere" in fit_sphere(same, G, R, radius_bounds=(0.01, 0.1))
+
+
+def test_a_fit_that_diverges_or_runs_out_of_steps_says_so_and_bounds_hold_the_radius():
+    from localisation.spherefit import fit_sphere
+
+    rng = np.random.default_rng(10)
+    pts = np.vstack([make_obs(rng, noise=0.001).cloud_fix, make_obs(rng).cloud_eih])
+    bad = pts.copy()
+    bad[3] = np.nan  # a NaN point poisons every sum
+    assert fit_sphere(bad, G + 0.005, R) == "sphere fit diverged"
+    assert (
+        fit_sphere(pts, G + 0.01, R, max_iterations=1) == "sphere fit did not converge in 1 steps"
+    )
+    # the points lie on a sphere of radius R; a radius held to at most 0.8 R stops there
+    _, radius = fit_sphere(pts, G + 0.005, R, radius_bounds=(0.5 * R, 0.8 * R))
+    assert radius == pytest.approx(0.8 * R)
+    _, radius = fit_sphere(pts, G + 0.005, 0.9 * R, radius_bounds=(0.5 * R, 2 * R))
+    assert radius == pytest.approx(R, abs=5e-4)
