@@ -27,10 +27,10 @@ def warm_up() -> list[str]:
     depth = np.full((480, 640), 0.5, dtype=np.float32)
     color = np.full((480, 640, 3), 90, dtype=np.uint8)
     color[200:280, 280:360] = (230, 120, 20)  # an orange square: the colour gate applies
-    orange, grey = (
-        Detection(b, 0.9, 0, "orange") for b in ((280, 200, 360, 280), (60, 60, 140, 140))
-    )
-    for det in (orange, grey):  # gated (a new depth array) and ungated (a view of the image)
+    boxes = ((280, 200, 360, 280), (60, 60, 140, 140), (0, 200, 640, 280))
+    # gated (a new depth array), ungated (a view of the image), and a box as wide as the
+    # image, whose rows are contiguous (numba compiles each memory layout apart)
+    for det in (Detection(b, 0.9, 0, "orange") for b in boxes):
         for image in (color, None):
             surface_point(det, depth, K, np.eye(4), color=image)
     fruit_colour_mask(color[:2])

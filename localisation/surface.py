@@ -124,6 +124,12 @@ def surface_point(
     h, w = depth.shape
     if (w, h) != (intrinsics.width, intrinsics.height):
         raise ValueError(f"depth is {w}×{h}, intrinsics {intrinsics.width}×{intrinsics.height}")
+    if depth.dtype.kind != "f":
+        raise ValueError(f"depth must be float metres, got {depth.dtype}")
+    if color is not None and (color.shape != (h, w, 3) or color.dtype != np.uint8):
+        raise ValueError(
+            f"color must be uint8 ({h}, {w}, 3) as the depth, got {color.dtype} {color.shape}"
+        )
     x0, y0, x1, y1 = detection.bbox_xyxy
     bx0, by0 = max(int(np.floor(x0)), 0), max(int(np.floor(y0)), 0)
     bx1, by1 = min(int(np.ceil(x1)), w), min(int(np.ceil(y1)), h)
@@ -235,9 +241,10 @@ def _cloud(depth, intrinsics, corner, det: Detection, d_surface: float, config, 
     x0, y0, x1, y1 = det.bbox_xyxy
     centre = np.array([(x0 + x1) / 2, (y0 + y1) / 2])
     axes = np.array([max((x1 - x0) / 2, 1.0), max((y1 - y0) / 2, 1.0)])
-    # compared in the depth image's float32, as numpy compared it with a Python float
+    # in the depth image's own type (float32 from the cameras), as numpy compares an array
+    # with a Python float
     window = np.array(
-        [d_surface - config.front_margin, d_surface + 2 * config.max_radius], dtype=np.float32
+        [d_surface - config.front_margin, d_surface + 2 * config.max_radius], dtype=depth.dtype
     )
     K = np.array([intrinsics.fx, intrinsics.fy, intrinsics.cx, intrinsics.cy])
     return pixels.cloud(depth, corner[0], corner[1], k, centre, axes, window, K, R, t)

@@ -3,8 +3,10 @@
 Every box of every perception cycle goes through them: the colour gate over the box's pixels
 and the fruit's partial point cloud. In numpy each is a dozen passes over the box, each a
 separate call holding the GIL between them; compiled, each is one pass without the GIL, so
-the two cameras' boxes can be worked on at once. The results are the numpy code's exactly:
-the same integer comparisons, and the same float operations in the same order (no fast-math).
+the two cameras' boxes can be worked on at once. The results are the numpy code's: the same
+integer comparisons, and the same float operations in the same order (no fast-math), so the
+same points in the camera frame; their base-frame coordinates are summed in another order
+than BLAS's matrix product, equal to 1 ulp.
 """
 
 from __future__ import annotations
@@ -60,7 +62,7 @@ def gated_depth(rgb, depth, min_value, hue, sat, min_fraction):  # pragma: no co
 def cloud(depth, x0, y0, k, centre, axes, window, K, R, t):  # pragma: no cover (compiled)
     """The base-frame points of every ``k``-th pixel of ``depth`` (a box's, its top-left pixel
     at ``(x0, y0)``) inside the ellipse of ``centre`` and half-axes ``axes`` whose depth is
-    strictly inside ``window`` (float32, as numpy compares the float32 image).
+    strictly inside ``window`` (in the depth's type, as numpy compares an image with a float).
     ``K = (fx, fy, cx, cy)``; ``R``, ``t`` the camera pose."""
     h, w = depth.shape
     rows, cols = (h + k - 1) // k, (w + k - 1) // k

@@ -88,6 +88,16 @@ def test_depth_of_the_wrong_size_is_refused():
         )
 
 
+def test_a_colour_image_unlike_the_depth_or_integer_depth_is_refused():
+    det = Detection((300, 200, 340, 240), 1, 0, "o")
+    depth = np.full((480, 640), 0.5, np.float32)
+    for bad in (np.zeros((240, 320, 3), np.uint8), np.zeros((480, 640, 3), np.float32)):
+        with pytest.raises(ValueError, match="color must be uint8"):
+            surface_point(det, depth, K, np.eye(4), color=bad)
+    with pytest.raises(ValueError, match="float metres"):
+        surface_point(det, (depth * 1000).astype(np.uint16), K, np.eye(4))
+
+
 FRUIT_RGB, LEAF_RGB, BARK_RGB = (242, 115, 13), (41, 107, 31), (92, 64, 41)  # the sim's colours
 
 
