@@ -71,21 +71,19 @@ def quantize_detector(
     """
     import cv2
     import onnx
-    from onnxruntime.quantization import (
-        CalibrationDataReader,
-        CalibrationMethod,
-        QuantFormat,
-        QuantType,
-        quantize_static,
-    )
-    from onnxruntime.quantization.shape_inference import quant_pre_process
+    from onnxruntime.quantization import CalibrationDataReader
 
-    from .detection import DetectionError, OnnxDetector
+    from .detection import DetectionError, OnnxDetector, _ort_errors
 
     model, out = Path(model), Path(out)
+    if out.resolve() == model.resolve():
+        raise DetectionError(f"{out} is the float model itself: give the 8-bit one another name")
     detector = OnnxDetector(model)  # checks it is a detector the project can run
-    if detector.input_dtype != np.float32:
-        raise DetectionError(f"{model}: expected a float32 model, got {detector.input_dtype}")
+    source = onnx.load(str(model))
+    if detector.input_dtype != np.float32 or any(
+        n.op_type in ("QuantizeLinear", "DequantizeLinear") for n in source.graph.node
+    ):
+        raise DetectionError(f"{model} is not a float model: quantise the one it came from")
     paths = [Path(p) for p in images]
     if not paths:
         raise ValueError("no calibration images")
@@ -107,33 +105,18 @@ def quantize_detector(
         def get_next(self):
             return next(self._it, None)
 
-    with tempfile.TemporaryDirectory(prefix="pickpoint-quantize-") as tmp:
-        prepared = Path(tmp) / "prepared.onnx"
-        quant_pre_process(str(model), str(prepared), skip_symbolic_shape=True)
-        keep_float = output_convolutions(onnx.load(str(prepared)))
-        quantised = Path(tmp) / "int8.onnx"
-        quantize_static(
-            str(prepared),
-            str(quantised),
-            Reader(),
-            quant_format=QuantFormat.QDQ,
-            per_channel=True,
-            activation_type=QuantType.QUInt8,
-            weight_type=QuantType.QInt8,
-            calibrate_method=CalibrationMethod.Percentile,
-            op_types_to_quantize=list(QUANTISED_OPS),
-            nodes_to_exclude=keep_float,
-            extra_options={"CalibPercentile": CALIBRATION_PERCENTILE},
-        )
-        proto = onnx.load(str(quantised))
-    # the float model's metadata (class names, input size) travel with it
-    source = {p.key: p.value for p in onnx.load(str(model)).metadata_props}
-    source["quantisation"] = f"int8 QDQ, {len(picked)} calibration images"
-    del proto.metadata_props[:]
-    for k, v in source.items():
-        entry = proto.metadata_props.add()
-        entry.key, entry.value = k, v
-    onnx.checker.check_model(proto)
+    try:
+        proto, keep_float = _quantize(model, Reader())
+        # the float model's metadata (class names, input size) travel with it
+        meta = {p.key: p.value for p in source.metadata_props}
+        meta["quantisation"] = f"int8 QDQ, {len(picked)} calibration images"
+        del proto.metadata_props[:]
+        for k, v in meta.items():
+            entry = proto.metadata_props.add()
+            entry.key, entry.value = k, v
+        onnx.checker.check_model(proto)
+    except (onnx.checker.ValidationError, *_ort_errors()) as e:
+        raise DetectionError(f"cannot quantise {model}: {e}") from e
     atomic_write(out, lambda f: f.write(proto.SerializeToString()))
     log.info("wrote %s (%d calibration images, float: %s)", out, len(picked), keep_float)
     return {
@@ -145,6 +128,38 @@ def quantize_detector(
         "float_nodes": keep_float,
         "onnxruntime": _ort_version(),
     }
+
+
+def _quantize(model: Path, reader) -> tuple:
+    """The QDQ ``ModelProto`` of ``model`` calibrated with ``reader``, and the nodes left in
+    float."""
+    import onnx
+    from onnxruntime.quantization import (
+        CalibrationMethod,
+        QuantFormat,
+        QuantType,
+        quantize_static,
+    )
+    from onnxruntime.quantization.shape_inference import quant_pre_process
+
+    with tempfile.TemporaryDirectory(prefix="pickpoint-quantize-") as tmp:
+        prepared, quantised = Path(tmp) / "prepared.onnx", Path(tmp) / "int8.onnx"
+        quant_pre_process(str(model), str(prepared), skip_symbolic_shape=True)
+        keep_float = output_convolutions(onnx.load(str(prepared)))
+        quantize_static(
+            str(prepared),
+            str(quantised),
+            reader,
+            quant_format=QuantFormat.QDQ,
+            per_channel=True,
+            activation_type=QuantType.QUInt8,
+            weight_type=QuantType.QInt8,
+            calibrate_method=CalibrationMethod.Percentile,
+            op_types_to_quantize=list(QUANTISED_OPS),
+            nodes_to_exclude=keep_float,
+            extra_options={"CalibPercentile": CALIBRATION_PERCENTILE},
+        )
+        return onnx.load(str(quantised)), keep_float
 
 
 def _ort_version() -> str:

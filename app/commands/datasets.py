@@ -27,6 +27,9 @@ log = logging.getLogger(__name__)
 DEFAULT_DATA = Path("/tmp/pickpoint-data")
 MODELS = Path(__file__).resolve().parents[2] / "localisation" / "models"
 FLOAT_NAME, INT8_NAME = "orange_detector.onnx", "orange_detector_int8.onnx"
+# what quantising can fail with, short of a bug: bad files, a model that is not a float
+# detector, onnxruntime's and onnx's refusals
+QUANTIZE_ERRORS = (OSError, ValueError, RuntimeError)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -233,12 +236,14 @@ def run_train(args: argparse.Namespace) -> int:
     for name, r in result["per_scenario"].items():
         print(f"  {name:12s} AP50 {r['ap50']:.4f}  recall {r['recall_visible']:.4f}")
     int8 = out.with_name(f"{out.stem}_int8.onnx")
-    return quantize_and_score(out, int8, train_dir, heldout_dir, summary["command"])
+    try:
+        return quantize_and_score(out, int8, train_dir, heldout_dir, summary["command"])
+    except QUANTIZE_ERRORS as e:
+        print(f"pickpoint train-detector: {out} is trained, but quantising it failed: {e}")
+        return 1
 
 
 def run_quantize(args: argparse.Namespace) -> int:
-    from localisation.detection import DetectionError
-
     if args.images < 1:
         print(f"pickpoint quantize-detector: --images must be ≥ 1, got {args.images}")
         return 2
@@ -252,7 +257,7 @@ def run_quantize(args: argparse.Namespace) -> int:
             f"pickpoint quantize-detector --images {args.images}",
             images=args.images,
         )
-    except (DetectionError, FileNotFoundError, ValueError) as e:
+    except QUANTIZE_ERRORS as e:
         print(f"pickpoint quantize-detector: {e}")
         return 2
 
@@ -271,6 +276,7 @@ def quantize_and_score(
     if not calibration:
         raise FileNotFoundError(f"no calibration images: {train}/images/*.png (render-dataset)")
     how = quantize_detector(model, out, calibration, max_images=images)
+    json_path = out.with_suffix(".json")
     summary = {
         "model": out.name,
         "date": dt.datetime.now().isoformat(timespec="seconds"),
@@ -279,6 +285,8 @@ def quantize_and_score(
         "onnx_bytes": out.stat().st_size,
         "quantisation": how,
     }
+    # the new model's JSON at once, so that it never describes the model this one replaced
+    write_atomic(json_path, json.dumps(summary, indent=2, default=float) + "\n")
     if heldout.is_dir():
         # both in this run, so that their inference times are the same machine's
         scores = {
@@ -293,7 +301,7 @@ def quantize_and_score(
                 f"error median {r['centre_error_px']['median']:.2f} px  "
                 f"{r['median_inference_ms']:.1f} ms/frame"
             )
-    write_atomic(out.with_suffix(".json"), json.dumps(summary, indent=2, default=float) + "\n")
+        write_atomic(json_path, json.dumps(summary, indent=2, default=float) + "\n")
     print(f"pickpoint quantize-detector: {out} ({summary['onnx_bytes'] / 1e6:.2f} MB)")
     return 0
 
@@ -354,6 +362,10 @@ def run_export(args: argparse.Namespace) -> int:
         summary.pop("heldout", None)
         print(f"pickpoint export-detector: {out} at {imgsz[0]}×{imgsz[1]}; no {heldout} to score")
     write_atomic(out.with_suffix(".json"), json.dumps(summary, indent=2, default=float) + "\n")
+    print(
+        f"  the cell runs its 8-bit version: quantise it again with "
+        f"pickpoint quantize-detector --model {out} --out {out.with_name(out.stem + '_int8.onnx')}"
+    )
     return 0
 
 

@@ -106,21 +106,16 @@ def test_cli_quantises_scores_both_and_refuses_bad_input(rendered, tmp_path, cap
     assert main(argv) == 2
     assert "no calibration images" in capsys.readouterr().out
     assert not (tmp_path / "x.onnx").exists()
-    assert main([*argv[:-2], "--out", str(tmp_path / "x.onnx"), "--images", "0"]) == 2
+    base = ["quantize-detector", "--data", str(rendered)]
+    assert main([*base, "--out", str(tmp_path / "x.onnx"), "--images", "0"]) == 2
+    assert "--images must be ≥ 1" in capsys.readouterr().out
     junk = tmp_path / "junk.onnx"
     junk.write_bytes(b"not a model")
-    assert (
-        main(
-            [
-                "quantize-detector",
-                "--data",
-                str(rendered),
-                "--model",
-                str(junk),
-                "--out",
-                str(tmp_path / "y.onnx"),
-            ]
-        )
-        == 2
-    )
-    assert str(junk) in capsys.readouterr().out and not (tmp_path / "y.onnx").exists()
+    assert main([*base, "--model", str(junk), "--out", str(tmp_path / "y.onnx")]) == 2
+    assert str(junk) in capsys.readouterr().out
+    # the 8-bit model is not quantised again, and the float one is never overwritten
+    assert main([*base, "--model", str(DEFAULT_MODEL), "--out", str(tmp_path / "y.onnx")]) == 2
+    assert "not a float model" in capsys.readouterr().out
+    assert main([*base, "--model", str(out), "--out", str(out)]) == 2
+    assert "the float model itself" in capsys.readouterr().out
+    assert not (tmp_path / "x.onnx").exists() and not (tmp_path / "y.onnx").exists()
