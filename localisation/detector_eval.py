@@ -90,23 +90,33 @@ def match(
         boxes, scores = _as_dets(dets)
         order = np.argsort(-scores, kind="stable")
         boxes, scores = boxes[order], scores[order]
-        ious = iou_matrix(boxes, gt)
+        outcome, by = _match_image(boxes, gt, ign, iou)
         hit = np.full(len(gt), np.nan)
-        outcome = np.full(len(scores), FP)
-        for k in range(len(scores)):
-            cand = np.where(~ign & np.isnan(hit) & (ious[k] >= iou), ious[k], -1.0)
-            if len(gt) and cand.max() >= 0:
-                j = int(cand.argmax())
-                hit[j] = scores[k]
-                outcome[k] = TP
-            elif len(gt) and np.any(ign & (ious[k] >= iou)):
-                outcome[k] = IGNORED
+        hit[by >= 0] = scores[by[by >= 0]]
         all_scores.append(scores)
         outcomes.append(outcome)
         matched.append(hit)
     scores = np.concatenate(all_scores) if all_scores else np.zeros(0)
     outcome = np.concatenate(outcomes) if outcomes else np.zeros(0, int)
     return scores, outcome, matched, n_pos
+
+
+def _match_image(
+    boxes: np.ndarray, gt: np.ndarray, ignore: np.ndarray, iou: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """One image's matching (see :func:`match`), ``boxes`` best first: each box's outcome, and
+    for each true box the index of the box that matched it, or -1."""
+    ious = iou_matrix(boxes, gt)
+    by = np.full(len(gt), -1)
+    outcome = np.full(len(boxes), FP)
+    for k in range(len(boxes)):
+        cand = np.where(~ignore & (by < 0) & (ious[k] >= iou), ious[k], -1.0)
+        if len(gt) and cand.max() >= 0:
+            by[int(cand.argmax())] = k
+            outcome[k] = TP
+        elif len(gt) and np.any(ignore & (ious[k] >= iou)):
+            outcome[k] = IGNORED
+    return outcome, by
 
 
 def ap_from_matches(scores: np.ndarray, outcome: np.ndarray, n_pos: int) -> float:
@@ -198,23 +208,17 @@ def centre_errors(
     """Pixels between each found box's centre and its true box's, for the boxes at least
     ``min_visible_fraction`` visible that a detection at ``score_threshold`` overlaps by
     ``iou``: the box centre is where the surface point is deprojected, so this is the error
-    the detector hands to localisation."""
+    the detector hands to localisation. Boxes are matched as for :func:`recall_at`."""
     errors = []
     for i, (dets, gt) in enumerate(zip(detections, ground_truth, strict=True)):
         boxes, scores = _as_dets(dets)
-        boxes = boxes[scores >= score_threshold]
+        order = np.argsort(-scores, kind="stable")
+        boxes = boxes[order][scores[order] >= score_threshold]
         gt = np.asarray(gt, np.float64).reshape(-1, 4)
-        use = np.asarray(visible_fraction[i]) >= min_visible_fraction
-        if ignore is not None:
-            use &= ~np.asarray(ignore[i], bool)
-        if not len(boxes) or not use.any():
-            continue
-        ious = iou_matrix(gt[use], boxes)
-        best = ious.argmax(axis=1)
-        hit = ious[np.arange(len(best)), best] >= iou
-        d = (gt[use][hit, :2] + gt[use][hit, 2:]) / 2 - (
-            boxes[best[hit], :2] + boxes[best[hit], 2:]
-        ) / 2
+        ign = np.zeros(len(gt), bool) if ignore is None else np.asarray(ignore[i], bool)
+        _, by = _match_image(boxes, gt, ign, iou)
+        use = (np.asarray(visible_fraction[i]) >= min_visible_fraction) & (by >= 0)
+        d = (gt[use, :2] + gt[use, 2:]) / 2 - (boxes[by[use], :2] + boxes[by[use], 2:]) / 2
         errors.extend(np.hypot(d[:, 0], d[:, 1]))
     return np.asarray(errors, np.float64)
 

@@ -102,3 +102,10 @@ def test_centre_errors_of_found_well_visible_boxes():
     assert sorted(centre_errors(dets, gt, vf, score_threshold=0.05)) == pytest.approx([0, 5])
     # a box shifted by its own width overlaps nothing: no error, not a huge one
     assert len(centre_errors([[(shifted(A, 40), 0.9)]], [np.array([A])], [np.array([1.0])])) == 0
+
+
+def test_a_box_two_fruit_overlap_is_one_fruits_centre_error():
+    # two true boxes 4 px apart and one detection on the first: one match, one error
+    gt = [np.array([A, shifted(A, 4)])]
+    errors = centre_errors([[(A, 0.9)]], gt, [np.array([1.0, 1.0])])
+    assert errors.tolist() == [0.0]
