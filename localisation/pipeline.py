@@ -75,12 +75,12 @@ def perceive(
     rejected: dict[str, list[CameraSight]] = {}
     t0 = time.perf_counter()
 
-    def step(cam: str) -> _CameraStep:
+    def camera(cam: str) -> _CameraStep:
         return _camera(frames.get(cam), detector, surface_config)
 
-    eih = executor.submit(step, "eih") if executor is not None else None
-    steps = {"fix": step("fix")}
-    steps["eih"] = eih.result() if eih is not None else step("eih")
+    eih = executor.submit(camera, "eih") if executor is not None else None
+    steps = {"fix": camera("fix")}
+    steps["eih"] = eih.result() if eih is not None else camera("eih")
     for cam, step in steps.items():
         detections[cam], sights[cam], rejected[cam] = step.detections, step.good, step.bad
         timings[f"detect_{cam}"], timings[f"surface_{cam}"] = step.detect_ms, step.surface_ms
