@@ -30,7 +30,7 @@ FLOAT_MODEL = Path(__file__).resolve().parent / "models" / "orange_detector.onnx
 """The shipped orange detector as trained (YOLOv8 layout, one class ``orange``), in float: what
 ``pickpoint train-detector`` writes and ``export-detector`` and ``quantize-detector`` read."""
 
-DEFAULT_MODEL = FLOAT_MODEL.with_name("orange_detector_int8.onnx")
+DEFAULT_MODEL = FLOAT_MODEL.with_name(f"{FLOAT_MODEL.stem}_int8.onnx")
 """The detector the cell runs: :data:`FLOAT_MODEL` in 8-bit integers
 (``localisation.detector_quantize``), 0.84× its inference time at the same held-out recall."""
 

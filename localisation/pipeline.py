@@ -128,16 +128,8 @@ def _camera(frame: RGBDFrame | None, detector: Detector, config: SurfaceConfig) 
     t0 = time.perf_counter()
     detections = detector.detect(frame.color) if frame is not None else []
     t1 = time.perf_counter()
-    good, bad = _surface_points(detections, frame, config)
-    return _CameraStep(detections, good, bad, (t1 - t0) * 1e3, (time.perf_counter() - t1) * 1e3)
-
-
-def _surface_points(
-    detections: list[Detection], frame: RGBDFrame | None, config: SurfaceConfig
-) -> tuple[list[CameraSight], list[CameraSight]]:
-    """The detections with a surface point, and those without."""
     good, bad = [], []
     for det in detections:
         s = CameraSight(det, frame_surface_point(det, frame, config))
         (good if isinstance(s.surface, SurfacePoint) else bad).append(s)
-    return good, bad
+    return _CameraStep(detections, good, bad, (t1 - t0) * 1e3, (time.perf_counter() - t1) * 1e3)

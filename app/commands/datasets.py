@@ -26,10 +26,15 @@ log = logging.getLogger(__name__)
 
 DEFAULT_DATA = Path("/tmp/pickpoint-data")
 MODELS = Path(__file__).resolve().parents[2] / "localisation" / "models"
-FLOAT_NAME, INT8_NAME = "orange_detector.onnx", "orange_detector_int8.onnx"
+FLOAT_MODEL = MODELS / "orange_detector.onnx"  # localisation.detection's, without importing it
 # what quantising can fail with, short of a bug: bad files, a model that is not a float
 # detector, onnxruntime's and onnx's refusals
 QUANTIZE_ERRORS = (OSError, ValueError, RuntimeError)
+
+
+def int8_of(model: Path) -> Path:
+    """Where the 8-bit version of the float detector ``model`` goes: ``NAME_int8.onnx``."""
+    return model.with_name(f"{model.stem}_int8.onnx")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -77,7 +82,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     t.add_argument(
         "--out",
         type=Path,
-        default=MODELS / FLOAT_NAME,
+        default=FLOAT_MODEL,
         help="the float ONNX file; its metadata JSON goes beside it, and its 8-bit version "
         "(NAME_int8.onnx) too (default: the shipped model)",
     )
@@ -91,7 +96,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "check that it still gives the same boxes' scores at the old size, and score it on the "
         "held-out set when that is there. The JSON beside the model records the export.",
     )
-    e.add_argument("--model", type=Path, default=MODELS / FLOAT_NAME, help="input")
+    e.add_argument("--model", type=Path, default=FLOAT_MODEL, help="input")
     e.add_argument("--out", type=Path, help="output ONNX (default: replace --model)")
     e.add_argument(
         "--imgsz", type=int, nargs=2, metavar=("H", "W"), default=None, help="default 256 320"
@@ -109,8 +114,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         "float, and score both models on DIR/heldout when that is there. The JSON beside the "
         "output records how and the scores.",
     )
-    q.add_argument("--model", type=Path, default=MODELS / FLOAT_NAME, help="the float model")
-    q.add_argument("--out", type=Path, default=MODELS / INT8_NAME, help="the 8-bit model")
+    q.add_argument("--model", type=Path, default=FLOAT_MODEL, help="the float model")
+    q.add_argument("--out", type=Path, default=int8_of(FLOAT_MODEL), help="the 8-bit model")
     q.add_argument(
         "--data",
         metavar="DIR",
@@ -235,9 +240,8 @@ def run_train(args: argparse.Namespace) -> int:
     )
     for name, r in result["per_scenario"].items():
         print(f"  {name:12s} AP50 {r['ap50']:.4f}  recall {r['recall_visible']:.4f}")
-    int8 = out.with_name(f"{out.stem}_int8.onnx")
     try:
-        return quantize_and_score(out, int8, train_dir, heldout_dir, summary["command"])
+        return quantize_and_score(out, int8_of(out), train_dir, heldout_dir, summary["command"])
     except QUANTIZE_ERRORS as e:
         print(f"pickpoint train-detector: {out} is trained, but quantising it failed: {e}")
         return 1
@@ -364,7 +368,7 @@ def run_export(args: argparse.Namespace) -> int:
     write_atomic(out.with_suffix(".json"), json.dumps(summary, indent=2, default=float) + "\n")
     print(
         f"  the cell runs its 8-bit version: quantise it again with "
-        f"pickpoint quantize-detector --model {out} --out {out.with_name(out.stem + '_int8.onnx')}"
+        f"pickpoint quantize-detector --model {out} --out {int8_of(out)}"
     )
     return 0
 

@@ -119,3 +119,10 @@ def test_cli_quantises_scores_both_and_refuses_bad_input(rendered, tmp_path, cap
     assert main([*base, "--model", str(out), "--out", str(out)]) == 2
     assert "the float model itself" in capsys.readouterr().out
     assert not (tmp_path / "x.onnx").exists() and not (tmp_path / "y.onnx").exists()
+
+
+def test_the_commands_default_models_are_the_ones_the_cell_loads():
+    from app.commands import datasets
+
+    assert datasets.FLOAT_MODEL == FLOAT_MODEL
+    assert datasets.int8_of(datasets.FLOAT_MODEL) == DEFAULT_MODEL
