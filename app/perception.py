@@ -29,9 +29,10 @@ from localisation.types import RGBDFrame
 from robot.arm import ArmError
 from robot.cameras import CameraError
 
+from .supervisor import ErrorLog, Supervised
+
 log = logging.getLogger(__name__)
 
-ERROR_LOG_INTERVAL_S = 10.0  # a persisting failure is logged again at most this often
 STALE_AFTER_S = 5.0  # no cycle for this long: perception counts as stalled
 RATE_WINDOW_S = 5.0
 
@@ -135,20 +136,16 @@ class PerceptionLoop:
         self.cycle_rate = RateMeter()
         self.camera_rate = {k: RateMeter() for k in cameras}
         self.last_frame_at: dict[str, float] = {}
-        self.errors = 0
-        self.last_error: str | None = None
-        self.last_error_at: float | None = None
+        self.failures = ErrorLog(log, "perception failed")
         self._timings: deque[dict[str, float]] = deque(maxlen=50)
         self._new = threading.Condition()
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
-        self._logged_at = 0.0
+        self.thread = Supervised("perception", self._run)
+        self._stop = self.thread.stopping
 
     def start(self) -> None:
         if self.parallel_cameras:
             self._executor = ThreadPoolExecutor(1, thread_name_prefix="perception-eih")
-        self._thread = threading.Thread(target=self._run, name="perception", daemon=True)
-        self._thread.start()
+        self.thread.start()
         log.info(
             "perception loop started (at most %.0f Hz, cameras %s)",
             1 / self.period,
@@ -156,11 +153,7 @@ class PerceptionLoop:
         )
 
     def stop(self, timeout: float = 5.0) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout)
-            if self._thread.is_alive():
-                log.warning("the perception loop did not stop within %.0f s", timeout)
+        self.thread.stop(timeout)
         if self._executor is not None:
             self._executor.shutdown(wait=False, cancel_futures=True)
         with self._new:
@@ -168,7 +161,11 @@ class PerceptionLoop:
 
     @property
     def running(self) -> bool:
-        return self._thread is not None and self._thread.is_alive()
+        return self.thread.alive
+
+    @property
+    def last_error(self) -> str | None:
+        return self.failures.last_error
 
     @property
     def stalled(self) -> bool:
@@ -199,26 +196,27 @@ class PerceptionLoop:
             "camera_hz": {k: round(m.hz, 2) for k, m in self.camera_rate.items()},
             "timings_ms": {k: round(statistics.median(t[k] for t in timings), 3) for k in keys},
             "seq": self.latest.seq if self.latest else None,
-            "errors": self.errors,
-            "last_error": self.last_error,
-            "last_error_at": self.last_error_at,
+            "errors": self.failures.errors,
+            "last_error": self.failures.last_error,
+            "last_error_at": self.failures.last_error_at,
         }
 
-    def _run(self) -> None:
-        seq = 0
-        while not self._stop.is_set():
+    def _run(self, stop: threading.Event) -> None:
+        seq = self.latest.seq if self.latest else 0  # a restarted loop goes on counting
+        while not stop.is_set():
             t_start = time.monotonic()
             try:
                 snapshot = self._cycle(seq + 1)
             except Exception as e:  # a camera or the arm is down: keep trying, visibly
-                self._failed(e)
-                self._stop.wait(0.5)
+                # a camera or the arm going away is reported as such; anything else is a bug
+                self.failures.report(e, trace=not isinstance(e, CameraError | ArmError))
+                stop.wait(0.5)
                 continue
             seq = snapshot.seq
             with self._new:
                 self.latest = snapshot
                 self._new.notify_all()
-            self._stop.wait(max(0.0, self.period - (time.monotonic() - t_start)))
+            stop.wait(max(0.0, self.period - (time.monotonic() - t_start)))
         log.info("perception loop stopped")
 
     def _cycle(self, seq: int) -> PerceptionSnapshot:
@@ -244,14 +242,3 @@ class PerceptionLoop:
         self.cycle_rate.tick()
         fruits = [fruit_view(k, f) for k, f in enumerate(result.fruits)]
         return PerceptionSnapshot(seq, started, time.time(), frames, result, capture_ms, fruits)
-
-    def _failed(self, e: Exception) -> None:
-        self.errors += 1
-        message = f"{type(e).__name__}: {e}"
-        now = time.monotonic()
-        if message != self.last_error or now - self._logged_at > ERROR_LOG_INTERVAL_S:
-            # a camera or the arm going away is reported as such; anything else is a bug
-            trace = not isinstance(e, CameraError | ArmError)
-            log.error("perception failed (%d so far): %s", self.errors, message, exc_info=trace)
-            self._logged_at = now
-        self.last_error, self.last_error_at = message, time.time()

@@ -21,6 +21,7 @@ from robot.visual import arm_poses
 from .recorder import Recorder
 from .recording import FLUSH_EVERY_S
 from .scene_data import CameraView
+from .supervisor import Supervised
 
 log = logging.getLogger(__name__)
 
@@ -43,25 +44,23 @@ class RigSampler:
         self.recorder, self.lock, self.host, self.port = recorder, lock, host, port
         self.period, self.image_period = 1.0 / joint_hz, 1.0 / image_hz
         self.kin = FR3Kinematics()
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name="rig-recorder", daemon=True)
+        self.thread = Supervised("rig-recorder", self._run)  # a failure restarts it, logged
         self.frames = 0
 
     def start(self) -> None:
-        self._thread.start()
+        self.thread.start()
 
     def stop(self, timeout: float = 10.0) -> None:
-        self._stop.set()
-        self._thread.join(timeout)
+        self.thread.stop(timeout)
 
-    def _run(self) -> None:
+    def _run(self, stop: threading.Event) -> None:
         from robot.sim.client import Mocap, RigChannel, RigError, RigUnavailable
 
         channel = RigChannel(self.host, self.port, timeout=2.0)
         hello, seqs, last_error, images_at = None, {}, None, -np.inf
         flushed_at = time.monotonic()
         try:
-            while not self._stop.wait(self.period):
+            while not stop.wait(self.period):
                 try:
                     if hello is None:
                         hello = channel.hello()

@@ -263,6 +263,10 @@ class Runtime:
             out.append(f"perception has not finished a cycle lately (last error: {p.last_error})")
         if self.telemetry is not None and self.telemetry.robot_error:
             out.append(f"robot: {self.telemetry.robot_error}")
+        for thread in (self.perception, self.telemetry, self.scene):  # app.supervisor
+            problem = thread.thread.problem() if thread is not None else None
+            if problem:
+                out.append(problem)
         return out
 
     # ------------------------------------------------------------------ motions

@@ -25,6 +25,7 @@ from robot.visual import arm_poses
 from . import scene_names as N
 from .perception import RateMeter
 from .scene_data import SceneSources, cameras_of, fruits_of, match_truth
+from .supervisor import ErrorLog, Supervised
 
 log = logging.getLogger(__name__)
 
@@ -32,7 +33,6 @@ IMAGE_WIDTH = 320  # px of the images shown in the frusta (the frames are 640 wi
 ROBOT_COLOUR = (225, 225, 228)
 HAND_COLOUR = (60, 60, 64)
 POINT_SIZE = 0.004  # m
-ERROR_LOG_INTERVAL_S = 10.0
 
 
 def _pose(T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -73,10 +73,8 @@ class Scene3D:
         self._plan: dict | None = None
         self._plan_drawn: dict | None = None
         self._seq: int | None = None
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
-        self._logged_at = 0.0
-        self.errors = 0
+        self.thread = Supervised("scene", self._run)
+        self.failures = ErrorLog(log, "3D scene update failed")
 
     @property
     def port(self) -> int | None:
@@ -93,14 +91,11 @@ class Scene3D:
 
         self.server = viser.ViserServer(host=self.host, port=self.requested_port, verbose=False)
         self._build_static()
-        self._thread = threading.Thread(target=self._run, name="scene", daemon=True)
-        self._thread.start()
+        self.thread.start()
         log.info("3D scene at http://%s:%d/ (%.0f Hz)", self.host, self.port, 1 / self.period)
 
     def stop(self, timeout: float = 5.0) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout)
+        self.thread.stop(timeout)
         if self.server is not None:
             self.server.stop()
 
@@ -153,22 +148,18 @@ class Scene3D:
 
     # ------------------------------------------------------------------ updating
 
-    def _run(self) -> None:
+    def _run(self, stop: threading.Event) -> None:
         next_t = time.monotonic()
-        while not self._stop.is_set():
+        while not stop.is_set():
             try:
                 self.update()
             except Exception as e:  # logged (rate-limited); the next tick tries again
-                self.errors += 1
-                now = time.monotonic()
-                if now - self._logged_at > ERROR_LOG_INTERVAL_S:
-                    log.exception("3D scene update failed (%d so far): %s", self.errors, e)
-                    self._logged_at = now
+                self.failures.report(e)
             next_t += self.period
             now = time.monotonic()
             if next_t < now:
                 next_t = now
-            self._stop.wait(next_t - now)
+            stop.wait(next_t - now)
 
     def update(self) -> None:
         """One redraw (the thread calls it; a test may too)."""

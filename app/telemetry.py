@@ -4,7 +4,9 @@ events (to every WebSocket client) while anyone listens.
 
 The arm's state is read every tick; the gripper's width, which franky reads over the network
 from the hand, every ``gripper_every`` ticks. Ticks follow absolute deadlines, so the rate
-holds when a tick runs long (a missed tick is skipped, not queued).
+holds when a tick runs long (a missed tick is skipped, not queued). A failed read of the robot
+is shown as ``robot_error``; anything else that fails ends the loop's body, which its
+supervisor (:mod:`app.supervisor`) logs and restarts, and ``/health`` names meanwhile.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ from collections.abc import Callable
 
 from .events import EventBus
 from .perception import PerceptionLoop, RateMeter
+from .supervisor import Supervised
 
 log = logging.getLogger(__name__)
 
@@ -59,19 +62,15 @@ class TelemetryLoop:
         self.robot_error: str | None = None
         self.rate = RateMeter()
         self._gripper_width: float | None = None
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
+        self.thread = Supervised("telemetry", self._run)
         self.motion_lock = motion_lock
         self._last_reconnect = 0.0
 
     def start(self) -> None:
-        self._thread = threading.Thread(target=self._run, name="telemetry", daemon=True)
-        self._thread.start()
+        self.thread.start()
 
     def stop(self, timeout: float = 5.0) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout)
+        self.thread.stop(timeout)
 
     def message(self) -> dict:
         """The telemetry payload now."""
@@ -88,10 +87,10 @@ class TelemetryLoop:
             "fruits": snap.fruits if snap else [],
         }
 
-    def _run(self) -> None:
+    def _run(self, stop: threading.Event) -> None:
         tick = 0
         next_t = time.monotonic()
-        while not self._stop.is_set():
+        while not stop.is_set():
             self._sample(tick)
             self.rate.tick()
             if self.events.subscribers:
@@ -101,7 +100,7 @@ class TelemetryLoop:
             now = time.monotonic()
             if next_t < now:  # fell behind: skip the missed ticks
                 next_t = now + self.period - (now - next_t) % self.period
-            self._stop.wait(next_t - now)
+            stop.wait(next_t - now)
 
     def _reconnect(self) -> None:
         """A lost robot (libfranka's link timed out; the rig restarted): connect again, at
