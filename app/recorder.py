@@ -267,6 +267,10 @@ class Recorder:
         self.rec.flush(timeout_sec=2.0)
 
     def close(self) -> None:
-        self.rec.flush(timeout_sec=5.0)
-        self.rec.disconnect()
+        """Flush and end the file (its footer); the stream is let go even when the flush
+        fails (a full disk times it out), and then the flush's error is raised."""
+        try:
+            self.rec.flush(timeout_sec=5.0)
+        finally:
+            self.rec.disconnect()
         log.info("recording closed: %s", self.path)

@@ -5,7 +5,9 @@ service (or a command) already has, so recording never slows the loops.
   ``hz`` from the telemetry's robot view, each new perception snapshot (camera poses, colour and
   boxes and the fruit clouds at most ``image_hz``, depth at most ``depth_hz``, fruits, G,
   truth, timings), and every
-  event (harvest state, plans, attempts, stops) as it happens. Flushed every second.
+  event (harvest state, plans, attempts, stops) as it happens. Flushed every second; the disk
+  rules of :mod:`app.recording_quota` hold (a cap per file, a cap for the folder, an age
+  limit, a free-space minimum), and its thread is supervised (:mod:`app.supervisor`).
 - :func:`record_command` (``collect``, ``trial``, ``calibrate``): the arm's joints, the rig's
   own cameras and truth over the rig channel, and the command's progress messages, into
   ``<recordings>/<command>-<time>.rrd``; the command's logic is untouched.
@@ -29,11 +31,15 @@ from robot.visual import arm_poses
 
 from . import scene_names as N
 from .recorder import Recorder
+from .recording_quota import Quota, free_bytes, low_disk, prune
 from .scene_data import SceneSources, cameras_of, fruits_of, match_truth
+from .supervisor import ErrorLog, Supervised, describe
 
 log = logging.getLogger(__name__)
 
 FLUSH_EVERY_S = 1.0
+PRUNE_EVERY_S = 60.0
+FULL_BELOW_BYTES = 1_000_000  # a flush failing with less free than this: the disk is full
 
 
 def event_text(kind: str, data) -> tuple[str, str]:
@@ -59,62 +65,157 @@ def event_text(kind: str, data) -> tuple[str, str]:
 
 
 class SessionRecording:
-    """See the module docstring. Call :meth:`on_event` from the event bus (a listener)."""
+    """See the module docstring. Call :meth:`on_event` from the event bus (a listener).
+
+    Args:
+        recorder: an open :class:`Recorder`, or the path of the file to open in :meth:`start`
+            (after the quota's checks: a disk short of space opens nothing).
+        quota: the disk rules (:mod:`app.recording_quota`): past recordings are pruned when it
+            starts and every PRUNE_EVERY_S; a file over ``file_max_bytes`` is closed and the
+            session goes on in ``<name>-part<n>.rrd``; free space below ``min_free_bytes``
+            (checked each flush) stops the recording, closed whole. :attr:`stopped` says why.
+    """
 
     def __init__(
         self,
-        recorder: Recorder,
+        recorder: Recorder | Path,
         kinematics,
         sources: SceneSources,
         *,
         hz: float = 25.0,
         image_hz: float = 2.0,
         depth_hz: float = 0.1,
+        quota: Quota | None = None,
+        name: str = "serve",
     ):
-        self.recorder, self.kin, self.sources = recorder, kinematics, sources
+        self.recorder = recorder if isinstance(recorder, Recorder) else None
+        self._first = self.recorder.path if self.recorder else Path(recorder)
+        self._path, self.part, self.name = self._first, 1, name
+        self.kin, self.sources = kinematics, sources
+        self.quota = quota or Quota()
         self.period = 1.0 / hz
         self.image_period = 1.0 / image_hz if image_hz > 0 else np.inf
         self.depth_period = 1.0 / depth_hz if depth_hz > 0 else np.inf
         self._events: queue.SimpleQueue = queue.SimpleQueue()
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
+        self.thread = Supervised("recorder", self._run)
+        self.failures = ErrorLog(log, "recording a sample failed")
+        self.stopped: str | None = None  # why the recording stopped before the session ended
         self._robot_t: float | None = None
         self._seq: int | None = None
-        self._image_at = {k: -np.inf for k in N.CAMERA_KEYS}
-        self._depth_at = {k: -np.inf for k in N.CAMERA_KEYS}
+        self._reset_rates()
+        self._pruned_at = time.monotonic()
         self.samples = 0
-        self.errors = 0
 
     @property
     def path(self) -> Path:
-        return self.recorder.path
+        """The file being written (the last one, once stopped)."""
+        return self._path
+
+    @property
+    def folder(self) -> Path:
+        return self._path.parent
+
+    def problem(self) -> str | None:
+        """What ``/health`` should say about the recording, or None."""
+        if self.stopped is not None:
+            return f"recording stopped: {self.stopped}"
+        return self.thread.problem()
 
     def start(self) -> None:
-        self._thread = threading.Thread(target=self._run, name="recorder", daemon=True)
-        self._thread.start()
+        self.folder.mkdir(parents=True, exist_ok=True)
+        prune(self.folder, self.quota, keep=[self._path])
+        self._pruned_at = time.monotonic()
+        why = low_disk(self.folder, self.quota)
+        if why is not None:
+            self._end(why, close=False)
+            return
+        if self.recorder is None:
+            self.recorder = Recorder(self._path, name=self.name)
+        self.thread.start()
 
     def stop(self, timeout: float = 10.0) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout)
-        self.sample()  # what came in since the last tick
-        self.recorder.close()
+        if not self.thread.stop(timeout) or self.recorder is None:
+            return  # still writing (stuck in rerun): leave the recorder to it
+        try:
+            self.sample()  # what came in since the last tick
+        except Exception as e:
+            self.failures.report(e)
+        self._close()
 
     def on_event(self, kind: str, data) -> None:
-        self._events.put((time.time(), kind, data))
+        if self.recorder is not None:
+            self._events.put((time.time(), kind, data))
 
-    def _run(self) -> None:
+    def _run(self, stop: threading.Event) -> None:
         flushed = time.monotonic()
-        while not self._stop.wait(self.period):
+        while not stop.wait(self.period):
             try:
                 self.sample()
-            except Exception:  # logged; recording goes on with the next sample
-                self.errors += 1
-                if self.errors <= 3 or self.errors % 100 == 0:
-                    log.exception("recording a sample failed (%d so far)", self.errors)
+            except Exception as e:  # logged; recording goes on with the next sample
+                self.failures.report(e)
             if time.monotonic() - flushed >= FLUSH_EVERY_S:
-                self.recorder.flush()
                 flushed = time.monotonic()
+                if not (self._within_quota() and self._flush()):
+                    return
+
+    def _flush(self) -> bool:
+        """Flush; False when a full disk stopped the recording (any other failure raises: the
+        supervisor restarts the loop)."""
+        try:
+            self.recorder.flush()
+        except Exception:  # a full disk times rerun's flush out: say so, and stop
+            free = free_bytes(self.folder)
+            if free < max(self.quota.min_free_bytes, FULL_BELOW_BYTES):
+                self._end(f"the disk is full ({free / 1e6:.1f} MB free); the file may be cut")
+                return False
+            raise
+        return True
+
+    def _within_quota(self) -> bool:
+        """Stop for the disk, go on in a new file, prune: False when the recording stopped."""
+        why = low_disk(self.folder, self.quota)
+        if why is not None:
+            self._end(why)
+            return False
+        cap = self.quota.file_max_bytes
+        if cap is not None and self._size() >= cap:
+            self._next_part()
+        if time.monotonic() - self._pruned_at >= PRUNE_EVERY_S:
+            self._pruned_at = time.monotonic()
+            prune(self.folder, self.quota, keep=[self._path])
+        return True
+
+    def _size(self) -> int:
+        try:
+            return self._path.stat().st_size
+        except OSError:
+            return 0
+
+    def _next_part(self) -> None:
+        self._close()
+        self.part += 1
+        self._path = self._first.with_name(f"{self._first.stem}-part{self.part}.rrd")
+        log.info("the recording reached its cap: the session goes on in %s", self._path.name)
+        self.recorder = Recorder(self._path, name=self.name)
+        self._reset_rates()  # the new file gets its own first images and depth
+        prune(self.folder, self.quota, keep=[self._path])
+
+    def _end(self, why: str, *, close: bool = True) -> None:
+        self.stopped = why
+        log.error("recording stopped: %s (the service goes on; %s)", why, self._path.name)
+        if close:
+            self._close()
+        self.recorder = None
+
+    def _close(self) -> None:
+        try:
+            self.recorder.close()
+        except Exception as e:
+            log.error("closing the recording %s failed: %s", self._path.name, describe(e))
+
+    def _reset_rates(self) -> None:
+        self._image_at = {k: -np.inf for k in N.CAMERA_KEYS}
+        self._depth_at = {k: -np.inf for k in N.CAMERA_KEYS}
 
     def sample(self) -> None:
         """Log what is new since the last call."""

@@ -192,17 +192,18 @@ class Runtime:
             self.events.listen(self.scene.on_event)
             self._stack.callback(self.events.unlisten, self.scene.on_event)
         if s.record:
-            from .recorder import Recorder, session_file
+            from .recorder import session_file
             from .recording import SessionRecording
+            from .recording_quota import Quota
 
-            recorder = Recorder(session_file(s.recordings_dir, self.session_id), name="serve")
             self.recording = SessionRecording(
-                recorder,
+                session_file(s.recordings_dir, self.session_id),  # opened if the disk allows
                 FR3Kinematics(),
                 sources,
                 hz=s.record_hz,
                 image_hz=s.record_images_hz,
                 depth_hz=s.record_depth_hz,
+                quota=Quota.of(s),
             )
             self.recording.start()
             self._stack.callback(self.recording.stop)
@@ -267,6 +268,9 @@ class Runtime:
             problem = thread.thread.problem() if thread is not None else None
             if problem:
                 out.append(problem)
+        problem = self.recording.problem() if self.recording is not None else None
+        if problem:
+            out.append(problem)
         return out
 
     # ------------------------------------------------------------------ motions

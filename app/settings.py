@@ -109,6 +109,25 @@ class Settings(BaseSettings):
     record_depth_hz: float = Field(
         0.1, ge=0.0, le=30.0, description="depth images, Hz (each 0.6 MB per camera)"
     )
+    # What recordings may take of the disk (app.recording_quota); None: no limit.
+    record_max_bytes: int | None = Field(
+        2_000_000_000,
+        ge=10_000_000,
+        description="one recording file at most, bytes: a longer session goes on in a new file",
+    )
+    recordings_max_bytes: int | None = Field(
+        20_000_000_000,
+        ge=10_000_000,
+        description="all recordings in recordings_dir, bytes: past ones go, oldest first",
+    )
+    recordings_max_age_days: float | None = Field(
+        None, gt=0.0, description="past recordings older than this are deleted"
+    )
+    recordings_min_free_bytes: int = Field(
+        1_000_000_000,
+        ge=0,
+        description="free space a recording leaves on its disk: below it, recording stops",
+    )
 
     @field_validator("viewer_tokens", "operator_tokens", "cors_origins", "methods", mode="before")
     @classmethod
