@@ -26,6 +26,25 @@ from .onnx_graphs import GRAPH_INPUT
 TRUSTED_PREFIXES = ("sklearn.",)
 
 
+class ModelError(ValueError):
+    """A saved learner's ``meta.json`` cannot be used: unreadable, not JSON, not an object."""
+
+
+def read_meta(folder: Path) -> dict:
+    """A saved learner's ``meta.json``. Raises :class:`FileNotFoundError` when there is none
+    (not trained) and :class:`ModelError`, naming the file and the cause, when it is corrupt."""
+    path = Path(folder) / "meta.json"
+    try:
+        meta = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise
+    except (OSError, UnicodeDecodeError, ValueError, RecursionError) as e:
+        raise ModelError(f"{path} cannot be read as JSON: {e}") from None
+    if not isinstance(meta, dict):
+        raise ModelError(f"{path} holds a JSON {type(meta).__name__}, not an object")
+    return meta
+
+
 def save_learner(learner: LearnedLocaliser, directory: Path, extra: dict | None = None) -> Path:
     """Write ``learner`` (fitted) to ``directory/<name>/``; returns that folder.
 
@@ -69,7 +88,7 @@ def load_learner(folder: Path) -> LearnedLocaliser:
     import skops.io as sio
 
     folder = Path(folder)
-    meta = json.loads((folder / "meta.json").read_text())
+    meta = read_meta(folder)
     path = folder / "model.skops"
     untrusted = sio.get_untrusted_types(file=path)
     bad = [t for t in untrusted if not t.startswith(TRUSTED_PREFIXES)]
@@ -95,7 +114,7 @@ class OnnxLearner:
         from .onnx_graphs import fill_input, graph_input, input_width
 
         folder = Path(folder)
-        self.meta = json.loads((folder / "meta.json").read_text())
+        self.meta = read_meta(folder)
         self.name = self.meta["method"]
         opts = ort.SessionOptions()
         opts.intra_op_num_threads = 1

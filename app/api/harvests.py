@@ -11,6 +11,7 @@ from fastapi import APIRouter, Query
 from fastapi.responses import Response
 
 from ..store import AttemptFilter
+from ..store.repository import INT64_MAX
 from .auth import VIEWER_ERRORS, Viewer
 from .deps import RuntimeDep
 from .schemas import AttemptOut, Attempts
@@ -37,11 +38,22 @@ CSV_COLUMNS = [
 ]
 
 
+UTC_MIN = dt.datetime.min.replace(tzinfo=dt.UTC)
+UTC_MAX = dt.datetime.max.replace(tzinfo=dt.UTC)
+
+
 def _utc(t: dt.datetime | None) -> dt.datetime | None:
-    """A query time; one without a zone is taken as UTC."""
+    """A query time; one without a zone is taken as UTC. A time whose UTC instant lies beyond
+    what a datetime holds (e.g. 9999-12-31T23:59-01:00) is taken as the nearest one it holds:
+    as a bound it selects the same attempts."""
     if t is None:
         return None
-    return t.replace(tzinfo=dt.UTC) if t.tzinfo is None else t.astimezone(dt.UTC)
+    if t.tzinfo is None:
+        return t.replace(tzinfo=dt.UTC)
+    try:
+        return t.astimezone(dt.UTC)
+    except OverflowError:
+        return UTC_MAX if t.year == dt.MAXYEAR else UTC_MIN
 
 
 def attempt_out(a) -> AttemptOut:
@@ -87,11 +99,11 @@ def harvests(
     runtime: RuntimeDep,
     method: str | None = None,
     outcome: str | None = None,
-    job_id: int | None = None,
+    job_id: Annotated[int | None, Query(ge=1, le=INT64_MAX)] = None,
     since: Annotated[dt.datetime | None, Query(description="started at or after (UTC)")] = None,
     until: Annotated[dt.datetime | None, Query(description="started before (UTC)")] = None,
     limit: Annotated[int, Query(ge=1, le=10_000)] = 1000,
-    offset: Annotated[int, Query(ge=0)] = 0,
+    offset: Annotated[int, Query(ge=0, le=INT64_MAX)] = 0,
     format: Literal["json", "csv"] = "json",
 ):
     """Attempts in the order they started (metres, mm for ``error_mm``, seconds)."""

@@ -2,47 +2,80 @@
 
 from __future__ import annotations
 
-import json
+import logging
 
 from fastapi import APIRouter, HTTPException
+from pydantic import ValidationError
 
 from localisation.evaluation import PAPER_MED_MM
 from localisation.learners import LEARNERS
+from localisation.serving import ModelError, read_meta
 
 from ..training import DatasetNotFound
 from .auth import OPERATOR_ERRORS, VIEWER_ERRORS, Operator, Viewer
 from .deps import RuntimeDep
 from .schemas import Learner, Models, TrainIn, TrainingTask, problem
 
+log = logging.getLogger(__name__)
 router = APIRouter(prefix="/models", tags=["models"], responses=VIEWER_ERRORS)
 
 
 def learner(runtime, method: str) -> Learner:
+    """What the models folder holds for ``method``: no model, a model (with its held-out
+    MED), or a model whose ``meta.json`` is corrupt, listed as broken with the reason."""
     folder = runtime.methods.model_folder(method)
+    untrained = {"saved": None, "dataset": None, "n_samples": None}
     try:
-        meta = json.loads((folder / "meta.json").read_text())
+        meta = read_meta(folder)
     except FileNotFoundError:
         return Learner(
             method=method,
             trained=False,
             path=None,
-            saved=None,
-            dataset=None,
-            n_samples=None,
+            paper_med_mm=PAPER_MED_MM.get(method),
+            **untrained,
+        )
+    except ModelError as e:
+        return _broken(method, folder, str(e), untrained)
+    try:
+        held_out = _section(meta, "evaluation")
+        return Learner(
+            method=method,
+            trained=True,
+            path=str(folder),
+            saved=meta.get("saved"),
+            dataset=meta.get("dataset"),
+            n_samples=_section(meta, "training").get("n_samples"),
+            med_mm=held_out.get("med_mm"),
+            med_mm_sd=held_out.get("med_mm_sd"),
+            splits=held_out.get("splits"),
             paper_med_mm=PAPER_MED_MM.get(method),
         )
-    held_out = meta.get("evaluation") or {}
+    except (ModelError, ValidationError) as e:
+        why = e if isinstance(e, ModelError) else _fields(e)
+        return _broken(method, folder, f"{folder / 'meta.json'}: {why}", untrained)
+
+
+def _section(meta: dict, key: str) -> dict:
+    value = meta.get(key) or {}
+    if not isinstance(value, dict):
+        raise ModelError(f"{key!r} is a JSON {type(value).__name__}, not an object")
+    return value
+
+
+def _fields(e: ValidationError) -> str:
+    return "; ".join(f"{'.'.join(map(str, x['loc']))}: {x['msg']}" for x in e.errors())
+
+
+def _broken(method: str, folder, why: str, untrained: dict) -> Learner:
+    log.warning("the model of %s is not usable: %s", method, why)
     return Learner(
         method=method,
-        trained=True,
+        trained=False,
         path=str(folder),
-        saved=meta.get("saved"),
-        dataset=meta.get("dataset"),
-        n_samples=(meta.get("training") or {}).get("n_samples"),
-        med_mm=held_out.get("med_mm"),
-        med_mm_sd=held_out.get("med_mm_sd"),
-        splits=held_out.get("splits"),
+        broken=why,
         paper_med_mm=PAPER_MED_MM.get(method),
+        **untrained,
     )
 
 

@@ -181,17 +181,20 @@ class Attempts(BaseModel):
 
 class Learner(BaseModel):
     method: str
-    trained: bool
+    trained: bool = Field(description="a usable trained model is in path")
     path: str | None
     saved: str | None
     dataset: str | None
     n_samples: int | None
-    med_mm: float | None = Field(
+    med_mm: Finite | None = Field(
         None, description="held-out MED on its data set (seeded 80/20 splits), mm"
     )
-    med_mm_sd: float | None = Field(None, description="spread of that MED across splits, mm")
+    med_mm_sd: Finite | None = Field(None, description="spread of that MED across splits, mm")
     splits: int | None = Field(None, description="how many splits the MED is the mean of")
     paper_med_mm: float | None = Field(None, description="the paper's Table I MED, mm")
+    broken: str | None = Field(
+        None, description="why the model in path cannot be used (its meta.json is corrupt)"
+    )
 
 
 class TrainingTask(BaseModel):

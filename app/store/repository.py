@@ -30,6 +30,13 @@ from .models import (
 log = logging.getLogger(__name__)
 
 JOB_STATUSES = ("queued", "running", "done", "failed", "cancelled")
+# SQLite's INTEGER (and PostgreSQL's BIGINT) hold 64-bit signed integers; a Python int beyond
+# them cannot even be bound (OverflowError), and no row can have such an id.
+INT64_MIN, INT64_MAX = -(2**63), 2**63 - 1
+
+
+def _int64(v: int) -> bool:
+    return INT64_MIN <= v <= INT64_MAX
 
 
 class NotFound(LookupError):
@@ -191,13 +198,16 @@ class Store:
         if f.outcome is not None:
             q = q.where(Attempt.outcome == f.outcome)
         if f.job_id is not None:
+            if not _int64(f.job_id):
+                return []  # no job has an id beyond 64 bits
             q = q.where(Attempt.job_id == f.job_id)
         if f.since is not None:
             q = q.where(Attempt.started_at >= f.since)
         if f.until is not None:
             q = q.where(Attempt.started_at < f.until)
         with self._session() as s:
-            return list(s.scalars(q.limit(f.limit).offset(f.offset)))
+            limit, offset = min(f.limit, INT64_MAX), min(f.offset, INT64_MAX)
+            return list(s.scalars(q.limit(limit).offset(offset)))
 
     # ------------------------------------------------------------------ data sets and models
 
@@ -241,7 +251,7 @@ class Store:
 
     @staticmethod
     def _get(s, model, key):
-        row = s.get(model, key)
+        row = s.get(model, key) if not isinstance(key, int) or _int64(key) else None
         if row is None:
             raise NotFound(f"no {model.__tablename__[:-1]} {key}")
         return row
