@@ -147,6 +147,8 @@ class SessionRecording:
             self._events.put((time.time(), kind, data))
 
     def _run(self, stop: threading.Event) -> None:
+        if self.recorder is None:  # a restart after a new part failed to open
+            self.recorder = Recorder(self._path, name=self.name)
         flushed = time.monotonic()
         while not stop.wait(self.period):
             try:
@@ -196,6 +198,7 @@ class SessionRecording:
         self.part += 1
         self._path = self._first.with_name(f"{self._first.stem}-part{self.part}.rrd")
         log.info("the recording reached its cap: the session goes on in %s", self._path.name)
+        self.recorder = None  # until it opens (a failure here restarts the loop, which opens it)
         self.recorder = Recorder(self._path, name=self.name)
         self._reset_rates()  # the new file gets its own first images and depth
         prune(self.folder, self.quota, keep=[self._path])
