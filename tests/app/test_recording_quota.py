@@ -21,6 +21,7 @@ from app.recorder import Recorder
 from app.recording import SessionRecording
 from app.recording_quota import BUSY_S, Quota, prune
 from app.scene_data import SceneSources, TruthFeed
+from app.settings import Settings
 from robot.kinematics import FR3Kinematics
 from tests.app import scene_fakes
 from tests.app.small_disk import small_disk
@@ -93,6 +94,26 @@ def test_prune_deletes_past_recordings_older_than_the_age_limit(tmp_path):
     assert prune(tmp_path, Quota(max_age_s=86400), keep=[current]) == [old]
     assert current.exists() and young.exists()
     assert prune(tmp_path, Quota(), keep=[]) == []  # no limits: nothing goes
+
+
+def test_a_session_recording_prunes_past_ones_as_the_settings_say_when_it_starts(
+    tmp_path, monkeypatch
+):
+    monkeypatch.setenv("PICKPOINT_RECORDINGS_MAX_BYTES", str(12 * MB))
+    monkeypatch.setenv("PICKPOINT_RECORDINGS_MAX_AGE_DAYS", "30")
+    settings = Settings(_env_file=None, rig="none", recordings_min_free_bytes=0)
+    quota = Quota.of(settings)
+    assert quota == Quota(2_000_000_000, 12 * MB, 30 * 86400.0, 0)
+    ancient = past(tmp_path, "20240101T000000Z-session1.rrd", 10, 40 * 86400)
+    older = past(tmp_path, "20250101T000000Z-session2.rrd", 7 * MB, 2 * 86400)
+    newer = past(tmp_path, "20250102T000000Z-session3.rrd", 7 * MB, 86400)
+    s = session(tmp_path / "20250103T000000Z-session4.rrd", quota)
+    s.start()
+    try:
+        assert not ancient.exists() and not older.exists()  # too old; then over the cap
+        assert newer.exists() and s.path.exists()
+    finally:
+        s.stop()
 
 
 def test_a_small_disk_stops_the_recording_before_it_fills_and_the_file_verifies(
