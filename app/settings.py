@@ -182,6 +182,16 @@ class Settings(BaseSettings):
             )
         return host
 
+    @field_validator("rig_host")
+    @classmethod
+    def _rig_on_loopback(cls, host: str | None) -> str | None:
+        if host is not None and not is_loopback(host):
+            raise ValueError(
+                f"rig_host {host!r} is not a loopback address, but the rig channel has no "
+                "access control and obeys shutdown: keep the simulated rig on 127.0.0.x"
+            )
+        return host
+
     @model_validator(mode="after")
     def _real_needs_hardware(self) -> Settings:
         if self.rig == "real":

@@ -8,12 +8,14 @@ otherwise ``pickpoint sim`` is started as a child process and stopped on exit.
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import logging
 import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -88,11 +90,8 @@ def sim_rig(
     ``host``/``port`` override the scenario's robot host and rig-channel port (e.g. to run a
     second rig on another loopback address).
     """
-    wanted = load_scenario(scenario, seed=seed)
     overrides = {k: v for k, v in (("host", host), ("rig_port", port)) if v is not None}
-    if overrides:
-        robot = wanted.robot.model_copy(update=overrides)
-        wanted = wanted.model_copy(update={"robot": robot})
+    wanted = load_scenario(scenario, seed=seed).with_robot(**overrides)  # loopback only
     channel = RigChannel(wanted.robot.host, wanted.robot.rig_port)
     try:
         hello = channel.hello()
@@ -108,9 +107,9 @@ def sim_rig(
         log.info("using the rig running at %s:%d", wanted.robot.host, wanted.robot.rig_port)
         yield _as_rig(running, channel, hello, started_here=False)
         return
-    proc = _spawn(scenario, seed, overrides, log_file)
+    proc, output = _spawn(scenario, seed, overrides, log_file)
     try:
-        hello = _wait_ready(channel, proc, start_timeout)
+        hello = _wait_ready(channel, proc, start_timeout, output)
         yield _as_rig(wanted, channel, hello, started_here=True, process=proc)
     finally:
         _stop(proc, channel)
@@ -121,7 +120,33 @@ def _as_rig(scenario, channel, hello, *, started_here, process=None) -> SimRig:
     return SimRig(scenario, channel, hello["robot_host"], intr, started_here, process)
 
 
-def _spawn(scenario, seed, overrides, log_file) -> subprocess.Popen:
+class _Output:
+    """What the rig process writes: to ``log_file``, or (without one) kept, its last lines, and
+    logged at debug level, so that a rig that fails to start can say why."""
+
+    def __init__(self, log_file: Path | None):
+        self.log_file = log_file
+        self.lines: collections.deque[str] = collections.deque(maxlen=50)
+
+    def drain(self, stream) -> None:
+        for raw in stream:
+            line = raw.decode(errors="replace").rstrip()
+            self.lines.append(line)
+            log.debug("rig: %s", line)
+
+    def why(self) -> str:
+        """The rig's own account of its failure: its last ``pickpoint sim:`` line, else its
+        last line."""
+        lines = list(self.lines)
+        if self.log_file is not None:
+            with contextlib.suppress(OSError):
+                lines = self.log_file.read_text(errors="replace").splitlines()[-200:]
+        lines = [x for x in lines if x.strip()]
+        own = [x for x in lines if x.startswith("pickpoint sim:")]
+        return (own or lines or ["(no output)"])[-1]
+
+
+def _spawn(scenario, seed, overrides, log_file) -> tuple[subprocess.Popen, _Output]:
     path = str(resolve_scenario_path(scenario))
     cmd = [
         sys.executable,
@@ -141,16 +166,25 @@ def _spawn(scenario, seed, overrides, log_file) -> subprocess.Popen:
         cmd += ["--port", str(overrides["rig_port"])]
     env = dict(os.environ)
     env.setdefault("MUJOCO_GL", "egl")
-    out = open(log_file, "ab") if log_file else subprocess.DEVNULL  # noqa: SIM115
+    output = _Output(log_file)
+    out = open(log_file, "ab") if log_file else subprocess.PIPE  # noqa: SIM115
     log.info("starting the rig: %s", " ".join(cmd))
-    return subprocess.Popen(cmd, env=env, stdout=out, stderr=subprocess.STDOUT)
+    proc = subprocess.Popen(cmd, env=env, stdout=out, stderr=subprocess.STDOUT)
+    if proc.stdout is not None:
+        threading.Thread(target=output.drain, args=(proc.stdout,), daemon=True).start()
+    return proc, output
 
 
-def _wait_ready(channel: RigChannel, proc: subprocess.Popen, timeout: float) -> dict:
+def _wait_ready(
+    channel: RigChannel, proc: subprocess.Popen, timeout: float, output: _Output
+) -> dict:
     end = time.monotonic() + timeout
     while time.monotonic() < end:
         if proc.poll() is not None:
-            raise RuntimeError(f"the rig process exited with code {proc.returncode} while starting")
+            time.sleep(0.1)  # its last words through the pipe
+            raise RuntimeError(
+                f"the rig process exited with code {proc.returncode} while starting: {output.why()}"
+            )
         try:
             return channel.hello()
         except RigUnavailable:

@@ -52,23 +52,22 @@ def add_calibration_arg(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from robot.sim.gl import choose_gl_backend
+
+    choose_gl_backend()  # before MuJoCo is imported: EGL where there is no display
     from robot.sim.scenario import ScenarioError, load_scenario
 
-    try:
-        scenario = load_scenario(args.scenario, seed=args.seed)
-    except ScenarioError as e:
-        log.error("%s", e)
-        print(f"pickpoint sim: {e}")
-        return 2
     overrides = {}
     if args.host:
         overrides["host"] = args.host
     if args.port:
         overrides["rig_port"] = args.port
-    if overrides:
-        scenario = scenario.model_copy(
-            update={"robot": scenario.robot.model_copy(update=overrides)}
-        )
+    try:
+        scenario = load_scenario(args.scenario, seed=args.seed).with_robot(**overrides)
+    except ScenarioError as e:
+        log.error("%s", e)
+        print(f"pickpoint sim: {e}")
+        return 2
     from robot.sim.server import Rig
 
     try:
@@ -84,5 +83,10 @@ def run(args: argparse.Namespace) -> int:
         f"{scenario.robot.host}, rig channel {scenario.robot.host}:{scenario.robot.rig_port}",
         flush=True,
     )
-    rig.run()
+    try:
+        rig.run()
+    except RuntimeError as e:  # the robot's or channel's address taken, the cameras failed
+        log.error("%s", e)
+        print(f"pickpoint sim: {e}", flush=True)
+        return 1
     return 0

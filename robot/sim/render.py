@@ -1,5 +1,9 @@
 """Offscreen rendering of the rig's cameras with MuJoCo (EGL; on the CPU through Mesa).
 
+MuJoCo picks its OpenGL backend from ``MUJOCO_GL`` when it is imported, so the backend is
+chosen before that, by :func:`robot.sim.gl.choose_gl_backend` (the rig calls it before it
+starts the camera process).
+
 One OpenGL context renders every camera; colour and depth come from the same pass
 (``mjr_readPixels`` reads both buffers), and segmentation is a second pass only when labels
 are asked for. The renderer owns its own ``MjData``: the physics thread hands it joint
@@ -9,7 +13,6 @@ positions (a snapshot), so rendering never reads the state while it is being ste
 from __future__ import annotations
 
 import logging
-import os
 
 import mujoco
 import numpy as np
@@ -26,7 +29,6 @@ class SceneRenderer:
     """
 
     def __init__(self, model: mujoco.MjModel, intrinsics: dict[str, Intrinsics]):
-        os.environ.setdefault("MUJOCO_GL", "egl")
         self.model = model
         self.data = mujoco.MjData(model)
         self.intrinsics = intrinsics

@@ -17,9 +17,9 @@ its seed), so both processes hold the same model.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import multiprocessing as mp
-import os
 import time
 from multiprocessing import shared_memory
 
@@ -106,29 +106,25 @@ class StateBuffer:
 
 
 def worker_main(scenario_json: str, state_name: str, frames_name: str, conn) -> None:
-    """Entry point of the camera process."""
+    """Entry point of the camera process. Until it sends ``ready`` a failure is sent on the
+    pipe as ``("failed", None, None, why)`` first, so the rig can say why it cannot start."""
     logging.basicConfig(
         level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s"
     )
-    os.environ.setdefault("MUJOCO_GL", "egl")
-    from .render import SceneRenderer
-    from .scenario import Scenario
-    from .scene import SceneIndex, build_model
+    try:
+        world, index, intrinsics, state, slots, shms, renderer = _set_up(
+            scenario_json, state_name, frames_name
+        )
+    except BaseException as e:
+        with contextlib.suppress(OSError):
+            conn.send(("failed", None, None, f"{type(e).__name__}: {e}"))
+        raise
     from .truth import instance_labels
-    from .world import generate_world
 
-    scenario = Scenario.model_validate_json(scenario_json)
-    world = generate_world(scenario)
-    model = build_model(world)
-    index = SceneIndex.resolve(model, world)
-    intrinsics = camera_intrinsics(scenario)
-    state_shm = shared_memory.SharedMemory(name=state_name)
-    frames_shm = shared_memory.SharedMemory(name=frames_name)
-    state = StateBuffer(state_shm, model.nq)
-    slots = FrameSlots(frames_shm, intrinsics)
+    scenario = world.scenario
+    state_shm, frames_shm = shms
     cfg = scenario.noise
     noise, bank = scenario_noise(scenario)
-    renderer = SceneRenderer(model, intrinsics)
     labels_wanted = dict.fromkeys(CAMERAS, False)
     period = 1.0 / scenario.cameras.rate_hz
     conn.send(("ready", None, None, None))
@@ -178,6 +174,26 @@ def worker_main(scenario_json: str, state_name: str, frames_name: str, conn) -> 
         frames_shm.close()
 
 
+def _set_up(scenario_json: str, state_name: str, frames_name: str):
+    """The camera process's world, shared memory and renderer (an OpenGL context)."""
+    from .render import SceneRenderer
+    from .scenario import Scenario
+    from .scene import SceneIndex, build_model
+    from .world import generate_world
+
+    scenario = Scenario.model_validate_json(scenario_json)
+    world = generate_world(scenario)
+    model = build_model(world)
+    index = SceneIndex.resolve(model, world)
+    intrinsics = camera_intrinsics(scenario)
+    state_shm = shared_memory.SharedMemory(name=state_name)
+    frames_shm = shared_memory.SharedMemory(name=frames_name)
+    state = StateBuffer(state_shm, model.nq)
+    slots = FrameSlots(frames_shm, intrinsics)
+    renderer = SceneRenderer(model, intrinsics)
+    return world, index, intrinsics, state, slots, (state_shm, frames_shm), renderer
+
+
 def scenario_noise(scenario):
     """The scenario's D415 noise model and the noise bank a rendering loop draws from."""
     from ..cameras.noise import D415Noise, NoiseBank
@@ -207,6 +223,9 @@ def start_worker(
 ) -> tuple[mp.Process, object, shared_memory.SharedMemory, shared_memory.SharedMemory]:
     """Create the shared memory and start the camera process; returns (process, pipe, state
     memory, frame memory). The caller unlinks the memory when done."""
+    from .gl import choose_gl_backend
+
+    choose_gl_backend()  # the process inherits it: EGL where there is no display
     intrinsics = camera_intrinsics(scenario)
     state_shm = shared_memory.SharedMemory(create=True, size=StateBuffer.size(nq))
     frames_shm = shared_memory.SharedMemory(create=True, size=FrameSlots.size(intrinsics))

@@ -11,13 +11,21 @@ name, any other argument is a path.
 
 from __future__ import annotations
 
+import ipaddress
 import math
 import tomllib
 from pathlib import Path
 from typing import Annotated, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
 
 from .. import limits
 from ..kinematics import TCP_OFFSET
@@ -43,7 +51,9 @@ class _Strict(BaseModel):
 
 
 class RobotConfig(_Strict):
-    """Where franky-sim serves the FR3 and where the rig's own channel listens."""
+    """Where franky-sim serves the FR3 and where the rig's own channel listens (a loopback
+    address: neither has access control, and the channel obeys ``shutdown``), and the joints
+    the arm starts at (within the FR3's limits)."""
 
     host: str = "127.0.0.1"
     rig_port: Annotated[int, Field(ge=1024, le=65535)] = 1340
@@ -56,6 +66,32 @@ class RobotConfig(_Strict):
         1.7,
         0.785,
     )
+
+    @field_validator("host")
+    @classmethod
+    def _loopback(cls, host: str) -> str:
+        if not is_loopback(host):
+            raise ValueError(
+                f"{host!r} is not a loopback address: the rig serves the robot and its channel "
+                "(which has no access control and obeys shutdown) on it; use 127.0.0.x"
+            )
+        return host
+
+    @field_validator("initial_q")
+    @classmethod
+    def _within_limits(cls, q: tuple[float, ...]) -> tuple[float, ...]:
+        limits.check_joint_target(q)  # a LimitError (ValueError) names the joint and limit
+        return q
+
+
+def is_loopback(host: str) -> bool:
+    """Whether ``host`` is ``localhost`` or a loopback IP address (127.0.0.0/8, ::1)."""
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
 
 
 class TreeConfig(_Strict):
@@ -204,6 +240,17 @@ class Scenario(_Strict):
     def with_seed(self, seed: int | None) -> Scenario:
         return self if seed is None else self.model_copy(update={"seed": int(seed)})
 
+    def with_robot(self, **changes) -> Scenario:
+        """This scenario with ``robot`` fields changed (e.g. ``host``, ``rig_port``), validated
+        as a file's would be: raises :class:`ScenarioError` naming the field."""
+        if not changes:
+            return self
+        robot = {**self.robot.model_dump(), **changes}
+        try:
+            return self.model_copy(update={"robot": RobotConfig.model_validate(robot)})
+        except ValidationError as e:
+            raise ScenarioError(_describe(e, prefix="robot")) from None
+
     @property
     def nominal_radius(self) -> float:
         """The radius the geometric methods assume, m: the variety's mean (a grower's figure,
@@ -238,7 +285,14 @@ def load_scenario(name_or_path: str | Path | None = None, *, seed: int | None = 
     """Load and validate a scenario by shipped name (``default``) or path; ``seed`` overrides."""
     path = resolve_scenario_path(name_or_path)
     try:
-        data = tomllib.loads(path.read_text())
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except UnicodeDecodeError as e:
+        raise ScenarioError(
+            f"{path}: not UTF-8 text (a TOML file must be): byte {e.object[e.start]:#04x} at "
+            f"offset {e.start}"
+        ) from None
+    except OSError as e:
+        raise ScenarioError(f"{path}: cannot be read: {e.strerror or e}") from None
     except tomllib.TOMLDecodeError as e:
         raise ScenarioError(f"{path}: not valid TOML: {e}") from None
     try:
@@ -264,11 +318,11 @@ def shipped_scenarios() -> list[str]:
     return sorted(p.stem for p in SCENARIO_DIR.glob("*.toml"))
 
 
-def _describe(e: ValidationError) -> str:
+def _describe(e: ValidationError, prefix: str = "") -> str:
     parts = []
     for err in e.errors():
-        loc = ".".join(str(x) for x in err["loc"])
-        msg = err["msg"]
+        loc = ".".join(str(x) for x in (prefix, *err["loc"]) if x != "")
+        msg = err["msg"].removeprefix("Value error, ")  # pydantic's wrapping of our own
         if err["type"] == "extra_forbidden":
             msg = "unknown key"
         parts.append(f"{loc}: {msg}" if loc else msg)

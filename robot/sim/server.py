@@ -124,8 +124,17 @@ class Rig:
             self._fruit_qpos0 = {
                 a: self.data.qpos[a : a + 7].copy() for a in self.index.fruit_joint_qpos
             }
-            self._start_cameras()
-            channel = self._start_channel()
+            try:
+                self._start_cameras()  # raises (cleaned up) when they cannot start
+            except BaseException:
+                server.cleanup()
+                raise
+            try:
+                channel = self._start_channel()
+            except BaseException:
+                self._stop_cameras()
+                server.cleanup()
+                raise
             self.running = True
             log.info(
                 "rig ready: robot at %s (libfranka), rig channel at %s:%d, %d fruit",
@@ -227,12 +236,25 @@ class Rig:
         self._slots = FrameSlots(self._frames_shm, self.intrinsics)
         self._take_snapshot()
         self._cameras_ready = threading.Event()
+        self._camera_failure: str | None = None
         threading.Thread(target=self._receive_frames, name="rig-frames", daemon=True).start()
-        if not self._cameras_ready.wait(CAMERA_START_TIMEOUT):
-            raise RuntimeError(
-                f"the camera process did not start within {CAMERA_START_TIMEOUT:.0f} s "
-                f"(exit code {self._camera_proc.exitcode})"
-            )
+        started = self._cameras_ready.wait(CAMERA_START_TIMEOUT)
+        if started and self.cameras_alive:
+            return
+        # A rig without cameras must not say it is ready: every frame would time out.
+        self._camera_proc.join(timeout=5)
+        why = self._camera_failure or (
+            f"exit code {self._camera_proc.exitcode}"
+            if started
+            else f"it did not start within {CAMERA_START_TIMEOUT:.0f} s"
+        )
+        self._stop_cameras()
+        gl, display = os.environ.get("MUJOCO_GL", ""), os.environ.get("DISPLAY", "")
+        hint = "" if gl == "egl" else "; without a display, unset MUJOCO_GL or set it to egl"
+        raise RuntimeError(
+            f"the camera process failed to start: {why} "
+            f"(MUJOCO_GL={gl!r}, DISPLAY={display!r}{hint})"
+        )
 
     def _stop_cameras(self) -> None:
         with self._pipe_lock, contextlib.suppress(OSError):
@@ -262,6 +284,9 @@ class Rig:
                 self.cameras_alive = True
                 self._cameras_ready.set()
                 log.info("camera process ready")
+                continue
+            if kind == "failed":  # then the process exits, and the pipe ends
+                self._camera_failure = payload
                 continue
             stamp, labels = payload
             with self._frame_cond:

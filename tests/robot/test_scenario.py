@@ -70,6 +70,17 @@ def test_fixed_camera_is_mounted_as_in_the_paper():
         ),
         ("seed = 'abc'\n", r"seed: Input should be a valid integer"),
         ("[tree\n", "not valid TOML"),
+        ("[robot]\nhost = '0.0.0.0'\n", r"robot\.host: '0\.0\.0\.0' is not a loopback address"),
+        ("[robot]\nhost = '192.168.1.20'\n", r"robot\.host: .* no access control"),
+        ("[robot]\nhost = 'robot.example'\n", r"robot\.host: 'robot\.example' is not a loopback"),
+        (
+            "[robot]\ninitial_q = [0.0, -0.5, 0.0, -2.2, 0.0, 1.7, 3.2]\n",
+            r"robot\.initial_q: joint 7 target 3\.2000 rad is above its upper limit 3\.0159",
+        ),
+        (
+            "[robot]\ninitial_q = [0.0, -0.5, 0.0, -0.05, 0.0, 1.7, 0.785]\n",
+            r"robot\.initial_q: joint 4 target -0\.0500 rad is above its upper limit",
+        ),
     ],
 )
 def test_bad_scenarios_are_refused_naming_the_field(tmp_path, text, message):
@@ -100,3 +111,38 @@ def test_the_nominal_radius_is_the_varietys_mean():
     assert load_scenario("default").nominal_radius == pytest.approx(0.035)
     assert load_scenario("small_fruit").nominal_radius == pytest.approx(0.025)
     assert load_scenario("large_fruit").nominal_radius == pytest.approx(0.045)
+
+
+@pytest.mark.parametrize("host", ["127.0.0.1", "127.0.0.93", "::1", "localhost"])
+def test_loopback_robot_hosts_are_accepted(tmp_path, host):
+    assert load_scenario(write(tmp_path, f"[robot]\nhost = '{host}'\n")).robot.host == host
+
+
+def test_a_scenario_that_is_not_utf8_is_refused_naming_the_file(tmp_path):
+    path = tmp_path / "latin1.toml"
+    path.write_bytes("description = 'naranja de València'\n".encode("latin-1"))
+    with pytest.raises(ScenarioError, match=r"latin1\.toml: not UTF-8 text .* byte 0xe8"):
+        load_scenario(path)
+
+
+def test_robot_overrides_are_validated_as_a_files_are():
+    scenario = load_scenario("default")
+    moved = scenario.with_robot(host="127.0.0.93", rig_port=1393)
+    assert (moved.robot.host, moved.robot.rig_port) == ("127.0.0.93", 1393)
+    assert moved.robot.initial_q == scenario.robot.initial_q
+    with pytest.raises(ScenarioError, match=r"robot\.host: '10\.1\.2\.3' is not a loopback"):
+        scenario.with_robot(host="10.1.2.3")
+    with pytest.raises(ScenarioError, match=r"robot\.rig_port"):
+        scenario.with_robot(rig_port=80)
+
+
+def test_sim_refuses_a_non_loopback_host_before_starting(tmp_path):
+    out = subprocess.run(
+        [sys.executable, "-m", "app.cli", "sim", "--host", "0.0.0.0"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert out.returncode == 2
+    assert "robot.host: '0.0.0.0' is not a loopback address" in out.stdout
+    assert "rig ready" not in out.stdout + out.stderr
