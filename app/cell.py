@@ -8,12 +8,14 @@ eye-in-hand camera), never from simulator truth.
 from __future__ import annotations
 
 import logging
+import time
 
 from localisation.types import RGBDFrame
 from robot.arm import FrankyArm
 from robot.calibration.record import Calibration
 from robot.cameras import Camera, EyeInHandMount, FixedMount
-from robot.gripper import FrankyGripper
+from robot.estop import StopLatch
+from robot.gripper import FrankyGripper, GripperError
 from robot.kinematics import FR3Kinematics
 
 log = logging.getLogger(__name__)
@@ -25,7 +27,11 @@ __all__ = ["CAMERA_KEYS", "Calibration", "Cell"]
 
 
 class Cell:
-    """Arm, gripper and cameras, connected together (a context manager)."""
+    """Arm, gripper and cameras, connected together (a context manager).
+
+    ``latch`` is the cell's one stop (:mod:`robot.estop`), shared by the arm and the hand:
+    :meth:`stop` trips it and halts both; every command is refused until it is released.
+    """
 
     def __init__(
         self,
@@ -36,6 +42,9 @@ class Cell:
     ):
         self.arm, self.gripper, self.cameras, self.calibration = arm, gripper, cameras, calibration
         self.kinematics = arm.kinematics
+        if gripper.latch is not arm.latch:
+            raise ValueError("the arm and the hand of a cell must share one StopLatch")
+        self.latch: StopLatch = arm.latch
 
     @classmethod
     def simulated(cls, rig, calibration: Calibration | None = None) -> Cell:
@@ -43,8 +52,9 @@ class Cell:
         from robot.cameras.sim import SimCamera
 
         calibration = calibration or rig.nominal_calibration()
-        arm = FrankyArm(rig.robot_host)
-        gripper = FrankyGripper(rig.robot_host)
+        latch = StopLatch()
+        arm = FrankyArm(rig.robot_host, latch=latch)
+        gripper = FrankyGripper(rig.robot_host, latch=latch)
         host, port = rig.channel.host, rig.channel.port
         eih_mount = EyeInHandMount(lambda: arm.state().q, FR3Kinematics(), calibration.T_flange_eih)
         cameras = {
@@ -54,6 +64,20 @@ class Cell:
             "eih": SimCamera("eih", mount=eih_mount, host=host, port=port),
         }
         return cls(arm, gripper, cameras, calibration)
+
+    def stop(self, reason: str = "emergency stop") -> float:
+        """Latch the stop, then halt the arm and the hand; returns the seconds it took. The
+        latch holds even when halting fails (a lost arm raises its error after the hand)."""
+        t0 = time.perf_counter()
+        self.latch.trip(reason)
+        try:
+            self.arm.stop(reason)
+        finally:
+            try:
+                self.gripper.stop(reason)
+            except GripperError as e:  # the hand may be idle; the arm is what must stop
+                log.debug("gripper stop: %s", e)
+        return time.perf_counter() - t0
 
     def connect(self) -> None:
         self.arm.connect()

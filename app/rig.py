@@ -91,11 +91,13 @@ def real_cell(settings: Settings, calibration: Calibration) -> Cell:
     """An FR3 at ``robot_ip`` with RealSense cameras by serial (needs the ``realsense`` extra)."""
     from robot.arm import FrankyArm
     from robot.cameras import EyeInHandMount, FixedMount, make_camera
+    from robot.estop import StopLatch
     from robot.gripper import FrankyGripper
     from robot.kinematics import FR3Kinematics
 
-    arm = FrankyArm(settings.robot_ip, enforce_realtime=True)
-    gripper = FrankyGripper(settings.robot_ip)
+    latch = StopLatch()
+    arm = FrankyArm(settings.robot_ip, enforce_realtime=True, latch=latch)
+    gripper = FrankyGripper(settings.robot_ip, latch=latch)
     eih_mount = EyeInHandMount(lambda: arm.state().q, FR3Kinematics(), calibration.T_flange_eih)
     cameras = {
         "fix": make_camera(

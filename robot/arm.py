@@ -11,6 +11,10 @@ Every motion is checked before anything moves: joint goals with
 within the joint limits (for :meth:`FrankyArm.move_linear` also at poses along the line).
 A refused target raises :class:`MotionRefused`, a :class:`limits.LimitError`.
 
+Every motion and the stop pass through the cell's :class:`robot.estop.StopLatch`: a motion is
+commanded only while the stop is released, atomically with respect to :meth:`FrankyArm.stop`,
+which latches it; nothing moves again until the operator releases it.
+
 Errors from franky become :class:`ArmError` subclasses. After a reflex (franky's
 ``ControlException``: a collision, a limit violation, …) ``recover_from_errors()`` is called
 once automatically, so the arm takes the next command, and :class:`ReflexError` is still raised
@@ -30,6 +34,7 @@ from typing import TYPE_CHECKING, Any, Protocol, Self, TypeVar, runtime_checkabl
 import numpy as np
 
 from . import limits
+from .estop import StopLatch
 from .motion_checks import check_linear_path, check_tcp_target
 from .motion_checks import mm as _mm
 
@@ -96,7 +101,10 @@ class ArmState:
 
 @runtime_checkable
 class Arm(Protocol):
-    """A 7-joint arm; poses are ``T_base_tcp`` (4×4, metres, base frame), joints radians."""
+    """A 7-joint arm; poses are ``T_base_tcp`` (4×4, metres, base frame), joints radians.
+    ``latch`` is the cell's stop: :meth:`stop` trips it, and no motion starts while tripped."""
+
+    latch: StopLatch
 
     @property
     def is_connected(self) -> bool: ...
@@ -131,7 +139,7 @@ class Arm(Protocol):
         *,
         until: Callable[[ArmState], bool] | None = None,
     ) -> bool: ...
-    def stop(self) -> None: ...
+    def stop(self, reason: str = "emergency stop") -> None: ...
     def recover(self) -> bool: ...
 
 
@@ -148,6 +156,7 @@ class FrankyArm:
         connect_timeout: seconds to wait for the robot to accept the connection.
         motion_timeout: seconds a blocking motion may take before it is stopped and
             :class:`MotionTimeout` raised.
+        latch: the cell's stop, shared with the hand (default: one of its own).
     """
 
     def __init__(
@@ -160,6 +169,7 @@ class FrankyArm:
         enforce_realtime: bool = False,
         connect_timeout: float = CONNECT_TIMEOUT_S,
         motion_timeout: float = MOTION_TIMEOUT_S,
+        latch: StopLatch | None = None,
     ):
         if kinematics is None:
             from .kinematics import FR3Kinematics
@@ -172,6 +182,7 @@ class FrankyArm:
         self.enforce_realtime = enforce_realtime
         self.connect_timeout = connect_timeout
         self.motion_timeout = motion_timeout
+        self.latch = latch if latch is not None else StopLatch()
         self._franky: Any = None
         self._robot: Any = None
         self._stop_epoch = 0  # bumped by stop(): a motion started before a bump was stopped
@@ -221,7 +232,7 @@ class FrankyArm:
             return
         try:
             if self._robot.is_in_control:
-                self.stop()
+                self._halt()
         finally:
             self._robot = None
             log.info("disconnected from the FR3 at %s", self.host)
@@ -368,14 +379,20 @@ class FrankyArm:
             q_prev = s.q
             time.sleep(SETTLE_POLL_S)
 
-    def stop(self) -> None:
-        """Emergency stop: halt at once and hold where the arm is. Safe from any thread.
+    def stop(self, reason: str = "emergency stop") -> None:
+        """Emergency stop: latch the cell's stop, then halt at once and hold where the arm is.
+        Safe from any thread; no motion starts again until ``latch.release()``.
 
         ``robot.stop()`` preempts the motion; then zero joint velocity is commanded for
         :data:`STOP_HOLD_MS` at full dynamics so the arm holds where it is. (After
         ``robot.stop()`` alone franky-sim servos on to the last commanded position, taking
         ~0.4 s to rest.) A motion being waited on raises :class:`MotionStopped`.
         """
+        self.latch.trip(reason)
+        self._halt()
+
+    def _halt(self) -> None:
+        """Halt and hold (see :meth:`stop`) without latching: a motion that timed out."""
         robot, f = self._require(), self._franky
         self._stop_epoch += 1
         with self._translate("stopping"):
@@ -419,13 +436,16 @@ class FrankyArm:
             raise MotionRefused(str(e)) from e
 
     def _start(self, robot: Any, motion: Any, action: str, asynchronous: bool) -> None:
-        epoch = self._stop_epoch
-        log.info("%s", action)
-        with self._translate(action, epoch):
-            robot.move(motion, asynchronous=True)
-        self._motion_epoch, self._motion_action = epoch, action
+        # checked against the stop and commanded under the latch: a stop() that comes first
+        # refuses it, one that comes after bumps the epoch and preempts it
+        with self.latch.clear_to_move(action, MotionStopped):
+            epoch = self._stop_epoch
+            log.info("%s", action)
+            with self._translate(action, epoch):
+                robot.move(motion, asynchronous=True)
+            self._motion_epoch, self._motion_action = epoch, action
         if not asynchronous and not self.wait(self.motion_timeout):
-            self.stop()
+            self._halt()
             raise MotionTimeout(
                 f"{action} did not finish within {self.motion_timeout:.0f} s (blocked?); stopped"
             )

@@ -25,6 +25,7 @@ from typing import Any, Protocol, Self, runtime_checkable
 
 from . import limits
 from .arm import CONNECT_TIMEOUT_S, call_with_timeout, franky_errors
+from .estop import StopLatch
 
 log = logging.getLogger(__name__)
 
@@ -76,7 +77,10 @@ class GraspResult:
 
 @runtime_checkable
 class Gripper(Protocol):
-    """A parallel gripper; widths in metres, forces in newtons, speeds in m/s."""
+    """A parallel gripper; widths in metres, forces in newtons, speeds in m/s. ``latch`` is
+    the cell's stop: :meth:`stop` trips it, and no command starts while tripped."""
+
+    latch: StopLatch
 
     @property
     def is_connected(self) -> bool: ...
@@ -99,7 +103,7 @@ class Gripper(Protocol):
         epsilon_inner: float = 0.005,
         epsilon_outer: float = 0.08,
     ) -> GraspResult: ...
-    def stop(self) -> None: ...
+    def stop(self, reason: str = "emergency stop") -> None: ...
 
 
 class FrankyGripper:
@@ -108,11 +112,20 @@ class FrankyGripper:
     Args:
         host: address of the robot or the franky-sim server.
         connect_timeout: seconds to wait for the hand to accept the connection.
+        latch: the cell's stop, shared with the arm (default: one of its own): no command
+            starts while it is tripped, and :meth:`stop` trips it.
     """
 
-    def __init__(self, host: str, *, connect_timeout: float = CONNECT_TIMEOUT_S):
+    def __init__(
+        self,
+        host: str,
+        *,
+        connect_timeout: float = CONNECT_TIMEOUT_S,
+        latch: StopLatch | None = None,
+    ):
         self.host = host
         self.connect_timeout = connect_timeout
+        self.latch = latch if latch is not None else StopLatch()
         self._franky: Any = None
         self._gripper: Any = None
         self._stop_epoch = 0
@@ -224,8 +237,10 @@ class FrankyGripper:
         )
         return result
 
-    def stop(self) -> None:
-        """Stop a running move or grasp at once; the command waited on raises GripperStopped."""
+    def stop(self, reason: str = "emergency stop") -> None:
+        """Latch the cell's stop and stop a running move or grasp at once; the command waited
+        on raises GripperStopped, and none starts until ``latch.release()``."""
+        self.latch.trip(reason)
         self._stop_epoch += 1
         self._call("stopping", lambda g: g.stop())
         log.info("gripper stopped")
@@ -250,12 +265,13 @@ class FrankyGripper:
         whose clock stands still). A command that runs out of time is stopped, so that the
         hand does not carry on and the next command is not queued behind it.
         """
-        epoch = self._stop_epoch
-        log.info("gripper: %s", action)
         timeout = limits.HAND_MAX_WIDTH / speed + COMMAND_MARGIN_S
         hand_deadline = self.state().time_s + timeout
         wall_deadline = time.monotonic() + WALL_BACKSTOP * timeout
-        future = self._call(action, start)
+        with self.latch.clear_to_move(f"gripper: {action}", GripperStopped):
+            epoch = self._stop_epoch
+            log.info("gripper: %s", action)
+            future = self._call(action, start)
         while True:
             done = self._call(action, lambda g: future.wait(POLL_S))
             if epoch != self._stop_epoch:

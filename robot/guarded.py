@@ -4,31 +4,36 @@
 (sampled) joint path, a Cartesian goal through its IK solution, a linear motion along the line;
 only then is the arm asked, and the arm checks the joint limits and the workspace again. A
 refusal raises :class:`robot.keepout.KeepOutError` and counts it in ``refusals``.
+
+A stopped cell (the arm's :class:`robot.estop.StopLatch`) is refused first, so no time goes
+into checking a motion that cannot run; the arm checks the latch again, atomically with the
+command (a stop that comes during the checks still refuses it).
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
-
 import numpy as np
 
 from . import limits
-from .arm import MotionRefused, MotionStopped
+from .arm import Arm, MotionRefused, MotionStopped
 from .keepout import KeepOut, KeepOutError
 from .motion_checks import LINEAR_PATH_SAMPLES, check_tcp_target, interpolate
 
 
 class GuardedArm:
-    """``stopped`` (optional) says the cell is emergency-stopped: then no motion starts."""
+    """An arm whose motions pass the keep-out check first (see the module docstring)."""
 
-    def __init__(self, arm, keepout: KeepOut, stopped: Callable[[], bool] = lambda: False):
-        self.arm, self.keepout, self.stopped = arm, keepout, stopped
+    def __init__(self, arm: Arm, keepout: KeepOut):
+        self.arm, self.keepout = arm, keepout
         self.kinematics = arm.kinematics
         self.refusals: list[str] = []
 
     def _not_stopped(self) -> None:
-        if self.stopped():
-            raise MotionStopped("the cell is stopped: no motion until the operator resumes")
+        if self.arm.latch.tripped:
+            raise MotionStopped(
+                f"the cell is stopped ({self.arm.latch.reason}): no motion until the operator "
+                "resets it (resume, home or cancel)"
+            )
 
     def __getattr__(self, name: str):  # state, wait, wait_settled, stop, recover, …
         return getattr(self.arm, name)
@@ -49,6 +54,7 @@ class GuardedArm:
             self._refuse(e)
 
     def move_to_pose(self, T_base_tcp: np.ndarray, *, q_hint=None, **kw) -> np.ndarray:
+        self._not_stopped()
         try:
             T = check_tcp_target(self.arm.workspace, self.kinematics.T_flange_tcp, T_base_tcp)
         except limits.LimitError as e:

@@ -8,7 +8,13 @@ view; the controller's home is that parking pose. It drives the cell only throug
 :class:`robot.guarded.GuardedArm` (keep-out, then the arm's limit and workspace checks) and the
 gripper; it sees the fruit only through the cameras and the calibration. Its state and every
 attempt are published through ``on_event(type, data)`` (the service's event bus, the
-recorder): types ``state``, ``attempt``, ``plan``, ``stop``.
+recorder): types ``state``, ``attempt_started`` (before the attempt's first motion: a
+listener that raises keeps the arm still and fails the job), ``attempt``, ``plan``, ``stop``.
+
+The stop is the cell's latch (:mod:`robot.estop`), not a flag of a job: :meth:`stop` trips it
+and halts the arm; every motion and every state change of a job is refused while it holds, and
+only the operator releases it (:meth:`resume`, :meth:`home`, :meth:`cancel`). State changes
+take one lock, so a stop never races a transition.
 """
 
 from __future__ import annotations
@@ -35,7 +41,15 @@ from robot.limits import LimitError
 
 from .layout import CellLayout
 from .phases import Abort, AttemptPhases, HarvestConfig
-from .states import RETRYABLE, TOUCHED, Attempt, Outcome, State, check_transition
+from .states import (
+    ALWAYS_ALLOWED,
+    RETRYABLE,
+    TOUCHED,
+    Attempt,
+    Outcome,
+    State,
+    check_transition,
+)
 
 log = logging.getLogger(__name__)
 
@@ -53,13 +67,13 @@ class HarvestController(AttemptPhases):
     ):
         self.cell, self.detector, self.localisers = cell, detector, localisers
         self.layout, self.config = layout, config or HarvestConfig()
-        self.arm = GuardedArm(
-            cell.arm, KeepOut(layout.keep_out, cell.kinematics), stopped=lambda: self._stop.is_set()
-        )
+        self.latch = cell.latch
+        self.arm = GuardedArm(cell.arm, KeepOut(layout.keep_out, cell.kinematics))
         self.gripper, self.kin = cell.gripper, cell.kinematics
         self.on_event = on_event or (lambda kind, data: None)
         self._state = State.IDLE
-        self._stop = threading.Event()
+        self._state_lock = threading.RLock()
+        self._job_running = False
         self._operator = threading.Condition()
         self._command: str | None = None  # "resume" | "home" | "cancel" while STOPPED
         self._cancel = threading.Event()
@@ -80,41 +94,47 @@ class HarvestController(AttemptPhases):
     def state(self) -> State:
         return self._state
 
-    def _step(self, state: State) -> None:
-        """The next step of an attempt, unless the operator stopped the cell meanwhile (a stop
-        between two motions halts nothing that moves, so the attempt must end here)."""
-        if self._stop.is_set():
-            raise MotionStopped(f"stopped by the operator before {state}")
-        self._set(state)
-
     def _set(self, state: State) -> None:
-        check_transition(self._state, state)
-        self._state = state
-        self.on_event("state", {"state": str(state)})
+        """Go to ``state``, unless the cell is stopped: then the state is STOPPED and
+        :class:`MotionStopped` is raised (a stop between two motions halts nothing that moves,
+        so the job must end its step here); a job that ends (IDLE) ends STOPPED instead."""
+        with self._state_lock:
+            if self.latch.tripped and state not in ALWAYS_ALLOWED:
+                self._state = State.STOPPED
+                if state is State.IDLE:
+                    return
+                raise MotionStopped(f"stopped by the operator before {state}")
+            check_transition(self._state, state)
+            self._state = state
+            self.on_event("state", {"state": str(state)})
+
+    _step = _set  # the phases' name for it
+
+    def _to_stopped(self) -> None:
+        with self._state_lock:
+            self._state = State.STOPPED
 
     # ------------------------------------------------------------------ operator
 
     def stop(self) -> float:
-        """Emergency stop from any thread: the arm halts at once; a running job waits for
-        :meth:`resume`, :meth:`home` or :meth:`cancel`. Returns the seconds the stop call
-        took."""
-        t0 = time.perf_counter()
-        self._stop.set()
-        self.cell.arm.stop()
-        try:
-            self.gripper.stop()
-        except Exception as e:  # the hand may be idle; the arm is what must stop
-            log.debug("gripper stop: %s", e)
-        took = time.perf_counter() - t0
+        """Emergency stop from any thread: the cell's latch trips and the arm halts at once
+        (before any lock of the controller is taken); a running job waits for :meth:`resume`,
+        :meth:`home` or :meth:`cancel`. Returns the seconds the halt took."""
         prev = self._state
-        self._state = State.STOPPED
-        self.on_event("stop", {"from_state": str(prev), "took_s": took})
-        log.warning("emergency stop (from %s) in %.0f ms", prev, took * 1e3)
+        took = float("nan")
+        try:
+            took = self.cell.stop("operator stop")
+        finally:
+            with self._operator:  # a command given before this stop does not undo it
+                self._command = None
+            self._to_stopped()
+            self.on_event("stop", {"from_state": str(prev), "took_s": took})
+            log.warning("emergency stop (from %s) in %.0f ms", prev, took * 1e3)
         return took
 
     def _command_operator(self, command: str) -> None:
         with self._operator:
-            self._command = command
+            self._command = (command, self.latch.stamp)  # void if a stop comes after it
             self._operator.notify_all()
 
     def resume(self) -> None:
@@ -125,28 +145,38 @@ class HarvestController(AttemptPhases):
         """The last job was cancelled."""
         return self._cancel.is_set()
 
+    @property
+    def job_running(self) -> bool:
+        return self._job_running
+
     def cancel(self) -> None:
         """End the running job: after the current fruit, or at once when it waits stopped."""
         self._cancel.set()
         self._command_operator("cancel")
 
-    def home(self) -> None:
-        """Send the arm home: ends a stopped job, or moves now when no job runs."""
+    def home(self, q: np.ndarray | None = None) -> dict | None:
+        """Send the arm home: a stopped job ends by going home (to the controller's park; the
+        job does it, and None is returned); with no job, release the stop and move to ``q``
+        (default the park) now, through the guarded path, and return ``q_target``, ``q`` and
+        ``settled``."""
         if self._job_running:
             self._command_operator("home")
-            return
-        self._stop.clear()
-        self._go_home()
-
-    _job_running = False
+            return None
+        self.latch.release("home")
+        target = self._go_home(Q_PARK if q is None else q)
+        settled = self.arm.wait_settled()
+        return {"q_target": target.tolist(), "q": self.arm.state().q.tolist(), "settled": settled}
 
     def _wait_operator(self) -> str:
-        with self._operator:
-            while self._command is None:
-                self._operator.wait(0.5)
-            cmd, self._command = self._command, None
-        self._stop.clear()
-        return cmd
+        """The operator's next command, once it has released the stop (a command that a
+        later stop made void is dropped, and the wait goes on)."""
+        while True:
+            with self._operator:
+                while self._command is None:
+                    self._operator.wait(0.5)
+                (cmd, stamp), self._command = self._command, None
+            if self.latch.release(cmd, stamp=stamp) or not self.latch.tripped:
+                return cmd
 
     # ------------------------------------------------------------------ jobs
 
@@ -163,23 +193,25 @@ class HarvestController(AttemptPhases):
 
     def harvest(self, method: str, targets: Sequence[np.ndarray] | None = None) -> list[Attempt]:
         """Pick ``targets`` (rough centres; default: all the fixed camera sees) with ``method``,
-        then go home. Returns the attempts made (retries included)."""
+        then go home. Returns the attempts made (retries included). A stopped cell (before or
+        during the job) makes it wait for the operator; an unexpected error leaves the state
+        FAULT and is raised, after the attempt it ended is published."""
         if method not in self.localisers:
             raise ValueError(f"unknown method {method!r}; enabled: {sorted(self.localisers)}")
-        if self._state not in (State.IDLE, State.STOPPED, State.FAULT):
-            raise RuntimeError(f"a harvest is already running (state {self._state})")
-        self._job_running, self._stop = True, threading.Event()
+        with self._state_lock:
+            if self._job_running:
+                raise RuntimeError(f"a harvest is already running (state {self._state})")
+            self._job_running = True
         self._cancel.clear()
-        with self._operator:
-            self._command = None
         done: list[Attempt] = []
         queue: list[np.ndarray] | None = None
         deferred: set[int] = set()  # queue places put off once (picked after the others)
         i = 0
         try:
-            self._set(State.SCANNING)
             while True:
                 try:
+                    if self._state is not State.SCANNING:
+                        self._set(State.SCANNING)
                     if queue is None:
                         seen = self.scan()  # also the fixed camera's view for the attempts
                         queue = list(targets) if targets is not None else seen
@@ -198,16 +230,20 @@ class HarvestController(AttemptPhases):
                         i += 1
                         continue
                 except (MotionStopped, GripperStopped):  # stopped while scanning or homing
-                    self._state = State.STOPPED
+                    self._to_stopped()
                 cmd = self._wait_operator()
                 if cmd == "cancel":
                     self._set(State.IDLE)
                     return done
-                self._set(State.SCANNING)
                 if cmd == "home":
                     i = len(queue or [])
                     queue = queue or []
                 # "resume": the same fruit again (or the scan, if that was stopped)
+        except Exception:
+            with self._state_lock:
+                if self._state is not State.STOPPED:
+                    self._state = State.FAULT
+            raise
         finally:
             self._job_running = False
 
@@ -217,8 +253,7 @@ class HarvestController(AttemptPhases):
         ``may_defer`` (and ``config.defer_brushing``), a fruit whose way in brushes another
         fruit ends ``deferred`` before the hand moves in: pick the others first."""
         if self._state in (State.IDLE, State.STOPPED, State.FAULT):
-            self._stop.clear()
-            self._set(State.SCANNING)
+            self._set(State.SCANNING)  # refused (MotionStopped) while the cell is stopped
         out = []
         self._blocked = []
         self._may_defer = may_defer and self.config.defer_brushing
@@ -258,6 +293,7 @@ class HarvestController(AttemptPhases):
     def _attempt(self, target: np.ndarray, method: str, retry: int, side_view: bool) -> Attempt:
         a = Attempt(target=target.tolist(), method=method, retry=retry, started_wall=time.time())
         t_robot0, t_wall0 = self.arm.state().time_s, time.monotonic()
+        self.on_event("attempt_started", a.as_json())  # stored before anything moves
         phase = [t_robot0]
 
         def mark(name: str) -> None:
@@ -265,7 +301,7 @@ class HarvestController(AttemptPhases):
             a.timings_s[name] = a.timings_s.get(name, 0.0) + now - phase[0]
             phase[0] = now
 
-        plan = None
+        plan, unexpected = None, None
         try:
             fruit, a.extra["views"] = self._look(target, method, side_view, mark)
             self._step(State.LOCALISING)
@@ -307,17 +343,12 @@ class HarvestController(AttemptPhases):
             a.outcome, a.detail = Outcome.REFLEX, f"{type(e).__name__}: {e}"
         except GripperError as e:
             a.outcome, a.detail = Outcome.HAND_ERROR, str(e)
-        if a.outcome is Outcome.STOPPED or self._stop.is_set():
+        except Exception as e:  # the rig, a camera, a bug: stored, then the job fails on it
+            a.outcome, a.detail = Outcome.ERROR, f"{type(e).__name__}: {e}"
+            unexpected = e
+        if self.latch.tripped:
             a.outcome = Outcome.STOPPED
-            self._state = State.STOPPED
-        elif a.outcome is Outcome.REFLEX:
-            self._recover_reflex(plan)
-        elif a.outcome is Outcome.ARM_LOST:
-            self._reconnect()
-        elif a.outcome is not Outcome.PICKED:
-            self._back_off(plan)
-        if self._state is not State.STOPPED:
-            self._set(State.SCANNING)
+        # published (and stored) before anything else may fail or move
         log.info(
             "attempt at %s with %s: %s %s",
             np.round(target, 3).tolist(),
@@ -327,6 +358,18 @@ class HarvestController(AttemptPhases):
         )
         self.attempts.append(a)
         self.on_event("attempt", a.as_json())
+        if unexpected is not None:
+            raise unexpected
+        if a.outcome is Outcome.STOPPED:
+            self._to_stopped()
+            return a
+        if a.outcome is Outcome.REFLEX:
+            self._recover_reflex(plan)
+        elif a.outcome is Outcome.ARM_LOST:
+            self._reconnect()
+        elif a.outcome is not Outcome.PICKED:
+            self._back_off(plan)
+        self._set(State.SCANNING)
         return a
 
     def _recover_reflex(self, plan: GraspPlan | None) -> None:
@@ -347,7 +390,13 @@ class HarvestController(AttemptPhases):
             log.error("could not reconnect to the arm: %s", e)
             raise
 
-    def _go_home(self) -> None:
+    def _go_home(self, q: np.ndarray = Q_PARK) -> np.ndarray:
+        """Home through the guarded path (keep-out, limits, workspace); the joint target."""
         self._set(State.HOMING)
-        self.arm.move_joints(Q_PARK, dynamics_factor=self.config.transit_factor)
+        try:
+            target = self.arm.move_joints(q, dynamics_factor=self.config.transit_factor)
+        except LimitError:
+            self._set(State.IDLE)  # refused before anything moved: where it was
+            raise
         self._set(State.IDLE)  # a stop while homing leaves the state STOPPED (raised above)
+        return target

@@ -7,6 +7,7 @@ STOPPED the operator resumes (back to SCANNING) or sends the arm home.
 
 from __future__ import annotations
 
+import uuid
 from dataclasses import asdict, dataclass, field
 from enum import StrEnum
 from typing import Any
@@ -61,6 +62,7 @@ class Outcome(StrEnum):
     ARM_LOST = "arm_lost"  # the connection to the robot dropped; reconnected
     HAND_ERROR = "hand_error"  # the gripper failed a command
     STOPPED = "stopped"  # emergency stop by the operator
+    ERROR = "error"  # an unexpected failure (the rig, a camera): the job fails on it
     DEFERRED = "deferred"  # the way in brushes another fruit: picked after the others
 
 
@@ -97,6 +99,7 @@ class Attempt:
     target: list[float]  # the rough centre aimed at (fixed camera), m
     method: str
     retry: int = 0
+    key: str = field(default_factory=lambda: uuid.uuid4().hex)  # one attempt's id, everywhere
     outcome: Outcome | None = None
     detail: str = ""
     g: list[float] | None = None  # the G it went for, m

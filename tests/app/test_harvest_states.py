@@ -16,6 +16,7 @@ from app.harvest.states import (
     TransitionError,
     check_transition,
 )
+from robot.estop import StopLatch
 
 
 def test_every_state_has_transitions_and_is_reachable():
@@ -49,7 +50,7 @@ class _Scripted(HarvestController):
     def __init__(self, outcomes, scans):
         self.outcomes, self.scans, self.targets = list(outcomes), list(scans), []
         self._state, self._job_running, self._blocked = State.IDLE, False, []
-        self._stop = threading.Event()
+        self._state_lock, self.latch = threading.RLock(), StopLatch()
         self.config = HarvestConfig()
         self.on_event = lambda kind, data: None
 

@@ -298,7 +298,11 @@ def test_stop_halts_a_long_motion_at_once(home):
         home.wait()
     time.sleep(0.3)
     assert np.max(np.abs(home.state().q - q_stopped)) < 1e-3  # and it holds there
-    home.move_joints(Q_HOME)  # and it moves again
+    with pytest.raises(MotionStopped, match="refused: the cell is stopped"):
+        home.move_joints(Q_HOME)  # the stop is latched: nothing moves
+    assert np.max(np.abs(home.state().q - q_stopped)) < 1e-3
+    assert home.latch.release("test")
+    home.move_joints(Q_HOME)  # until it is released: then it moves again
     assert home.wait_settled()
 
 

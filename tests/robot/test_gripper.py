@@ -78,7 +78,11 @@ def test_stop_interrupts_a_move(gripper):
     assert BLOCK_WIDTH + 0.01 < width < limits.HAND_MAX_WIDTH - 0.001  # it stopped on the way
     time.sleep(0.3)
     assert gripper.width() == pytest.approx(width, abs=0.001)  # and stays
-    assert gripper.open() > limits.HAND_MAX_WIDTH - 0.003  # and takes the next command
+    with pytest.raises(GripperStopped, match="refused: the cell is stopped"):
+        gripper.open()  # latched: no command until the stop is released
+    assert gripper.width() == pytest.approx(width, abs=0.001)
+    assert gripper.latch.release("test")
+    assert gripper.open() > limits.HAND_MAX_WIDTH - 0.003  # then it takes the next command
 
 
 def test_a_command_out_of_time_is_stopped_and_the_hand_takes_the_next(gripper, monkeypatch):
