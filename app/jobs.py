@@ -3,30 +3,42 @@
 A job holds the runtime's motion lock while it runs (so ``POST /home`` is refused), picks the
 requested fruit with the :class:`app.harvest.controller.HarvestController`, records every
 attempt (on the simulated rig with the motion-capture centre beside G, for the error) and
-publishes ``harvest.*`` events: ``job_started``, ``state``, ``plan``, ``attempt``, ``stop``,
-``job_finished``.
+publishes ``harvest.*`` events: ``job_started``, ``state``, ``plan``, ``attempt_started``,
+``attempt``, ``stop``, ``job_finished``.
+
+Nothing is lost to a fault: the lock is released however the job ends; an attempt is stored
+(``started``) before its first motion, and a store that refuses that keeps the arm still and
+fails the job; its outcome and the job's end go through a :class:`app.store.writes.WriteQueue`,
+which keeps them, in order, until the database takes them.
 """
 
 from __future__ import annotations
 
 import datetime as dt
+import functools
 import logging
 import threading
 from collections.abc import Sequence
 
 import numpy as np
+from sqlalchemy.exc import SQLAlchemyError
 
 from localisation.association import rough_centre
 
 from .harvest.controller import HarvestController
 from .harvest.layout import CellLayout
 from .harvest.phases import HarvestConfig
+from .store.writes import WriteQueue
 
 log = logging.getLogger(__name__)
 
 
 class JobRefused(RuntimeError):
     """A job cannot start now (another runs, unknown fruit, no cell); the message says why."""
+
+
+class StoreUnavailable(RuntimeError):
+    """The store refused a write that must come before the arm moves; nothing moved."""
 
 
 class JobManager:
@@ -43,6 +55,8 @@ class JobManager:
         self._thread: threading.Thread | None = None
         self.current: int | None = None
         self._truth: list[float] | None = None
+        self._rows: dict[str, int] = {}  # an attempt's key → its row, from its start
+        self.writes = WriteQueue()
 
     @property
     def running(self) -> bool:
@@ -50,24 +64,33 @@ class JobManager:
 
     def submit(self, method: str, fruit_ids: Sequence[int] | None) -> int:
         self.runtime.methods.get(method)  # UnknownMethod / NotTrained before anything moves
+        latch = self.controller.latch
+        if latch.tripped:
+            raise JobRefused(
+                f"the cell is stopped ({latch.reason}): reset it first (POST /home, or resume "
+                "or cancel the job that waits)"
+            )
         if self.running or not self.runtime.motion_lock.acquire(blocking=False):
             raise JobRefused("the arm is busy (a harvest job or another motion)")
         try:
             targets = None if fruit_ids is None else self._targets(fruit_ids)
-            store = self.runtime.store
-            job = store.create_job(
-                method=method,
-                request={"fruits": list(fruit_ids) if fruit_ids is not None else "all"},
-                session_id=self.runtime.session_id,
+            try:
+                job = self.runtime.store.create_job(
+                    method=method,
+                    request={"fruits": list(fruit_ids) if fruit_ids is not None else "all"},
+                    session_id=self.runtime.session_id,
+                )
+            except SQLAlchemyError as e:
+                raise StoreUnavailable(f"the store cannot record the job: {_first_line(e)}") from e
+            self.current = job.id
+            self._thread = threading.Thread(
+                target=self._run, args=(job.id, method, targets), name=f"harvest-job-{job.id}"
             )
+            self._thread.start()
         except BaseException:
+            self.current = None
             self.runtime.motion_lock.release()
             raise
-        self.current = job.id
-        self._thread = threading.Thread(
-            target=self._run, args=(job.id, method, targets), name=f"harvest-job-{job.id}"
-        )
-        self._thread.start()
         return job.id
 
     def _targets(self, fruit_ids: Sequence[int]) -> list[np.ndarray]:
@@ -84,54 +107,83 @@ class JobManager:
 
     def _run(self, job_id: int, method: str, targets) -> None:
         store, events = self.runtime.store, self.runtime.events
-        store.update_job(job_id, status="running")
-        events.publish("harvest.job_started", {"job": job_id, "method": method})
-        status, error = "done", None
+        status, error = "failed", None
         try:
+            try:
+                store.update_job(job_id, status="running")
+            except SQLAlchemyError as e:
+                raise StoreUnavailable(f"the store cannot start the job: {_first_line(e)}") from e
+            events.publish("harvest.job_started", {"job": job_id, "method": method})
             self.controller.harvest(method, targets)
-            if self.controller.cancelled:
-                status = "cancelled"
+            status = "cancelled" if self.controller.cancelled else "done"
         except Exception as e:
             log.exception("harvest job %d failed", job_id)
-            status, error = "failed", str(e)
+            error = f"{type(e).__name__}: {e}"
         finally:
-            store.update_job(job_id, status=status, error=error)
-            events.publish("harvest.job_finished", {"job": job_id, "status": status})
-            self.current = None
-            self.runtime.motion_lock.release()
+            try:
+                self.writes.submit(
+                    f"job {job_id}'s end ({status})",
+                    lambda: store.update_job(job_id, status=status, error=error),
+                )
+                events.publish("harvest.job_finished", {"job": job_id, "status": status})
+            finally:
+                self.current = None
+                self.runtime.motion_lock.release()
 
     def _on_event(self, kind: str, data: dict) -> None:
         if kind == "plan":  # the fruit is still on the tree: its true centre, for the error
             self._truth = self._truth_near(data["G"])
+        if kind == "attempt_started":  # raises: the attempt makes no motion, the job fails
+            self._start_attempt(self.current, data)
         if kind == "attempt":  # stored as it happens: a crash later loses no attempt
-            try:
-                self._record(self.current, data)
-            except Exception:
-                log.exception("could not record an attempt")
+            self._finish_attempt(self.current, data)
             self._truth = None
         self.runtime.events.publish(f"harvest.{kind}", data)
 
-    def _record(self, job_id: int | None, a: dict) -> None:
+    def _start_attempt(self, job_id: int | None, a: dict) -> None:
+        try:
+            row = self.runtime.store.record_attempt(
+                method=a["method"],
+                outcome="started",
+                job_id=job_id,
+                session_id=self.runtime.session_id,
+                started_at=dt.datetime.fromtimestamp(a["started_wall"], dt.UTC),
+                detail={"key": a["key"], "target": a["target"], "retry": a["retry"]},
+            )
+        except SQLAlchemyError as e:
+            raise StoreUnavailable(
+                f"the store cannot record the attempt before it moves: {_first_line(e)}"
+            ) from e
+        self._rows[a["key"]] = row.id
+
+    def _finish_attempt(self, job_id: int | None, a: dict) -> None:
         truth = self._truth if a["g"] is not None else None
         started = dt.datetime.fromtimestamp(a["started_wall"], dt.UTC)
         wall = a["wall_time_s"]
-        self.runtime.store.record_attempt(
-            method=a["method"],
-            outcome=a["outcome"],
-            g=a["g"],
-            truth=truth,
-            job_id=job_id,
-            session_id=self.runtime.session_id,
-            started_at=started,
-            finished_at=started + dt.timedelta(seconds=wall) if wall else None,
-            detail={
-                "target": a["target"],
-                "retry": a["retry"],
-                "why": a["detail"],
-                "cycle_time_s": a["cycle_time_s"],
-                "timings_s": a["timings_s"],
-            },
-        )
+        finished = started + dt.timedelta(seconds=wall) if wall else None
+        detail = {
+            "key": a["key"],
+            "target": a["target"],
+            "retry": a["retry"],
+            "why": a["detail"],
+            "cycle_time_s": a["cycle_time_s"],
+            "timings_s": a["timings_s"],
+        }
+        store, row = self.runtime.store, self._rows.pop(a["key"], None)
+        points = {"outcome": a["outcome"], "g": a["g"], "truth": truth, "finished_at": finished}
+        if row is not None:
+            write = functools.partial(store.finish_attempt, row, detail=detail, **points)
+        else:  # its start was not stored (a controller driven without one)
+            write = functools.partial(
+                store.record_attempt,
+                method=a["method"],
+                job_id=job_id,
+                session_id=self.runtime.session_id,
+                started_at=started,
+                detail=detail,
+                **points,
+            )
+        self.writes.submit(f"attempt {a['key'][:8]} ({a['outcome']})", write)
 
     def _truth_near(self, g) -> list[float] | None:
         """The motion-capture centre nearest G on the simulated rig (evaluation only)."""
@@ -154,6 +206,11 @@ class JobManager:
             self.controller.stop()
             self.controller.cancel()
             self._thread.join(30)
+        self.writes.close()
+
+
+def _first_line(e: BaseException) -> str:
+    return str(e).splitlines()[0] if str(e) else type(e).__name__
 
 
 class _LazyLocalisers(dict):

@@ -13,6 +13,11 @@ For the harvest controller (to come): set :attr:`Runtime.harvest` to it. It shou
 - publish ``harvest.*`` events with ``runtime.events.publish(type, data)``,
 - expose ``state`` (a string, shown in ``/state`` and telemetry) and ``stop()``, which
   :meth:`stop_arm` calls before stopping the arm.
+
+The stop is the cell's latch (:mod:`robot.estop`): :meth:`trip_stop` latches it at once (from
+the event loop, never waiting on a thread), :meth:`stop_arm` halts the arm and the hand on a
+thread of their own, and only the operator releases it (home, or resume / cancel a job).
+Every motion the service makes goes through the guarded path (keep-out, limits, workspace).
 """
 
 from __future__ import annotations
@@ -21,6 +26,7 @@ import contextlib
 import logging
 import threading
 import time
+from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Any
 
 import numpy as np
@@ -78,6 +84,9 @@ class Runtime:
         self.recording: Any = None  # app.recording.SessionRecording, when recording
         self.jobs: Any = None  # app.jobs.JobManager
         self.motion_lock = threading.Lock()
+        self.guarded: Any = None  # robot.guarded.GuardedArm: how the service moves the arm
+        # halts run here, never in the request thread pool (two: one may hang on a lost arm)
+        self._halts = ThreadPoolExecutor(2, thread_name_prefix="estop")
         self.session_id: int | None = None
         self.started_at: float | None = None
         self._stack = contextlib.ExitStack()
@@ -123,6 +132,7 @@ class Runtime:
             settings=s.describe(),
         )
         self._stack.callback(self.store.end_session, self.session_id)
+        self.store.close_interrupted(self.session_id)
         for name in self.methods.untrained_enabled():
             log.warning("method %s is enabled but not trained: its estimates say so", name)
         self.trainer = Trainer(s.datasets_dir, s.models_dir, self.store, self.events)
@@ -163,7 +173,13 @@ class Runtime:
 
             self.jobs = JobManager(self, layout, detector)
             self.harvest = self.jobs.controller
+            self.guarded = self.harvest.arm
             self._stack.callback(self.jobs.close)
+        else:
+            from robot.guarded import GuardedArm
+            from robot.keepout import KeepOut
+
+            self.guarded = GuardedArm(self.cell.arm, KeepOut((), self.cell.kinematics))
         self._start_viewers(s)
 
     def _start_viewers(self, s: Settings) -> None:
@@ -236,13 +252,16 @@ class Runtime:
 
     def stop(self) -> None:
         self._stack.close()
+        self._halts.shutdown(wait=False, cancel_futures=False)
         log.info("service runtime stopped")
 
     # ------------------------------------------------------------------ state
 
     def harvest_state(self) -> str:
-        # "idle" until the harvest controller exists; then its own state.
-        return "idle" if self.harvest is None else str(self.harvest.state)
+        # the controller's state; without one "idle", or "stopped" while the stop is latched
+        if self.harvest is not None:
+            return str(self.harvest.state)
+        return "stopped" if self.cell is not None and self.cell.latch.tripped else "idle"
 
     def require_cell(self) -> Cell:
         if self.cell is None:
@@ -271,18 +290,32 @@ class Runtime:
         problem = self.recording.problem() if self.recording is not None else None
         if problem:
             out.append(problem)
+        if self.jobs is not None and self.jobs.writes.problem:
+            out.append(self.jobs.writes.problem)
         return out
 
     # ------------------------------------------------------------------ motions
 
-    def stop_arm(self) -> None:
-        """Stop the harvest job (when there is one) and the arm, at once; always allowed."""
-        cell = self.require_cell()
-        if self.harvest is not None:
-            self.harvest.stop()  # stops the arm first thing
-        else:
-            cell.arm.stop()
-        self.events.publish("arm.stopped", {})
+    def trip_stop(self, reason: str = "operator stop") -> Future:
+        """Latch the cell's stop now (nothing starts after this returns), then halt the arm
+        and the hand (and the harvest job) on a halt thread; the future gives the seconds the
+        halt took, or raises its error (the stop stays latched either way)."""
+        if self.cell is None:
+            raise NoCell("this service runs without a cell (PICKPOINT_RIG=none)")
+        self.cell.latch.trip(reason)
+        return self._halts.submit(self.stop_arm)
+
+    def stop_arm(self) -> float:
+        """Stop the harvest job (when there is one) and the arm, at once; always allowed.
+        Returns the seconds the halt took."""
+        if self.cell is None:
+            raise NoCell("this service runs without a cell (PICKPOINT_RIG=none)")
+        try:
+            if self.harvest is not None:
+                return self.harvest.stop()  # latches and halts the cell first thing
+            return self.cell.stop("operator stop")
+        finally:
+            self.events.publish("arm.stopped", {"reason": self.cell.latch.reason})
 
     @property
     def home_q(self) -> np.ndarray:
@@ -298,11 +331,15 @@ class Runtime:
         return Q_HOME.copy()
 
     def home_arm(self) -> dict:
-        """Joint motion to :attr:`home_q` (checked by the arm), then wait for the joints to
-        settle; returns ``q_target``, the measured ``q`` (rad) and whether it ``settled``."""
+        """Reset the stop and go home through the guarded path (keep-out, limits,
+        workspace), then wait for the joints to settle; returns ``q_target``, the measured
+        ``q`` (rad) and whether it ``settled``. A job stopped and waiting ends by going to
+        its park instead (``q_target`` None: the job moves)."""
         cell = self.require_cell()
         home = self.home_q
-        if self.jobs is not None and self.jobs.running and str(self.harvest.state) == "stopped":
+        if self.jobs is not None and self.jobs.running:
+            if str(self.harvest.state) != "stopped":
+                raise Busy("a harvest job is running: stop it (or cancel it) first")
             self.harvest.home()  # the stopped job ends by going home (the controller's park)
             self.events.publish("arm.homing", {"job": self.jobs.current})
             return {"q_target": None, "q": cell.arm.state().q.tolist(), "settled": False}
@@ -311,13 +348,17 @@ class Runtime:
         try:
             self.events.publish("arm.homing", {"q_target": home.tolist()})
             try:
-                target = cell.arm.move_joints(home)
-                settled = cell.arm.wait_settled()
-                q = cell.arm.state().q
+                if self.harvest is not None:  # its state goes home too
+                    done = self.harvest.home(home)
+                else:
+                    cell.latch.release("home")
+                    target = self.guarded.move_joints(home)
+                    settled = self.guarded.wait_settled()
+                    done = {"q_target": target.tolist(), "q": cell.arm.state().q.tolist()}
+                    done["settled"] = settled
             except Exception as e:
                 self.events.publish("arm.error", {"action": "home", "error": str(e)})
                 raise
-            done = {"q_target": target.tolist(), "q": q.tolist(), "settled": settled}
             self.events.publish("arm.homed", done)
             return done
         finally:

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from fastapi import APIRouter, HTTPException
 
-from ..jobs import JobRefused
+from ..jobs import JobRefused, StoreUnavailable
 from ..methods import NotTrained, UnknownMethod
 from ..store import AttemptFilter, NotFound
 from .auth import OPERATOR_ERRORS, VIEWER_ERRORS, Operator, Viewer
@@ -15,7 +15,9 @@ from .schemas import JobOut, JobRequest, problem
 
 router = APIRouter(prefix="/harvest", tags=["harvest"])
 
-NO_JOBS = {503: problem("no cell, or harvest jobs are disabled on it (no bin position)")}
+NO_JOBS = {
+    503: problem("no cell, harvest jobs are disabled on it (no bin position), or the store fails")
+}
 REFUSED = {409: problem("the arm is busy, the fruit is unknown or the method is not trained")}
 NOT_FOUND = {404: problem("no such job")}
 
@@ -60,6 +62,8 @@ def start_job(body: JobRequest, runtime: RuntimeDep, _cell: CellDep) -> JobOut:
         raise HTTPException(422, str(e)) from e
     except (JobRefused, NotTrained) as e:
         raise HTTPException(409, str(e)) from e
+    except StoreUnavailable as e:
+        raise HTTPException(503, str(e)) from e
     return _job_out(runtime, runtime.store.get_job(job_id))
 
 

@@ -1,13 +1,22 @@
 """``POST /stop`` and ``POST /home`` (operator). The harvest controller takes them over through
-:meth:`app.runtime.Runtime.stop_arm` and :meth:`~app.runtime.Runtime.home_arm`."""
+:meth:`app.runtime.Runtime.trip_stop` and :meth:`~app.runtime.Runtime.home_arm`.
+
+``/stop`` is an ``async`` route with ``async`` dependencies: it latches the cell's stop on the
+event loop itself, so no busy thread pool, database or long request can delay it, and awaits the
+halt, which runs on the runtime's own halt threads. The stop holds until ``/home`` (or resume or
+cancel of a stopped job) resets it.
+"""
 
 from __future__ import annotations
+
+import asyncio
 
 from fastapi import APIRouter, HTTPException
 
 from robot.arm import ArmConnectionError, ArmError
+from robot.limits import LimitError
 
-from ..runtime import Busy
+from ..runtime import Busy, NoCell
 from .auth import OPERATOR_ERRORS, Operator
 from .deps import CellDep, RuntimeDep
 from .schemas import Homed, Stopped, problem
@@ -26,22 +35,29 @@ def _http(e: ArmError) -> HTTPException:
 
 
 @router.post("/stop", response_model=Stopped, responses=ERRORS)
-def stop(runtime: RuntimeDep, _cell: CellDep) -> Stopped:
-    """Stop the arm at once and hold it where it is (and the harvest job, once there is one)."""
+async def stop(runtime: RuntimeDep) -> Stopped:
+    """Stop the arm at once and hold it where it is, and the harvest job if one runs. The stop
+    is latched: nothing moves until ``POST /home`` (or resume or cancel of the stopped job)."""
     try:
-        runtime.stop_arm()
+        halt = runtime.trip_stop()
+    except NoCell as e:
+        raise HTTPException(503, str(e)) from e
+    try:
+        await asyncio.wrap_future(halt)
     except ArmError as e:
-        raise _http(e) from e
+        detail = f"the stop is latched, but halting failed: {e}"
+        raise HTTPException(503 if isinstance(e, ArmConnectionError) else 409, detail) from e
     return Stopped(stopped=True)
 
 
 @router.post("/home", response_model=Homed, responses=ERRORS)
 def home(runtime: RuntimeDep, _cell: CellDep) -> Homed:
-    """Move the arm to the home configuration (``PICKPOINT_HOME_Q``; on the simulated rig by
-    default its starting configuration, clear of the tree) and wait for it to settle."""
+    """Reset a stop and move the arm to the home configuration (``PICKPOINT_HOME_Q``; on the
+    simulated rig by default its starting configuration, clear of the tree) through the
+    keep-out, limit and workspace checks, and wait for it to settle."""
     try:
         return Homed(**runtime.home_arm())
-    except Busy as e:
+    except (Busy, LimitError) as e:  # LimitError: a keep-out refusal; nothing moved
         raise HTTPException(409, str(e)) from e
     except ArmError as e:
         raise _http(e) from e

@@ -181,13 +181,66 @@ class Store:
             duration_s=(finished_at - started_at).total_seconds() if finished_at else None,
             detail=detail or {},
         )
-        if g_v is not None:
-            row.g_x, row.g_y, row.g_z = g_v
-        if t_v is not None:
-            row.truth_x, row.truth_y, row.truth_z = t_v
-        if g_v is not None and t_v is not None:
-            row.error_mm = float(np.linalg.norm(np.subtract(g_v, t_v)) * 1e3)
+        _set_points(row, g_v, t_v)
         return self._add(row)
+
+    def finish_attempt(
+        self,
+        attempt_id: int,
+        *,
+        outcome: str,
+        g: Sequence[float] | None = None,
+        truth: Sequence[float] | None = None,
+        finished_at: dt.datetime | None = None,
+        detail: dict[str, Any] | None = None,
+    ) -> Attempt:
+        """Complete an attempt recorded when it started (outcome ``started``): its outcome,
+        points and end (see :meth:`record_attempt`); ``detail`` is merged into the stored one."""
+        g_v, t_v = _vec3(g, "g"), _vec3(truth, "truth")
+        finished_at = _aware(finished_at, "finished_at")
+        with self._session.begin() as s:
+            row = self._get(s, Attempt, attempt_id)
+            row.outcome, row.finished_at = outcome, finished_at
+            if finished_at is not None:
+                row.duration_s = (finished_at - _aware_db(row.started_at)).total_seconds()
+            row.detail = {**(row.detail or {}), **(detail or {})}
+            _set_points(row, g_v, t_v)
+            return row
+
+    def close_interrupted(self, session_id: int | None) -> tuple[int, int]:
+        """Attempts still ``started`` and jobs still ``queued``/``running`` from other
+        sessions (the service died under them) become ``interrupted`` and ``failed``; returns
+        how many of each."""
+        reason = "the service stopped while it ran"
+        with self._session.begin() as s:
+            attempts = list(
+                s.scalars(
+                    select(Attempt).where(
+                        Attempt.outcome == "started",
+                        Attempt.session_id.is_distinct_from(session_id),
+                    )
+                )
+            )
+            for a in attempts:
+                a.outcome, a.detail = "interrupted", {**(a.detail or {}), "why": reason}
+            jobs = list(
+                s.scalars(
+                    select(Job).where(
+                        Job.status.in_(("queued", "running")),
+                        Job.session_id.is_distinct_from(session_id),
+                    )
+                )
+            )
+            for j in jobs:
+                j.status, j.error, j.finished_at = "failed", reason, utcnow()
+        if attempts or jobs:
+            log.warning(
+                "%d attempt(s) and %d job(s) of an earlier session were cut short: marked "
+                "interrupted / failed",
+                len(attempts),
+                len(jobs),
+            )
+        return len(attempts), len(jobs)
 
     def list_attempts(self, filters: AttemptFilter | None = None) -> list[Attempt]:
         """Attempts in the order they were started, filtered."""
@@ -255,6 +308,20 @@ class Store:
         if row is None:
             raise NotFound(f"no {model.__tablename__[:-1]} {key}")
         return row
+
+
+def _set_points(row: Attempt, g_v, t_v) -> None:
+    if g_v is not None:
+        row.g_x, row.g_y, row.g_z = g_v
+    if t_v is not None:
+        row.truth_x, row.truth_y, row.truth_z = t_v
+    if g_v is not None and t_v is not None:
+        row.error_mm = float(np.linalg.norm(np.subtract(g_v, t_v)) * 1e3)
+
+
+def _aware_db(t: dt.datetime) -> dt.datetime:
+    """A stored time (UTC; SQLite may hand it back naive)."""
+    return t if t.tzinfo is not None else t.replace(tzinfo=dt.UTC)
 
 
 def _aware(t: dt.datetime | None, name: str) -> dt.datetime | None:

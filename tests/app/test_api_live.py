@@ -180,6 +180,10 @@ def test_home_then_stop_with_events(service, rig):
     time.sleep(0.5)
     q = np.array(get(base, "/state").json()["robot"]["q"])
     assert np.max(np.abs(q - home)) < 0.005
+    # the stop is latched: no job starts until the operator resets it by sending it home
+    refused = httpx.post(base + "/api/v1/harvest/jobs", json={"method": "sphere_fit"})
+    assert refused.status_code == 409 and "stopped" in refused.text, refused.text
+    assert httpx.post(base + "/api/v1/home", timeout=90).status_code == 200
     contacts = rig.channel.request("contacts")[0]["contacts"]
     assert not [c for c in contacts if any(b.startswith("robot") for b in c["bodies"])]
 

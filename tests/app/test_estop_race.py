@@ -10,20 +10,17 @@ import random
 import sys
 import threading
 import time
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
-from app.harvest.controller import HarvestController
-from app.harvest.layout import CellLayout
 from app.harvest.states import Outcome, State
 from robot.arm import MotionStopped
 from robot.gripper import GripperStopped
 from robot.guarded import GuardedArm
 from robot.keepout import KeepOut
-from robot.kinematics import Q_HOME, Q_PARK
-from tests.utils.fake_franky import fake_cell
+from robot.kinematics import Q_HOME
+from tests.utils.fake_franky import fake_cell, scripted_controller
 
 STEP = np.array([0.02, -0.01, 0.0, 0.02, 0.0, 0.01, 0.0])
 
@@ -106,56 +103,6 @@ def test_a_thousand_stops_against_arm_and_hand_commands_from_threads():
     assert not any(hand.commands)  # no hand command while latched either
 
 
-class _Scripted(HarvestController):
-    """The real controller (states, stop, operator, attempts) with phases that only move the
-    stand-in arm and hand: two motions and four state changes per attempt."""
-
-    def scan(self):
-        self.arm.move_joints(Q_PARK)
-        return [np.array([0.5, 0.0, 0.5]), np.array([0.5, 0.1, 0.5])]
-
-    def _look(self, target, method, side_view, mark):
-        self._step(State.OBSERVING)
-        self.arm.move_joints(Q_HOME + STEP)
-        self._step(State.PERCEIVING)
-        surface = SimpleNamespace(p_base=np.asarray(target), ray_base=np.array([1.0, 0, 0]))
-        return SimpleNamespace(observation=None, eih=SimpleNamespace(surface=surface)), 1
-
-    def _plan(self, G, seen):
-        return None
-
-    def _approach(self, plan):
-        self.arm.move_joints(Q_HOME - STEP)
-
-    def _grasp(self, plan):
-        return self.gripper.grasp().width_m
-
-    def _detach(self, plan):
-        self.arm.move_joints(Q_HOME)
-
-    def _place(self):
-        self.gripper.open()
-
-    def _back_off(self, plan):
-        self.arm.move_joints(Q_HOME)
-
-
-class _Centre:
-    def locate(self, observation):
-        return SimpleNamespace(g=np.array([0.5, 0.0, 0.5]))
-
-
-def _controller(cell, events):
-    layout = CellLayout(np.array([0.3, -0.4]), 0.14, ())
-    return _Scripted(
-        cell,
-        detector=None,
-        localisers={"centre": _Centre()},
-        layout=layout,
-        on_event=lambda kind, data: events.append((kind, data)),
-    )
-
-
 def _until(pred, timeout=5.0):
     end = time.monotonic() + timeout
     while not pred():
@@ -167,7 +114,7 @@ def test_a_stop_before_the_job_reaches_the_arm_holds():
     """POST /stop after the 202 but before the job thread starts: the job waits stopped."""
     cell = fake_cell()
     events: list = []
-    ctl = _controller(cell, events)
+    ctl = scripted_controller(cell, lambda kind, data: events.append((kind, data)))
     ctl.stop()
     job = threading.Thread(target=ctl.harvest, args=("centre",))
     job.start()
@@ -183,7 +130,7 @@ def test_a_thousand_stops_during_jobs_never_lose_a_stop_nor_an_attempt():
     cell = fake_cell(motion_s=0.0003)
     robot = cell.arm.robot
     events: list = []
-    ctl = _controller(cell, events)
+    ctl = scripted_controller(cell, lambda kind, data: events.append((kind, data)))
     failures: list[BaseException] = []
     rng = random.Random(1)
     stops = 0

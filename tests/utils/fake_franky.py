@@ -16,7 +16,9 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from robot.kinematics import Q_HOME
+from app.harvest.controller import HarvestController
+from app.harvest.states import State
+from robot.kinematics import Q_HOME, Q_PARK
 
 
 class _Error(Exception):
@@ -186,3 +188,55 @@ def fake_cell(motion_s: float = 0.002):
     arm._franky, arm._robot = FRANKY, FakeRobot(latch, motion_s)  # as connect() sets them
     gripper._franky, gripper._gripper = FRANKY, FakeHand(latch)
     return Cell(arm, gripper, {}, calibration=None)
+
+
+STEP = np.array([0.02, -0.01, 0.0, 0.02, 0.0, 0.01, 0.0])
+
+
+class _Scripted(HarvestController):
+    """The real controller (states, stop, operator, attempts) with phases that only move the
+    stand-in arm and hand: two motions and four state changes per attempt."""
+
+    def scan(self):
+        self.arm.move_joints(Q_PARK)
+        return [np.array([0.5, 0.0, 0.5]), np.array([0.5, 0.1, 0.5])]
+
+    def _look(self, target, method, side_view, mark):
+        self._step(State.OBSERVING)
+        self.arm.move_joints(Q_HOME + STEP)
+        self._step(State.PERCEIVING)
+        surface = SimpleNamespace(p_base=np.asarray(target), ray_base=np.array([1.0, 0, 0]))
+        return SimpleNamespace(observation=None, eih=SimpleNamespace(surface=surface)), 1
+
+    def _plan(self, G, seen):
+        return None
+
+    def _approach(self, plan):
+        self.arm.move_joints(Q_HOME - STEP)
+
+    def _grasp(self, plan):
+        return self.gripper.grasp().width_m
+
+    def _detach(self, plan):
+        self.arm.move_joints(Q_HOME)
+
+    def _place(self):
+        self.gripper.open()
+
+    def _back_off(self, plan):
+        self.arm.move_joints(Q_HOME)
+
+
+class Centre:
+    def locate(self, observation):
+        return SimpleNamespace(g=np.array([0.5, 0.0, 0.5]))
+
+
+def scripted_controller(cell, on_event):
+    """A :class:`_Scripted` controller on ``cell`` with one method, ``centre``."""
+    from app.harvest.layout import CellLayout
+
+    layout = CellLayout(np.array([0.3, -0.4]), 0.14, ())
+    return _Scripted(
+        cell, detector=None, localisers={"centre": Centre()}, layout=layout, on_event=on_event
+    )

@@ -1,0 +1,214 @@
+"""The store failing under a harvest job, for real: a SQLite database locked by another
+connection, and one on a full disk (a tmpfs filled to the last byte), at job creation, job
+update and attempt record. The motion lock is always released, nothing moves after a write that
+must come first has failed, what waits is retried in order once the database is back, and the
+counts of stored records show nothing lost. The job runs the real JobManager and controller on
+in-memory franky stand-ins (tests/utils/fake_franky.py)."""
+
+from __future__ import annotations
+
+import contextlib
+import sqlite3
+import threading
+import time
+from types import SimpleNamespace
+
+import pytest
+
+from app.events import EventBus
+from app.jobs import JobManager, StoreUnavailable
+from app.store import AttemptFilter, Store
+from tests.app.small_disk import small_disk
+from tests.utils.fake_franky import Centre, fake_cell, scripted_controller
+
+
+class _Methods:
+    enabled_names = ("centre",)
+
+    def get(self, name):
+        if name != "centre":
+            raise KeyError(name)
+        return Centre()
+
+
+@pytest.fixture
+def short_busy(monkeypatch):
+    monkeypatch.setattr("app.store.db.SQLITE_BUSY_TIMEOUT_MS", 100)
+
+
+def _manager(db_path):
+    store = Store.open(f"sqlite:///{db_path}")
+    cell = fake_cell()
+    runtime = SimpleNamespace(
+        store=store,
+        events=EventBus(),
+        methods=_Methods(),
+        session_id=store.start_session(version="test", rig="none"),
+        motion_lock=threading.Lock(),
+        cell=cell,
+        radius=0.035,
+        rig=None,
+        perception=None,
+    )
+    jm = JobManager(runtime, scripted_controller(cell, None).layout, detector=None)
+    jm.controller = scripted_controller(cell, jm._on_event)
+    return jm, runtime, cell
+
+
+@contextlib.contextmanager
+def locked(db_path):
+    """Another connection holds the write lock (as another process would)."""
+    con = sqlite3.connect(db_path, timeout=0.1, isolation_level=None, check_same_thread=False)
+    con.execute("BEGIN EXCLUSIVE")
+    try:
+        yield
+    finally:
+        con.execute("ROLLBACK")
+        con.close()
+
+
+def _wait(jm, timeout=20):
+    end = time.monotonic() + timeout
+    while jm.running:
+        assert time.monotonic() < end, "the job did not end"
+        time.sleep(0.01)
+
+
+def _targeted(cell):
+    return [m for _, m, _ in cell.arm.robot.moves if m.target is not None]
+
+
+def test_locked_at_job_creation_refuses_the_job_and_keeps_the_lock_free(tmp_path, short_busy):
+    jm, runtime, cell = _manager(tmp_path / "db.sqlite")
+    with locked(tmp_path / "db.sqlite"), pytest.raises(StoreUnavailable, match="locked"):
+        jm.submit("centre", None)
+    assert not runtime.motion_lock.locked() and _targeted(cell) == []
+    job = jm.submit("centre", None)  # the database is back: the next job runs
+    _wait(jm)
+    assert runtime.store.get_job(job).status == "done"
+    jm.close()
+
+
+def test_locked_at_job_update_fails_the_job_before_it_moves(tmp_path, short_busy):
+    db = tmp_path / "db.sqlite"
+    jm, runtime, cell = _manager(db)
+    lock = contextlib.ExitStack()
+    create = runtime.store.create_job
+
+    def create_then_lock(**kw):  # the database locks between the job's creation and start
+        job = create(**kw)
+        lock.enter_context(locked(db))
+        return job
+
+    runtime.store.create_job = create_then_lock
+    job = jm.submit("centre", None)
+    _wait(jm)
+    assert not runtime.motion_lock.locked() and _targeted(cell) == []
+    assert jm.writes.problem and "job" in jm.writes.problem  # /health shows this
+    lock.close()  # the database is back
+    end = time.monotonic() + 10
+    while jm.writes.waiting:
+        assert time.monotonic() < end, jm.writes.problem
+        time.sleep(0.05)
+    row = runtime.store.get_job(job)
+    assert row.status == "failed" and "store cannot start the job" in row.error
+    assert jm.writes.problem is None
+    jm.close()
+
+
+def test_locked_at_attempt_start_keeps_the_arm_still(tmp_path, short_busy):
+    db = tmp_path / "db.sqlite"
+    jm, runtime, cell = _manager(db)
+    lock = contextlib.ExitStack()
+    scan = jm.controller.scan
+
+    def scan_then_lock():  # the database locks after the scan, before the first attempt
+        out = scan()
+        lock.enter_context(locked(db))
+        return out
+
+    jm.controller.scan = scan_then_lock
+    job = jm.submit("centre", None)
+    _wait(jm)
+    moves_after = len(_targeted(cell))
+    assert moves_after == 1  # the scan's park, and nothing after the refused attempt record
+    assert not runtime.motion_lock.locked()
+    lock.close()
+    end = time.monotonic() + 10
+    while jm.writes.waiting:
+        assert time.monotonic() < end
+        time.sleep(0.05)
+    row = runtime.store.get_job(job)
+    assert row.status == "failed" and "before it moves" in row.error
+    assert runtime.store.list_attempts(AttemptFilter(job_id=job)) == []  # none was made
+    jm.close()
+
+
+def _attempts_published(runtime):
+    seen = []
+    runtime.events.listen(lambda kind, data: seen.append(data) if kind == "harvest.attempt" else 0)
+    return seen
+
+
+def test_locked_at_attempt_end_loses_no_attempt(tmp_path, short_busy):
+    db = tmp_path / "db.sqlite"
+    jm, runtime, _ = _manager(db)
+    published = _attempts_published(runtime)
+    lock = contextlib.ExitStack()
+    place = jm.controller._place
+
+    def place_then_lock():  # the first fruit's outcome meets a lock; the second cannot start
+        place()
+        if not lock._exit_callbacks:
+            lock.enter_context(locked(db))
+
+    jm.controller._place = place_then_lock
+    job = jm.submit("centre", None)
+    _wait(jm)
+    assert not runtime.motion_lock.locked()
+    assert jm.writes.waiting == 2  # the first outcome, and the job's end behind it
+    lock.close()
+    end = time.monotonic() + 10
+    while jm.writes.waiting:
+        assert time.monotonic() < end
+        time.sleep(0.05)
+    stored = runtime.store.list_attempts(AttemptFilter(job_id=job))
+    assert len(stored) == len(published) == 1  # the second fruit was not tried unrecorded
+    assert stored[0].detail["key"] == published[0]["key"] and stored[0].outcome == "picked"
+    row = runtime.store.get_job(job)
+    assert row.status == "failed" and "before it moves" in row.error
+    jm.close()
+
+
+def test_disk_full_at_attempt_end_loses_no_attempt(tmp_path, monkeypatch):
+    with small_disk(tmp_path / "disk", 2, monkeypatch) as (disk, kind):
+        if kind != "tmpfs":
+            pytest.fail("this test needs a real small filesystem (mount -t tmpfs, as root)")
+        jm, runtime, _ = _manager(disk / "db.sqlite")
+        published = _attempts_published(runtime)
+        filler = disk / "filler"
+        place = jm.controller._place
+
+        def place_then_fill():  # the disk fills while the first fruit is placed
+            place()
+            if not filler.exists():
+                with open(filler, "wb") as f, contextlib.suppress(OSError):
+                    while True:
+                        f.write(b"\0" * 65536)
+
+        jm.controller._place = place_then_fill
+        job = jm.submit("centre", None)
+        _wait(jm)
+        assert not runtime.motion_lock.locked()
+        assert jm.writes.waiting >= 1 and "full" in (jm.writes.last_error or "")
+        filler.unlink()  # room again
+        end = time.monotonic() + 10
+        while jm.writes.waiting:
+            assert time.monotonic() < end, jm.writes.problem
+            time.sleep(0.05)
+        stored = runtime.store.list_attempts(AttemptFilter(job_id=job))
+        assert len(stored) == len(published) == 1 and stored[0].outcome == "picked"
+        row = runtime.store.get_job(job)
+        assert row.status == "failed" and "full" in row.error
+        jm.close()
+        runtime.store.close()
