@@ -56,6 +56,18 @@ class Settings(BaseSettings):
     viewer_tokens: CommaList = Field(default_factory=list, repr=False)
     operator_tokens: CommaList = Field(default_factory=list, repr=False)
     cors_origins: CommaList = Field(default_factory=list, description="empty: no CORS")
+    # cross-site protection and load limits (app/api/guard.py, limits.py, cameras.py)
+    allowed_hosts: CommaList = Field(
+        default_factory=list,
+        description="Host names answered besides the loopback ones and `host` (other Hosts get "
+        "400: DNS rebinding); '*': any",
+    )
+    max_body_bytes: int = Field(
+        1 << 20, ge=1024, le=1 << 30, description="largest request body, bytes (larger: 413)"
+    )
+    mjpeg_clients: int = Field(
+        64, ge=1, le=10_000, description="MJPEG streams served at once (more: 503)"
+    )
     recordings_dir: Path = Path("recordings")
     calibration_dir: Path = Path("data/calibration")
     datasets_dir: Path = Field(Path("data"), description="collected data sets, one per folder")
@@ -129,7 +141,14 @@ class Settings(BaseSettings):
         description="free space a recording leaves on its disk: below it, recording stops",
     )
 
-    @field_validator("viewer_tokens", "operator_tokens", "cors_origins", "methods", mode="before")
+    @field_validator(
+        "viewer_tokens",
+        "operator_tokens",
+        "cors_origins",
+        "allowed_hosts",
+        "methods",
+        mode="before",
+    )
     @classmethod
     def _split(cls, value: object) -> object:
         if isinstance(value, str):

@@ -1,5 +1,8 @@
 """``GET /fruits`` (what perception sees now) and ``POST /localise`` (stateless: observations
-in, picking points out, with any method)."""
+in, picking points out, with any method).
+
+The ``/localise`` body is parsed and validated off the event loop (:mod:`app.api.bodies`): a
+batch of the body limit must not hold back ``POST /stop``."""
 
 from __future__ import annotations
 
@@ -13,10 +16,16 @@ from localisation.observation import Observation
 from ..methods import NotTrained, UnknownMethod
 from ..perception import estimate_view
 from .auth import VIEWER_ERRORS, Viewer
+from .bodies import OffLoopBody
 from .deps import RuntimeDep, SnapshotDep
 from .schemas import NO_CELL, Fruits, LocaliseIn, LocaliseOut, ObservationIn, problem
 
-router = APIRouter(tags=["localisation"], dependencies=[Viewer], responses=VIEWER_ERRORS)
+router = APIRouter(
+    tags=["localisation"],
+    dependencies=[Viewer],
+    responses=VIEWER_ERRORS,
+    route_class=OffLoopBody,
+)
 
 
 @router.get("/fruits", response_model=Fruits, responses=NO_CELL)

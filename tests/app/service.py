@@ -16,6 +16,8 @@ from localisation.observation import Observation
 
 OPERATOR = "operator-token-0123456789"
 VIEWER = "viewer-token-0123456789"
+BASE = "http://127.0.0.1"  # the TestClient's origin: the service's own
+WS = "ws://127.0.0.1/api/v1/ws"  # websocket_connect does not use the base URL
 
 
 def free_port() -> int:
@@ -37,6 +39,7 @@ def make_settings(tmp: Path, **overrides) -> Settings:
         "log_dir": tmp / "logs",
         "scene": False,  # tests that want the 3D scene or a recording turn them on
         "record": False,
+        "allowed_hosts": ["testserver"],  # a plain TestClient's Host (offline_client asks BASE)
         **overrides,
     }
     return Settings(_env_file=None, **values)
@@ -44,8 +47,9 @@ def make_settings(tmp: Path, **overrides) -> Settings:
 
 @contextlib.contextmanager
 def offline_client(tmp: Path, **overrides):
-    """A TestClient on a service without a cell (rig ``none``), lifespan running."""
-    with TestClient(create_app(make_settings(tmp, **overrides))) as client:
+    """A TestClient on a service without a cell (rig ``none``), lifespan running; it asks for
+    ``http://127.0.0.1`` (a Host the service answers, as a browser on loopback would)."""
+    with TestClient(create_app(make_settings(tmp, **overrides)), base_url=BASE) as client:
         yield client
 
 
@@ -78,3 +82,73 @@ def random_observation(rng: np.random.Generator, *, clouds: bool = False) -> Obs
         radius=r,
         **extra,
     )
+
+
+@contextlib.contextmanager
+def live_server(app, port: int | None = None, **config):
+    """``app`` served by uvicorn on a free loopback port in a thread; yields its base URL once
+    it answers. ``log_config=None`` as ``pickpoint serve`` runs it (records reach the root
+    logger, and pytest's caplog)."""
+    import threading
+    import time
+
+    import httpx2 as httpx
+    import uvicorn
+
+    port = port or free_port()
+    config = {"log_config": None, "log_level": "info", "timeout_graceful_shutdown": 2, **config}
+    server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, **config))
+    thread = threading.Thread(target=server.run, daemon=True)
+    thread.start()
+    url = f"http://127.0.0.1:{port}"
+    deadline = time.monotonic() + 30
+    while not server.started:
+        if time.monotonic() > deadline or not thread.is_alive():
+            raise RuntimeError("the test server did not start")
+        time.sleep(0.05)
+    try:
+        with contextlib.suppress(httpx.TransportError):
+            httpx.get(url + "/api/v1/health", timeout=5)
+        yield url
+    finally:
+        server.should_exit = True
+        thread.join(30)
+
+
+class FakeFrames:
+    """Stands in for a runtime's perception loop: a new snapshot of two random colour images
+    every ``period_s`` (``seq`` counting up), for the camera routes without a rig."""
+
+    def __init__(self, period_s: float = 0.03, shape=(120, 160, 3)):
+        import threading
+        from types import SimpleNamespace
+
+        self._ns, self.period_s = SimpleNamespace, period_s
+        rng = np.random.default_rng(0)
+        self.images = [rng.integers(0, 255, shape, dtype=np.uint8) for _ in range(4)]
+        self.seq = 0
+        self.latest = self._snapshot()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def _snapshot(self):
+        image = self.images[self.seq % len(self.images)]
+        frame = self._ns(color=image)
+        return self._ns(
+            seq=self.seq,
+            frames={"fix": frame, "eih": frame},
+            perception=self._ns(detections={}),
+        )
+
+    def _run(self):
+        while not self._stop.wait(self.period_s):
+            self.seq += 1
+            self.latest = self._snapshot()
+
+    def __enter__(self):
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self._stop.set()
+        self._thread.join(5)

@@ -13,7 +13,7 @@ from fastapi import WebSocketDisconnect
 
 from app.api import ws as ws_api
 from app.events import EventBus
-from tests.app.service import offline_client
+from tests.app.service import WS, offline_client
 
 
 def test_publish_never_waits_for_a_slow_subscriber_and_counts_what_it_drops():
@@ -54,7 +54,7 @@ def test_publish_never_waits_for_a_slow_subscriber_and_counts_what_it_drops():
 def test_a_published_event_reaches_websocket_clients_as_json(tmp_path):
     with offline_client(tmp_path) as c:
         bus = c.app.state.runtime.events
-        with c.websocket_connect("/api/v1/ws") as a, c.websocket_connect("/api/v1/ws") as b:
+        with c.websocket_connect(WS) as a, c.websocket_connect(WS) as b:
             assert a.receive_json()["type"] == "hello" and b.receive_json()["type"] == "hello"
             deadline = time.monotonic() + 5
             while bus.subscribers < 2 and time.monotonic() < deadline:
