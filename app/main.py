@@ -20,6 +20,7 @@ from starlette.concurrency import run_in_threadpool
 
 from . import __version__
 from .api import PREFIX, api_router
+from .api.protect import install as install_protection
 from .runtime import Runtime
 from .settings import Settings
 
@@ -73,6 +74,7 @@ def create_app(settings: Settings | None = None, runtime: Runtime | None = None)
             allow_methods=["GET", "POST"],
             allow_headers=["Authorization", "Content-Type"],
         )
+    install_protection(app, settings)  # Host, Origin, body size: before anything reads
     app.add_exception_handler(RequestValidationError, _invalid_request)
     app.include_router(api_router)
     if (STATIC / "index.html").is_file():
