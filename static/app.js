@@ -53,12 +53,22 @@ function askToken() {
 $("token-form").addEventListener("submit", () => {
   token = $("token").value.trim();
   sessionStorage.setItem(TOKEN_KEY, token);
-  startStreams(); connect(); refreshAll();
+  startSession().then(() => { startStreams(); connect(); }); refreshAll();
 });
 
-// ---------------------------------------------------------------- cameras
+// The camera streams (<img>) and the WebSocket cannot send the Authorization header, and a
+// token never goes in a URL: POST /session (with the header) sets a viewer-only, HttpOnly,
+// SameSite=Strict cookie that they carry instead. Renewed well before it expires.
+async function startSession() {
+  try {
+    const s = await api("/session", { method: "POST" });
+    clearTimeout(startSession.timer);
+    startSession.timer = setTimeout(startSession, Math.max(60, s.expires_in_s / 2) * 1000);
+    return true;
+  } catch (e) { return false; }  // 401: askToken() has opened the dialog
+}
 
-function withToken(url) { return token ? `${url}&token=${encodeURIComponent(token)}` : url; }
+// ---------------------------------------------------------------- cameras
 
 function startStreams() {
   for (const [name, el] of [["fixed", $("cam-fixed")], ["eih", $("cam-eih")]]) {
@@ -67,7 +77,7 @@ function startStreams() {
   }
 }
 function startStream(name, el) {
-  el.src = withToken(`${API}/cameras/${name}/stream.mjpg?annotated=true&quality=70&t=${Date.now()}`);
+  el.src = `${API}/cameras/${name}/stream.mjpg?annotated=true&quality=70&t=${Date.now()}`;
 }
 
 function drawOverlay(canvasId, boxKey) {
@@ -88,13 +98,12 @@ function drawOverlay(canvasId, boxKey) {
 function connect() {
   if (ws) { ws.onclose = null; ws.close(); }
   const proto = location.protocol === "https:" ? "wss" : "ws";
-  const q = token ? `?token=${encodeURIComponent(token)}` : "";
-  ws = new WebSocket(`${proto}://${location.host}${API}/ws${q}`);
+  ws = new WebSocket(`${proto}://${location.host}${API}/ws`);
   ws.onopen = () => { stats.wsOpen = true; setBadge("ws-state", "WS: connected", "ok"); };
   ws.onclose = (e) => {
     stats.wsOpen = false;
     setBadge("ws-state", `WS: closed (${e.code})`, "bad");
-    if (e.code === 1008) askToken();
+    if (e.code === 1008) startSession().then((ok) => ok && setTimeout(connect, 2000));  // cookie gone
     else setTimeout(connect, 2000);
   };
   ws.onmessage = (m) => onMessage(JSON.parse(m.data));
@@ -272,7 +281,7 @@ $("models").addEventListener("click", (e) => {
   if (m) act(`train ${m}`, "/models/train", { method: m, dataset: $("dataset").value }).then(refreshModels).catch(() => {});
 });
 
-startStreams(); connect(); refreshAll();
+startSession().then(() => { startStreams(); connect(); }); refreshAll();
 setInterval(refreshHealth, 2000);
 setInterval(() => refreshScene().catch(() => {}), 5000);
 setInterval(() => refreshHarvests().catch(() => {}), 15000);

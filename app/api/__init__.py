@@ -12,6 +12,7 @@ from . import (
     motion,
     recordings,
     scene,
+    session,
     status,
     ws,
 )
@@ -30,6 +31,7 @@ for module in (
     recordings,
     scene,
     motion,
+    session,
     ws,
 ):
     api_router.include_router(module.router)

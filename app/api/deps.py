@@ -1,4 +1,8 @@
-"""Dependencies shared by the routers, as typed aliases."""
+"""Dependencies shared by the routers, as typed aliases.
+
+All ``async`` and free of I/O and locks (attribute reads): FastAPI runs a plain ``def``
+dependency in the thread pool, and an ``async`` route that uses these (``POST /stop``) must
+never wait for a worker there."""
 
 from __future__ import annotations
 
@@ -13,11 +17,11 @@ from ..runtime import NoCell, Runtime
 from ..settings import Settings
 
 
-def get_runtime(conn: HTTPConnection) -> Runtime:
+async def get_runtime(conn: HTTPConnection) -> Runtime:
     return conn.app.state.runtime
 
 
-def get_settings(conn: HTTPConnection) -> Settings:
+async def get_settings(conn: HTTPConnection) -> Settings:
     return conn.app.state.runtime.settings
 
 
@@ -25,7 +29,7 @@ RuntimeDep = Annotated[Runtime, Depends(get_runtime)]
 SettingsDep = Annotated[Settings, Depends(get_settings)]
 
 
-def get_cell(runtime: RuntimeDep) -> Cell:
+async def get_cell(runtime: RuntimeDep) -> Cell:
     try:
         return runtime.require_cell()
     except NoCell as e:
@@ -35,7 +39,7 @@ def get_cell(runtime: RuntimeDep) -> Cell:
 CellDep = Annotated[Cell, Depends(get_cell)]
 
 
-def get_snapshot(runtime: RuntimeDep) -> PerceptionSnapshot:
+async def get_snapshot(runtime: RuntimeDep) -> PerceptionSnapshot:
     """The newest perception result (frames, detections, fruits), or 503 saying why none."""
     if runtime.perception is None:
         raise HTTPException(503, "no cameras: this service runs without a cell")

@@ -5,6 +5,10 @@ Each client has its own bounded queue on the event bus: a client that reads too 
 messages (never delaying the loops or other clients), and one whose queue stays full for the
 bus's ``slow_after_s`` is closed with code 1013. The first message is ``hello``. Clients may
 send ``{"type": "ping"}`` and get ``pong``; anything else is ignored.
+
+A client shows its role with the viewer cookie (``POST /api/v1/session``) or an
+``Authorization: Bearer`` header; a handshake from a foreign ``Origin`` is refused before
+this runs (:mod:`app.api.guard`).
 """
 
 from __future__ import annotations
@@ -31,9 +35,13 @@ POLICY_VIOLATION = 1008
 
 @router.websocket("/ws")
 async def ws(websocket: WebSocket, runtime: RuntimeDep) -> None:
-    role = connection_role(websocket, runtime.settings, allow_query=True)
+    # a foreign Origin never gets here (app.api.guard); the token comes as the viewer cookie
+    # from POST /session, or in the Authorization header from a client that can send one
+    role = connection_role(websocket, runtime.settings, cookie=True)
     if role is None:
-        await websocket.close(POLICY_VIOLATION, "a viewer or operator token is needed (?token=)")
+        await websocket.close(
+            POLICY_VIOLATION, "a token is needed: POST /api/v1/session first, or Authorization"
+        )
         return
     await websocket.accept()
     sub = runtime.events.subscribe(runtime.settings.ws_queue)

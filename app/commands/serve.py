@@ -28,6 +28,7 @@ def run(args: argparse.Namespace) -> int:
     import uvicorn
     from pydantic import ValidationError
 
+    from app import logredact
     from app.main import create_app
     from app.settings import Settings, SettingsError
 
@@ -44,6 +45,7 @@ def run(args: argparse.Namespace) -> int:
         return 2
     if args.verbose == 0:  # a service logs what it does
         logging.getLogger().setLevel(logging.INFO)
+    logredact.install()  # uvicorn's request lines: no token reaches a log
     app = create_app(settings)
     uvicorn.run(app, host=settings.host, port=settings.port, log_config=None)
     return 0

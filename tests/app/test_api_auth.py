@@ -8,7 +8,7 @@ from starlette.websockets import WebSocketDisconnect
 
 from app.main import create_app
 from app.settings import SettingsError
-from tests.app.service import OPERATOR, VIEWER, bearer, make_settings, offline_client
+from tests.app.service import OPERATOR, VIEWER, WS, bearer, make_settings, offline_client
 
 
 @pytest.fixture(scope="module")
@@ -36,8 +36,8 @@ def test_reading_needs_a_token(client, path):
     assert client.get(path, headers=bearer(OPERATOR)).status_code == 200
 
 
-def test_viewer_routes_take_the_token_as_a_query_parameter(client):
-    assert client.get("/api/v1/health", params={"token": VIEWER}).status_code == 200
+def test_no_route_takes_the_token_from_the_url(client):
+    assert client.get("/api/v1/health", params={"token": VIEWER}).status_code == 401
 
 
 @pytest.mark.parametrize("path", ["/api/v1/stop", "/api/v1/home"])
@@ -57,12 +57,14 @@ def test_training_is_for_operators(client):
 
 
 def test_websocket_needs_a_token(client):
-    with pytest.raises(WebSocketDisconnect) as e, client.websocket_connect("/api/v1/ws"):
+    with pytest.raises(WebSocketDisconnect) as e, client.websocket_connect(WS):
         pass
     assert e.value.code == 1008
-    with client.websocket_connect(f"/api/v1/ws?token={VIEWER}") as ws:
+    with pytest.raises(WebSocketDisconnect), client.websocket_connect(f"{WS}?token={VIEWER}"):
+        pass
+    with client.websocket_connect(WS, headers=bearer(OPERATOR)) as ws:
         hello = ws.receive_json()
-    assert hello["type"] == "hello" and hello["data"]["role"] == "viewer"
+    assert hello["type"] == "hello" and hello["data"]["role"] == "operator"
 
 
 def test_a_non_loopback_host_without_an_operator_token_is_refused(tmp_path):
