@@ -19,12 +19,15 @@ import numpy as np
 
 from .bench_perception import bench_perception
 from .bench_service import bench_service
+from .bench_stop import add_arguments as add_stop_arguments
+from .bench_stop import bench_stop
 
 log = logging.getLogger(__name__)
 
 BENCHMARKS: dict[str, Callable[[argparse.Namespace], dict]] = {
     "perception": bench_perception,
     "service": bench_service,
+    "stop": bench_stop,
 }
 
 
@@ -303,6 +306,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--port", type=int, help="rig channel port for benchmarks that start one")
     p.add_argument("--model", metavar="PATH", help="ONNX detector (default: the shipped one)")
     p.add_argument("--json", metavar="OUT", help="also write the figures to this file")
+    add_stop_arguments(p)
     p.set_defaults(func=_run)
 
 
