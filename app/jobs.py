@@ -186,12 +186,17 @@ class JobManager:
         self.writes.submit(f"attempt {a['key'][:8]} ({a['outcome']})", write)
 
     def _truth_near(self, g) -> list[float] | None:
-        """The motion-capture centre nearest G on the simulated rig (evaluation only)."""
+        """The motion-capture centre nearest G on the simulated rig (evaluation only: a truth
+        feed that does not answer leaves the error blank, never fails the attempt)."""
         if self.runtime.rig is None:
             return None
-        from robot.sim.client import Mocap
+        from robot.sim.client import Mocap, RigUnavailable
 
-        fruits = Mocap(self.runtime.rig.channel).fruits()
+        try:
+            fruits = Mocap(self.runtime.rig.channel).fruits()
+        except RigUnavailable as e:
+            log.warning("no motion-capture truth for this attempt: %s", e)
+            return None
         best = min(fruits, key=lambda f: np.linalg.norm(np.subtract(f["centre"], g)), default=None)
         return best["centre"] if best is not None else None
 

@@ -463,6 +463,10 @@ class FrankyArm:
             raise self._reflex(action, e) from e
         except franky_errors(f) as e:
             raise ArmError(f"{action} failed on the FR3 at {self.host}: {e}") from e
+        except RuntimeError as e:
+            if not is_network_error(e):
+                raise
+            raise ArmConnectionError(f"lost the FR3 at {self.host} while {action}: {e}") from e
 
     def _reflex(self, action: str, e: BaseException) -> ReflexError:
         try:
@@ -480,6 +484,12 @@ class FrankyArm:
         )
         log.error("%s", message)
         return ReflexError(message, recovered=recovered)
+
+
+def is_network_error(e: BaseException) -> bool:
+    """libfranka's own socket errors (Poco's ``NetException`` and its kind) reach Python as a
+    plain RuntimeError, e.g. "Net Exception" once the robot's process is gone."""
+    return type(e) is RuntimeError and "net" in str(e).lower()
 
 
 def _checked_factor(factor: float) -> float:

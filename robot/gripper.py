@@ -24,7 +24,7 @@ from dataclasses import dataclass
 from typing import Any, Protocol, Self, runtime_checkable
 
 from . import limits
-from .arm import CONNECT_TIMEOUT_S, call_with_timeout, franky_errors
+from .arm import CONNECT_TIMEOUT_S, call_with_timeout, franky_errors, is_network_error
 from .estop import StopLatch
 
 log = logging.getLogger(__name__)
@@ -37,6 +37,10 @@ POLL_S = 0.02  # s between checks of a running command (for stop() and the timeo
 
 class GripperError(RuntimeError):
     """The hand failed, refused, timed out or cannot be reached; the message says which."""
+
+
+class GripperConnectionError(GripperError):
+    """The hand cannot be reached or the connection was lost (the robot's, as a rule)."""
 
 
 class GripperStopped(GripperError):
@@ -252,6 +256,12 @@ class FrankyGripper:
             return fn(self._gripper)
         except franky_errors(self._franky) as e:
             raise GripperError(f"{action} failed on the Franka Hand at {self.host}: {e}") from e
+        except RuntimeError as e:  # libfranka's socket errors ("Net Exception"), not ours
+            if isinstance(e, GripperError) or not is_network_error(e):
+                raise
+            raise GripperConnectionError(
+                f"lost the Franka Hand at {self.host} while {action}: {e}"
+            ) from e
 
     def _run(
         self, action: str, start: Any, speed: float, *, until_width: float | None = None

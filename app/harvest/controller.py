@@ -33,7 +33,7 @@ from localisation.obstacles import Obstacles
 from localisation.pipeline import perceive
 from robot.arm import ArmConnectionError, ArmError, MotionStopped, ReflexError
 from robot.grasp import GraspPlan
-from robot.gripper import GripperError, GripperStopped
+from robot.gripper import GripperConnectionError, GripperError, GripperStopped
 from robot.guarded import GuardedArm
 from robot.keepout import KeepOut
 from robot.kinematics import Q_PARK
@@ -335,7 +335,7 @@ class HarvestController(AttemptPhases):
             a.outcome, a.detail = Outcome.STOPPED, str(e)
         except ReflexError as e:
             a.outcome, a.detail = Outcome.REFLEX, str(e)
-        except ArmConnectionError as e:
+        except (ArmConnectionError, GripperConnectionError) as e:  # one robot, one link
             a.outcome, a.detail = Outcome.ARM_LOST, str(e)
         except LimitError as e:  # a refused motion (keep-out, limits, workspace, path), before
             a.outcome, a.detail = Outcome.REFUSED, str(e)  # ArmError: MotionRefused is both
@@ -384,8 +384,9 @@ class HarvestController(AttemptPhases):
         again, so that the job goes on with the next fruit."""
         self._set(State.FAULT)
         try:
-            self.cell.arm.disconnect()
-            self.cell.arm.connect()
+            for part in (self.cell.arm, self.cell.gripper):
+                part.disconnect()
+                part.connect()
         except Exception as e:
             log.error("could not reconnect to the arm: %s", e)
             raise
