@@ -8,7 +8,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.pickpoint-installed
 UV_VERSION := 0.13.14
 
-.PHONY: run test lint format install lock train-install clean data table
+.PHONY: run test test-slow lint format install lock train-install clean data table
 
 SCENARIO ?= default
 DATA ?= data/$(SCENARIO)
@@ -31,7 +31,12 @@ run: $(STAMP)
 test: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
-	MUJOCO_GL=egl $(BIN)/python -m pytest -q
+	MUJOCO_GL=egl $(BIN)/python -m pytest -q -m "not slow"
+
+# The long runs that break the cell on purpose (schemathesis with hundreds of examples per
+# operation, ...): CI runs them after `make test`.
+test-slow: $(STAMP)
+	MUJOCO_GL=egl $(BIN)/python -m pytest -q -m slow
 
 # The paper's experiment: collect 48 fruit poses on the simulated cell, then Table I.
 data: $(STAMP)
