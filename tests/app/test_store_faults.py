@@ -74,6 +74,14 @@ def _wait(jm, timeout=20):
         time.sleep(0.01)
 
 
+def _drained(jm, timeout=10):
+    """Wait until every write kept for a retry has gone through."""
+    end = time.monotonic() + timeout
+    while jm.writes.waiting:
+        assert time.monotonic() < end, jm.writes.problem
+        time.sleep(0.05)
+
+
 def _targeted(cell):
     return [m for _, m, _ in cell.arm.robot.moves if m.target is not None]
 
@@ -106,10 +114,7 @@ def test_locked_at_job_update_fails_the_job_before_it_moves(tmp_path, short_busy
     assert not runtime.motion_lock.locked() and _targeted(cell) == []
     assert jm.writes.problem and "job" in jm.writes.problem  # /health shows this
     lock.close()  # the database is back
-    end = time.monotonic() + 10
-    while jm.writes.waiting:
-        assert time.monotonic() < end, jm.writes.problem
-        time.sleep(0.05)
+    _drained(jm)
     row = runtime.store.get_job(job)
     assert row.status == "failed" and "store cannot start the job" in row.error
     assert jm.writes.problem is None
@@ -134,10 +139,7 @@ def test_locked_at_attempt_start_keeps_the_arm_still(tmp_path, short_busy):
     assert moves_after == 1  # the scan's park, and nothing after the refused attempt record
     assert not runtime.motion_lock.locked()
     lock.close()
-    end = time.monotonic() + 10
-    while jm.writes.waiting:
-        assert time.monotonic() < end
-        time.sleep(0.05)
+    _drained(jm)
     row = runtime.store.get_job(job)
     assert row.status == "failed" and "before it moves" in row.error
     assert runtime.store.list_attempts(AttemptFilter(job_id=job)) == []  # none was made
@@ -168,10 +170,7 @@ def test_locked_at_attempt_end_loses_no_attempt(tmp_path, short_busy):
     assert not runtime.motion_lock.locked()
     assert jm.writes.waiting == 2  # the first outcome, and the job's end behind it
     lock.close()
-    end = time.monotonic() + 10
-    while jm.writes.waiting:
-        assert time.monotonic() < end
-        time.sleep(0.05)
+    _drained(jm)
     stored = runtime.store.list_attempts(AttemptFilter(job_id=job))
     assert len(stored) == len(published) == 1  # the second fruit was not tried unrecorded
     assert stored[0].detail["key"] == published[0]["key"] and stored[0].outcome == "picked"
@@ -202,10 +201,7 @@ def test_disk_full_at_attempt_end_loses_no_attempt(tmp_path, monkeypatch):
         assert not runtime.motion_lock.locked()
         assert jm.writes.waiting >= 1 and "full" in (jm.writes.last_error or "")
         filler.unlink()  # room again
-        end = time.monotonic() + 10
-        while jm.writes.waiting:
-            assert time.monotonic() < end, jm.writes.problem
-            time.sleep(0.05)
+        _drained(jm)
         stored = runtime.store.list_attempts(AttemptFilter(job_id=job))
         assert len(stored) == len(published) == 1 and stored[0].outcome == "picked"
         row = runtime.store.get_job(job)
