@@ -16,10 +16,12 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.middleware.cors import CORSMiddleware
 from fastapi.responses import HTMLResponse, JSONResponse
 from fastapi.staticfiles import StaticFiles
+from sqlalchemy.exc import SQLAlchemyError
 from starlette.concurrency import run_in_threadpool
 
 from . import __version__
 from .api import PREFIX, api_router
+from .api.errors import store_unavailable
 from .api.protect import install as install_protection
 from .runtime import Runtime
 from .settings import Settings
@@ -76,6 +78,7 @@ def create_app(settings: Settings | None = None, runtime: Runtime | None = None)
         )
     install_protection(app, settings)  # Host, Origin, body size: before anything reads
     app.add_exception_handler(RequestValidationError, _invalid_request)
+    app.add_exception_handler(SQLAlchemyError, store_unavailable)
     app.include_router(api_router)
     if (STATIC / "index.html").is_file():
         app.mount("/", StaticFiles(directory=STATIC, html=True), name="dashboard")

@@ -208,3 +208,15 @@ def test_disk_full_at_attempt_end_loses_no_attempt(tmp_path, monkeypatch):
         assert row.status == "failed" and "full" in row.error
         jm.close()
         runtime.store.close()
+
+
+def test_a_broken_store_answers_503_with_the_cause(tmp_path):
+    from tests.app.service import offline_client
+
+    with offline_client(tmp_path) as client:
+        con = sqlite3.connect(tmp_path / "pickpoint.db")
+        con.execute("DROP TABLE attempts")  # the database under the service is damaged
+        con.close()
+        r = client.get("/api/v1/harvests")
+        assert r.status_code == 503 and "store is unavailable" in r.json()["detail"], r.text
+        assert "attempts" in r.json()["detail"]  # and says what failed
