@@ -145,5 +145,9 @@ class CrossSiteGuard:
         else:  # closing before accepting: the server answers the handshake with 403
             await receive()  # websocket.connect
             await send(
-                {"type": "websocket.close", "code": POLICY_VIOLATION, "reason": detail[:120]}
+                {
+                    "type": "websocket.close",
+                    "code": POLICY_VIOLATION,
+                    "reason": detail.encode("ascii", "replace").decode()[:120],
+                }
             )

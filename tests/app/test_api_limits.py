@@ -127,3 +127,14 @@ def test_a_live_server_refuses_without_reading_and_stop_answers_during_an_upload
             sender.join(5)
             s.close()
         assert httpx.post(url + "/api/v1/stop", timeout=10).status_code == 503
+
+
+def test_the_start_is_frozen_out_of_the_collector(tmp_path):
+    import gc
+
+    gc.unfreeze()
+    assert gc.get_freeze_count() == 0
+    with offline_client(tmp_path) as c:
+        # everything the start made, the app included, is never walked by a collection again
+        assert gc.get_freeze_count() > 10_000
+        assert c.get("/api/v1/health").status_code == 200
