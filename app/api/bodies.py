@@ -58,6 +58,15 @@ def parse(model: type[BaseModel], raw: bytes) -> BaseModel:
     except ValueError:
         try:  # the standard parser's error, with its position, as FastAPI reports it
             data = json.loads(raw)
+        except UnicodeDecodeError as e:  # neither UTF-8 nor UTF-16/32: not JSON at all
+            error = {
+                "type": "json_invalid",
+                "loc": ("body", e.start),
+                "msg": "JSON decode error",
+                "input": {},
+                "ctx": {"error": f"the body is not UTF-8 text: {e.reason}"},
+            }
+            raise RequestValidationError([error]) from None
         except json.JSONDecodeError as e:
             error = {
                 "type": "json_invalid",

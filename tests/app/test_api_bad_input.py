@@ -174,3 +174,13 @@ def test_a_corrupt_model_is_listed_as_broken_with_the_reason(tmp_path, caplog):
         r = c.post("/api/v1/localise", json={"method": "lr", "observations": [obs]})
         assert r.status_code == 409 and "cannot be read as JSON" in r.json()["detail"]
     assert any("not usable" in m for m in caplog.messages)
+
+
+@pytest.mark.parametrize(
+    "body", [b'{"method": "analytical", "observations": [\xff]}', b"\xff\xfe\x00"]
+)
+def test_a_body_that_is_not_utf8_is_a_422_saying_so(client, body):
+    """Found by schemathesis: the fallback parser raised UnicodeDecodeError, a 500."""
+    r = client.post("/api/v1/localise", content=body, headers={"content-type": "application/json"})
+    assert r.status_code == 422, r.text
+    assert "not UTF-8" in r.json()["detail"][0]["ctx"]["error"]
