@@ -65,13 +65,14 @@ class Cell:
         }
         return cls(arm, gripper, cameras, calibration)
 
-    def stop(self, reason: str = "emergency stop") -> float:
+    def stop(self, reason: str = "emergency stop", *, on_preempted=None) -> float:
         """Latch the stop, then halt the arm and the hand; returns the seconds it took. The
-        latch holds even when halting fails (a lost arm raises its error after the hand)."""
+        latch holds even when halting fails (a lost arm raises its error after the hand).
+        ``on_preempted()`` is called as soon as the arm's motion is preempted."""
         t0 = time.perf_counter()
         self.latch.trip(reason)
         try:
-            self.arm.stop(reason)
+            self.arm.stop(reason, on_preempted=on_preempted)
         finally:
             try:
                 self.gripper.stop(reason)

@@ -87,6 +87,8 @@ class Runtime:
         self.guarded: Any = None  # robot.guarded.GuardedArm: how the service moves the arm
         # halts run here, never in the request thread pool (two: one may hang on a lost arm)
         self._halts = ThreadPoolExecutor(2, thread_name_prefix="estop")
+        self._halt_lock = threading.Lock()
+        self._halt_running: tuple[int, Future, Future] | None = None  # (releases, both futures)
         self.session_id: int | None = None
         self.started_at: float | None = None
         self._stack = contextlib.ExitStack()
@@ -296,26 +298,50 @@ class Runtime:
 
     # ------------------------------------------------------------------ motions
 
-    def trip_stop(self, reason: str = "operator stop") -> Future:
+    def trip_stop(self, reason: str = "operator stop") -> tuple[Future, Future]:
         """Latch the cell's stop now (nothing starts after this returns), then halt the arm
-        and the hand (and the harvest job) on a halt thread; the future gives the seconds the
-        halt took, or raises its error (the stop stays latched either way)."""
+        and the hand (and the harvest job) on a halt thread. Returns two futures: the first
+        is done once the arm's motion is preempted (what ``POST /stop`` waits for), the
+        second once the arm holds still (the seconds the halt took); each raises the halt's
+        error, and the stop stays latched either way."""
         if self.cell is None:
             raise NoCell("this service runs without a cell (PICKPOINT_RIG=none)")
-        self.cell.latch.trip(reason)
-        return self._halts.submit(self.stop_arm)
+        latch = self.cell.latch
+        latch.trip(reason)
+        preempted: Future = Future()
 
-    def stop_arm(self) -> float:
+        def halt() -> float:
+            try:
+                return self.stop_arm(on_preempted=lambda: preempted.set_result(True))
+            except BaseException as e:
+                if not preempted.done():
+                    preempted.set_exception(e)
+                raise
+
+        with self._halt_lock:
+            # a halt under way that began after the latch was last released covers this stop:
+            # no motion can have started since (stops in a burst answer at once, not queued)
+            running = self._halt_running
+            if running is not None and not running[2].done() and running[0] == latch.releases:
+                return running[1], running[2]
+            held = self._halts.submit(halt)
+            self._halt_running = (latch.releases, preempted, held)
+        return preempted, held
+
+    def stop_arm(self, *, on_preempted=None) -> float:
         """Stop the harvest job (when there is one) and the arm, at once; always allowed.
         Returns the seconds the halt took."""
         if self.cell is None:
             raise NoCell("this service runs without a cell (PICKPOINT_RIG=none)")
+        took = float("nan")
         try:
-            if self.harvest is not None:
-                return self.harvest.stop()  # latches and halts the cell first thing
-            return self.cell.stop("operator stop")
+            if self.harvest is not None:  # latches and halts the cell first thing
+                took = self.harvest.stop(on_preempted=on_preempted)
+            else:
+                took = self.cell.stop("operator stop", on_preempted=on_preempted)
+            return took
         finally:
-            self.events.publish("arm.stopped", {"reason": self.cell.latch.reason})
+            self.events.publish("arm.stopped", {"reason": self.cell.latch.reason, "took_s": took})
 
     @property
     def home_q(self) -> np.ndarray:

@@ -139,7 +139,9 @@ class Arm(Protocol):
         *,
         until: Callable[[ArmState], bool] | None = None,
     ) -> bool: ...
-    def stop(self, reason: str = "emergency stop") -> None: ...
+    def stop(
+        self, reason: str = "emergency stop", *, on_preempted: Callable[[], None] | None = None
+    ) -> None: ...
     def recover(self) -> bool: ...
 
 
@@ -379,9 +381,13 @@ class FrankyArm:
             q_prev = s.q
             time.sleep(SETTLE_POLL_S)
 
-    def stop(self, reason: str = "emergency stop") -> None:
+    def stop(
+        self, reason: str = "emergency stop", *, on_preempted: Callable[[], None] | None = None
+    ) -> None:
         """Emergency stop: latch the cell's stop, then halt at once and hold where the arm is.
         Safe from any thread; no motion starts again until ``latch.release()``.
+        ``on_preempted`` is called once the running motion has been preempted, before the
+        hold (a caller that answers a person need not wait for the hold).
 
         ``robot.stop()`` preempts the motion; then zero joint velocity is commanded for
         :data:`STOP_HOLD_MS` at full dynamics so the arm holds where it is. (After
@@ -389,14 +395,16 @@ class FrankyArm:
         ~0.4 s to rest.) A motion being waited on raises :class:`MotionStopped`.
         """
         self.latch.trip(reason)
-        self._halt()
+        self._halt(on_preempted)
 
-    def _halt(self) -> None:
+    def _halt(self, on_preempted: Callable[[], None] | None = None) -> None:
         """Halt and hold (see :meth:`stop`) without latching: a motion that timed out."""
         robot, f = self._require(), self._franky
         self._stop_epoch += 1
         with self._translate("stopping"):
             robot.stop()
+        if on_preempted is not None:
+            on_preempted()
         deadline = time.monotonic() + STOP_HOLD_MS / 1e3
         while robot.is_in_control and time.monotonic() < deadline:
             time.sleep(0.0005)

@@ -34,6 +34,7 @@ class StopLatch:
         self._since: float | None = None
         self.trips = 0  # how often it went from released to tripped
         self.stamp = 0  # how often trip() was called: a release issued before a stop is void
+        self.releases = 0  # how often it was released: no motion started while this holds
         self.refused = 0  # commands refused while it was tripped
 
     @property
@@ -71,6 +72,7 @@ class StopLatch:
                 log.warning("%s came before the latest stop: the stop holds", by)
                 return False
             was, self._tripped = self._tripped, False
+            self.releases += was
         if was:
             log.warning("stop released by %s", by)
         return was

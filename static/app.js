@@ -215,8 +215,9 @@ async function loadMethods() {
 
 async function refreshHarvests() {
   const h = await api("/harvests?limit=10000");
+  // "started": stored before its first motion, not ended yet; neither picked nor failed
   const rows = h.attempts, picked = rows.filter((a) => a.outcome === "picked");
-  const failed = rows.filter((a) => a.outcome !== "picked" && a.outcome !== "stopped");
+  const failed = rows.filter((a) => !["picked", "stopped", "started"].includes(a.outcome));
   $("n-picked").textContent = picked.length; $("n-failed").textContent = failed.length;
   $("success").textContent = picked.length + failed.length ? `${Math.round((100 * picked.length) / (picked.length + failed.length))}%` : "–";
   const cycles = picked.map((a) => a.detail.cycle_time_s).filter((c) => c != null).sort((a, b) => a - b);

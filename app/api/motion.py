@@ -2,9 +2,10 @@
 :meth:`app.runtime.Runtime.trip_stop` and :meth:`~app.runtime.Runtime.home_arm`.
 
 ``/stop`` is an ``async`` route with ``async`` dependencies: it latches the cell's stop on the
-event loop itself, so no busy thread pool, database or long request can delay it, and awaits the
-halt, which runs on the runtime's own halt threads. The stop holds until ``/home`` (or resume or
-cancel of a stopped job) resets it.
+event loop itself, so no busy thread pool, database or long request can delay it, and answers
+once the arm's motion is preempted (the halt runs on the runtime's own halt threads; the
+zero-velocity hold after it, 50 ms, goes on after the answer and ends with ``arm.stopped``).
+The stop holds until ``/home`` (or resume or cancel of a stopped job) resets it.
 """
 
 from __future__ import annotations
@@ -39,11 +40,11 @@ async def stop(runtime: RuntimeDep) -> Stopped:
     """Stop the arm at once and hold it where it is, and the harvest job if one runs. The stop
     is latched: nothing moves until ``POST /home`` (or resume or cancel of the stopped job)."""
     try:
-        halt = runtime.trip_stop()
+        preempted, _held = runtime.trip_stop()
     except NoCell as e:
         raise HTTPException(503, str(e)) from e
     try:
-        await asyncio.wrap_future(halt)
+        await asyncio.wrap_future(preempted)  # the hold goes on: "arm.stopped" tells its end
     except ArmError as e:
         detail = f"the stop is latched, but halting failed: {e}"
         raise HTTPException(503 if isinstance(e, ArmConnectionError) else 409, detail) from e

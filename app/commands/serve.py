@@ -4,8 +4,15 @@ from __future__ import annotations
 
 import argparse
 import logging
+import sys
 
 log = logging.getLogger(__name__)
+
+# The interpreter hands its lock between threads every 5 ms by default. The service's loops
+# (perception, telemetry, scene, recording, /localise batches) hold it in turns, and a stop
+# waits for it at each of its four hand-overs (event loop, halt thread, franky, event loop):
+# 0.5 ms keeps POST /stop from waiting 5 ms at each (pickpoint bench stop).
+SWITCH_INTERVAL_S = 0.0005
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -46,6 +53,7 @@ def run(args: argparse.Namespace) -> int:
     if args.verbose == 0:  # a service logs what it does
         logging.getLogger().setLevel(logging.INFO)
     logredact.install()  # uvicorn's request lines: no token reaches a log
+    sys.setswitchinterval(SWITCH_INTERVAL_S)
     app = create_app(settings)
     uvicorn.run(app, host=settings.host, port=settings.port, log_config=None)
     return 0

@@ -116,14 +116,14 @@ class HarvestController(AttemptPhases):
 
     # ------------------------------------------------------------------ operator
 
-    def stop(self) -> float:
+    def stop(self, *, on_preempted=None) -> float:
         """Emergency stop from any thread: the cell's latch trips and the arm halts at once
         (before any lock of the controller is taken); a running job waits for :meth:`resume`,
         :meth:`home` or :meth:`cancel`. Returns the seconds the halt took."""
         prev = self._state
         took = float("nan")
         try:
-            took = self.cell.stop("operator stop")
+            took = self.cell.stop("operator stop", on_preempted=on_preempted)
         finally:
             with self._operator:  # a command given before this stop does not undo it
                 self._command = None

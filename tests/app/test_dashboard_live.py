@@ -235,11 +235,12 @@ def test_a_harvest_started_in_the_dashboard_shows_its_outcome_and_the_ui_keeps_u
     )
     print(f"\n3D scene during the job: {g_nodes}")
 
+    def ended_attempts():  # an attempt is listed "started" from before its first motion
+        rows = d.execute_script(ROWS_JS, "#attempts", "outcome")
+        return [r for r in rows if r[0] != "started"]
+
     outcome, text = wait_for(
-        lambda: d.execute_script(ROWS_JS, "#attempts", "outcome"),
-        300,
-        "the attempt's outcome in the dashboard",
-        period=1.0,
+        ended_attempts, 300, "the attempt's outcome in the dashboard", period=1.0
     )[0]
     assert outcome in {o.value for o in Outcome}
     print(f"\nattempt outcome shown: {outcome} ({text})")
