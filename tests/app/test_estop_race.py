@@ -176,3 +176,24 @@ def test_a_thousand_stops_during_jobs_never_lose_a_stop_nor_an_attempt():
     assert started == ended and len(started) > 20  # each attempt published, once, in order
     outcomes = {d["outcome"] for k, d in events if k == "attempt"}
     assert str(Outcome.STOPPED) in outcomes and str(Outcome.PICKED) in outcomes
+
+
+def test_stops_in_a_burst_share_one_halt_but_none_after_a_release(tmp_path):
+    from app.runtime import Runtime
+    from tests.app.service import make_settings
+
+    runtime = Runtime(make_settings(tmp_path), cell=fake_cell(motion_s=0.2))
+    robot = runtime.cell.arm.robot
+    runtime.cell.arm.move_joints(Q_HOME + STEP, asynchronous=True)  # a motion under way
+    first = runtime.trip_stop()
+    second = runtime.trip_stop()  # while the first halt holds: the same halt answers
+    assert second[1] is first[1] and not first[1].done()
+    first[0].result(5), first[1].result(5), second[1].result(5)
+    assert robot.stops >= 1 and runtime.cell.latch.tripped
+    runtime.cell.latch.release("test")
+    stops = robot.stops
+    third = runtime.trip_stop()  # after a release a motion may have started: a halt of its own
+    assert third[1] is not first[1]
+    third[1].result(5)
+    assert robot.stops == stops + 1
+    runtime._halts.shutdown()
