@@ -255,6 +255,10 @@ class FrankyGripper:
         try:
             return fn(self._gripper)
         except franky_errors(self._franky) as e:
+            if isinstance(e, self._franky.NetworkException) or _network_words(e):
+                raise GripperConnectionError(
+                    f"lost the Franka Hand at {self.host} while {action}: {e}"
+                ) from e
             raise GripperError(f"{action} failed on the Franka Hand at {self.host}: {e}") from e
         except RuntimeError as e:  # libfranka's socket errors ("Net Exception"), not ours
             if isinstance(e, GripperError) or not is_network_error(e):
@@ -299,6 +303,13 @@ class FrankyGripper:
             log.warning(
                 "gripper: %s reported failure; fingers at %.1f mm", action, self.width() * 1e3
             )
+
+
+def _network_words(e: BaseException) -> bool:
+    """libfranka's gripper reports a dead link as a GripperException ("UDP receive: Timeout",
+    "TCP ...", "Connection ..."), not as a NetworkException."""
+    text = str(e).lower()
+    return any(w in text for w in ("udp", "tcp", "network", "connection", "net exception"))
 
 
 def _clip(name: str, value: float, lo: float, hi: float, unit: str) -> float:

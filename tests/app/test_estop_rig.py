@@ -122,7 +122,8 @@ def test_the_rig_killed_mid_approach_loses_nothing_and_recovers(live):
     job = _job(url, job_id)
     assert job["status"] == "failed" and job["error"], job
     outcomes = [a["outcome"] for a in job["attempts"]]
-    assert outcomes and outcomes[-1] == "arm_lost", job["attempts"]
+    why = [(a["outcome"], a["detail"].get("why")) for a in job["attempts"]]
+    assert outcomes and outcomes[-1] == "arm_lost", why
     assert "started" not in outcomes  # every attempt begun was completed in the store
     assert len(job["attempts"]) == len(published)  # nothing lost, nothing doubled
     assert not runtime.motion_lock.locked()
