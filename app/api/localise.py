@@ -1,15 +1,19 @@
 """``GET /fruits`` (what perception sees now) and ``POST /localise`` (stateless: observations
 in, picking points out, with any method).
 
-The ``/localise`` body is parsed and validated off the event loop (:mod:`app.api.bodies`): a
-batch of the body limit must not hold back ``POST /stop``."""
+The ``/localise`` body is parsed and validated off the event loop (:mod:`app.api.bodies`), and
+its reply rendered to JSON in the worker thread too: a batch of the body limit must not hold
+back ``POST /stop``. One batch computes at a time (the work is Python and holds the
+interpreter lock: more threads would not run faster, only make the event loop wait longer)."""
 
 from __future__ import annotations
 
+import threading
 import time
 
 import numpy as np
 from fastapi import APIRouter, HTTPException
+from fastapi.responses import Response
 
 from localisation.observation import Observation
 
@@ -19,6 +23,8 @@ from .auth import VIEWER_ERRORS, Viewer
 from .bodies import OffLoopBody
 from .deps import RuntimeDep, SnapshotDep
 from .schemas import NO_CELL, Fruits, LocaliseIn, LocaliseOut, ObservationIn, problem
+
+_one_batch = threading.Lock()
 
 router = APIRouter(
     tags=["localisation"],
@@ -75,5 +81,7 @@ def localise(body: LocaliseIn, runtime: RuntimeDep) -> LocaliseOut:
         raise HTTPException(409, str(e)) from e
     except UnknownMethod as e:  # the schema lists the methods; kept for a stale registry
         raise HTTPException(400, str(e)) from e
-    results = [estimate_view(localiser.locate(observation(o))) for o in body.observations]
-    return LocaliseOut(method=body.method.value, results=results)
+    with _one_batch:
+        results = [estimate_view(localiser.locate(observation(o))) for o in body.observations]
+        out = LocaliseOut(method=body.method.value, results=results)
+        return Response(out.model_dump_json(), media_type="application/json")
