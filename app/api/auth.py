@@ -90,15 +90,19 @@ def _unauthorised(detail: str) -> HTTPException:
     return HTTPException(401, detail, headers={"WWW-Authenticate": "Bearer"})
 
 
+def _viewer(conn: HTTPConnection, settings, *, cookie: bool) -> Role:
+    role = connection_role(conn, settings, cookie=cookie)
+    if role is None:
+        raise _unauthorised("a viewer or operator token is needed (Authorization: Bearer TOKEN)")
+    return role
+
+
 async def require_viewer(
     conn: HTTPConnection,
     settings: SettingsDep,
     _creds: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)],
 ) -> Role:
-    role = connection_role(conn, settings, cookie=True)
-    if role is None:
-        raise _unauthorised("a viewer or operator token is needed (Authorization: Bearer TOKEN)")
-    return role
+    return _viewer(conn, settings, cookie=True)
 
 
 async def require_viewer_header(
@@ -107,10 +111,7 @@ async def require_viewer_header(
     _creds: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)],
 ) -> Role:
     """A viewer by the bearer header (or open access), the cookie not counted."""
-    role = connection_role(conn, settings, cookie=False)
-    if role is None:
-        raise _unauthorised("a viewer or operator token is needed (Authorization: Bearer TOKEN)")
-    return role
+    return _viewer(conn, settings, cookie=False)
 
 
 async def require_operator(
