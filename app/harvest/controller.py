@@ -399,5 +399,9 @@ class HarvestController(AttemptPhases):
         except LimitError:
             self._set(State.IDLE)  # refused before anything moved: where it was
             raise
+        except BaseException:  # stopped, or the arm failed: never left "homing"
+            with self._state_lock:
+                self._state = State.STOPPED if self.latch.tripped else State.FAULT
+            raise
         self._set(State.IDLE)  # a stop while homing leaves the state STOPPED (raised above)
         return target

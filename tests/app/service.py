@@ -96,12 +96,13 @@ def live_server(app, port: int | None = None, **config):
     import uvicorn
 
     port = port or free_port()
+    start_timeout = config.pop("start_timeout", 30.0)  # a service on a rig opens its cell first
     config = {"log_config": None, "log_level": "info", "timeout_graceful_shutdown": 2, **config}
     server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, **config))
     thread = threading.Thread(target=server.run, daemon=True)
     thread.start()
     url = f"http://127.0.0.1:{port}"
-    deadline = time.monotonic() + 30
+    deadline = time.monotonic() + start_timeout
     while not server.started:
         if time.monotonic() > deadline or not thread.is_alive():
             raise RuntimeError("the test server did not start")

@@ -3,16 +3,14 @@ is lost, and the service recovers when the rig is back (its own rig on 127.0.0.9
 
 from __future__ import annotations
 
-import threading
 import time
 
 import httpx2 as httpx
 import pytest
-import uvicorn
 
 from app.main import create_app
 from robot.rig import sim_rig
-from tests.app.service import free_port, make_settings
+from tests.app.service import live_server, make_settings
 
 HOST, PORT = "127.0.0.90", 1390
 
@@ -36,30 +34,25 @@ def _until(fn, timeout, what):
 def test_rig_loss_degrades_and_recovers(tmp_path):
     rig_cm = sim_rig("default", host=HOST, port=PORT, log_file=tmp_path / "rig1.log")
     rig = rig_cm.__enter__()
-    port = free_port()
-    s = make_settings(tmp_path, rig="sim", rig_host=HOST, rig_port=PORT, port=port)
-    app = create_app(s)
-    server = uvicorn.Server(uvicorn.Config(app, port=port, log_level="warning"))
-    thread = threading.Thread(target=server.run, daemon=True)
-    thread.start()
-    url = f"http://127.0.0.1:{port}"
+    app = create_app(make_settings(tmp_path, rig="sim", rig_host=HOST, rig_port=PORT))
     try:
-        _until(lambda: httpx.get(url + "/api/v1/fruits").status_code == 200, 90, "no perception")
-        assert _health(url)["status"] == "ok"
-        store = app.state.runtime.store
-        store.record_attempt(method="sphere_fit", outcome="picked", g=[0.5, 0.0, 0.5])
+        with live_server(app, log_level="warning", start_timeout=120) as url:
+            _until(
+                lambda: httpx.get(url + "/api/v1/fruits").status_code == 200, 90, "no perception"
+            )
+            assert _health(url)["status"] == "ok"
+            store = app.state.runtime.store
+            store.record_attempt(method="sphere_fit", outcome="picked", g=[0.5, 0.0, 0.5])
 
-        rig.process.kill()  # the rig dies under the service
-        _until(lambda: _health(url)["status"] == "degraded", 30, "no degraded state")
-        problems = " ".join(_health(url)["problems"])
-        assert "robot" in problems or "perception" in problems, problems
-        assert httpx.get(url + "/api/v1/state", timeout=10).status_code in (200, 503)
-        assert "picked" in httpx.get(url + "/api/v1/harvests?format=csv", timeout=10).text
+            rig.process.kill()  # the rig dies under the service
+            _until(lambda: _health(url)["status"] == "degraded", 30, "no degraded state")
+            problems = " ".join(_health(url)["problems"])
+            assert "robot" in problems or "perception" in problems, problems
+            assert httpx.get(url + "/api/v1/state", timeout=10).status_code in (200, 503)
+            assert "picked" in httpx.get(url + "/api/v1/harvests?format=csv", timeout=10).text
 
-        with sim_rig("default", host=HOST, port=PORT, log_file=tmp_path / "rig2.log"):
-            _until(lambda: _health(url)["status"] == "ok", 90, "no recovery")
-            assert "picked" in httpx.get(url + "/api/v1/harvests?format=csv").text
+            with sim_rig("default", host=HOST, port=PORT, log_file=tmp_path / "rig2.log"):
+                _until(lambda: _health(url)["status"] == "ok", 90, "no recovery")
+                assert "picked" in httpx.get(url + "/api/v1/harvests?format=csv").text
     finally:
-        server.should_exit = True
-        thread.join(30)
         rig_cm.__exit__(None, None, None)

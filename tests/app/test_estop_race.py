@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from app.harvest.states import Outcome, State
-from robot.arm import MotionStopped
+from robot.arm import MotionStopped, MotionTimeout
 from robot.gripper import GripperStopped
 from robot.guarded import GuardedArm
 from robot.keepout import KeepOut
@@ -197,3 +197,25 @@ def test_stops_in_a_burst_share_one_halt_but_none_after_a_release(tmp_path):
     third[1].result(5)
     assert robot.stops == stops + 1
     runtime._halts.shutdown()
+
+
+def test_a_home_that_fails_leaves_a_state_the_next_home_can_leave():
+    """Found by schemathesis on the rig: a /home whose motion failed left the state "homing",
+    and the next /home was a TransitionError (500)."""
+    cell = fake_cell()
+    ctl = scripted_controller(cell, lambda kind, data: None)
+    real_move = cell.arm.move_joints
+
+    def failing(*a, **kw):
+        raise MotionTimeout("the joint motion did not finish (blocked?); stopped")
+
+    cell.arm.move_joints = failing
+    with pytest.raises(MotionTimeout):
+        ctl.home()
+    assert ctl.state is State.FAULT
+    cell.arm.move_joints = real_move
+    assert ctl.home()["settled"] and ctl.state is State.IDLE
+    cell.arm.move_joints = lambda *a, **kw: cell.stop("during home") or real_move(*a, **kw)
+    with pytest.raises(MotionStopped):
+        ctl.home()
+    assert ctl.state is State.STOPPED

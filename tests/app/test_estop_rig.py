@@ -4,18 +4,16 @@ the motion, and the rig killed while the arm approaches a fruit."""
 
 from __future__ import annotations
 
-import threading
 import time
 
 import httpx2 as httpx
 import numpy as np
 import pytest
-import uvicorn
 
 from app.main import create_app
 from robot.arm import MotionStopped
 from robot.rig import sim_rig
-from tests.app.service import free_port, make_settings
+from tests.app.service import live_server, make_settings
 
 HOST, PORT = "127.0.0.96", 1396
 API = "/api/v1"
@@ -40,23 +38,19 @@ def live(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("estop")
     rigs = [sim_rig("default", host=HOST, port=PORT, log_file=tmp / "rig0.log")]
     rig = rigs[0].__enter__()
-    port = free_port()
-    app = create_app(make_settings(tmp, rig="sim", rig_host=HOST, rig_port=PORT, port=port))
-    server = uvicorn.Server(uvicorn.Config(app, port=port, log_level="warning"))
-    thread = threading.Thread(target=server.run, daemon=True)
-    thread.start()
-    url = f"http://127.0.0.1:{port}"
-    _until(lambda: httpx.get(url + API + "/fruits").status_code == 200, 90, "no perception")
+    app = create_app(make_settings(tmp, rig="sim", rig_host=HOST, rig_port=PORT))
 
     def restart():
         rigs.append(sim_rig("default", host=HOST, port=PORT, log_file=tmp / f"rig{len(rigs)}.log"))
         return rigs[-1].__enter__()
 
-    yield url, app.state.runtime, rig, restart
-    server.should_exit = True
-    thread.join(30)
-    for cm in reversed(rigs):
-        cm.__exit__(None, None, None)
+    try:
+        with live_server(app, log_level="warning", start_timeout=120) as url:
+            _until(lambda: httpx.get(url + API + "/fruits").status_code == 200, 90, "no perception")
+            yield url, app.state.runtime, rig, restart
+    finally:
+        for cm in reversed(rigs):
+            cm.__exit__(None, None, None)
 
 
 def _post(url, path, **kw):
