@@ -169,7 +169,9 @@ def test_a_disk_filled_to_the_last_byte_stops_the_recording_and_nothing_crashes(
         wait_for(lambda: s.stopped is not None, 90, f"the recording to stop ({kind})")
         assert s.stopped.startswith("the disk is full"), s.stopped
         assert s.problem().startswith("recording stopped: the disk is full")
-        s.stop()  # closing a file on a full disk fails, logged, and raises nothing
+        # closing a file on a full disk fails, logged, and raises nothing; rerun's flush
+        # timeouts on it can hold the thread past the service's 10 s on a loaded machine
+        s.stop(timeout=60)
         assert s.thread.state == "finished"
 
 
