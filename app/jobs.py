@@ -28,7 +28,7 @@ from localisation.association import rough_centre
 from .harvest.controller import HarvestController
 from .harvest.layout import CellLayout
 from .harvest.phases import HarvestConfig
-from .store.writes import WriteQueue
+from .store.writes import WriteQueue, first_line
 
 log = logging.getLogger(__name__)
 
@@ -81,7 +81,7 @@ class JobManager:
                     session_id=self.runtime.session_id,
                 )
             except SQLAlchemyError as e:
-                raise StoreUnavailable(f"the store cannot record the job: {_first_line(e)}") from e
+                raise StoreUnavailable(f"the store cannot record the job: {first_line(e)}") from e
             self.current = job.id
             self._thread = threading.Thread(
                 target=self._run, args=(job.id, method, targets), name=f"harvest-job-{job.id}"
@@ -112,7 +112,7 @@ class JobManager:
             try:
                 store.update_job(job_id, status="running")
             except SQLAlchemyError as e:
-                raise StoreUnavailable(f"the store cannot start the job: {_first_line(e)}") from e
+                raise StoreUnavailable(f"the store cannot start the job: {first_line(e)}") from e
             events.publish("harvest.job_started", {"job": job_id, "method": method})
             self.controller.harvest(method, targets)
             status = "cancelled" if self.controller.cancelled else "done"
@@ -152,7 +152,7 @@ class JobManager:
             )
         except SQLAlchemyError as e:
             raise StoreUnavailable(
-                f"the store cannot record the attempt before it moves: {_first_line(e)}"
+                f"the store cannot record the attempt before it moves: {first_line(e)}"
             ) from e
         self._rows[a["key"]] = row.id
 
@@ -212,10 +212,6 @@ class JobManager:
             self.controller.cancel()
             self._thread.join(30)
         self.writes.close()
-
-
-def _first_line(e: BaseException) -> str:
-    return str(e).splitlines()[0] if str(e) else type(e).__name__
 
 
 class _LazyLocalisers(dict):

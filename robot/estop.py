@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import logging
 import threading
-import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 
@@ -31,7 +30,6 @@ class StopLatch:
         self._lock = threading.Lock()
         self._tripped = False
         self._reason = ""
-        self._since: float | None = None
         self.trips = 0  # how often it went from released to tripped
         self.stamp = 0  # how often trip() was called: a release issued before a stop is void
         self.releases = 0  # how often it was released: no motion started while this holds
@@ -46,11 +44,6 @@ class StopLatch:
         """Why it was last tripped ("" while it is released)."""
         return self._reason if self._tripped else ""
 
-    @property
-    def since(self) -> float | None:
-        """``time.time()`` when it was tripped (None while released)."""
-        return self._since if self._tripped else None
-
     def trip(self, reason: str = "emergency stop") -> bool:
         """Latch the stop; returns True if it was released before (False: already tripped).
         The caller then halts the hardware (the latch only refuses what comes next)."""
@@ -58,7 +51,7 @@ class StopLatch:
             first = not self._tripped
             self._tripped, self.stamp = True, self.stamp + 1
             if first:
-                self._reason, self._since, self.trips = reason, time.time(), self.trips + 1
+                self._reason, self.trips = reason, self.trips + 1
         if first:
             log.warning("stop latched: %s", reason)
         return first

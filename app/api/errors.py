@@ -8,10 +8,12 @@ import logging
 from fastapi import Request
 from fastapi.responses import JSONResponse
 
+from ..store.writes import first_line
+
 log = logging.getLogger(__name__)
 
 
 async def store_unavailable(request: Request, exc: Exception) -> JSONResponse:
-    first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+    first = first_line(exc)
     log.error("%s %s: the store failed: %s", request.method, request.url.path, first)
     return JSONResponse(status_code=503, content={"detail": f"the store is unavailable: {first}"})

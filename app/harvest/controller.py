@@ -145,10 +145,6 @@ class HarvestController(AttemptPhases):
         """The last job was cancelled."""
         return self._cancel.is_set()
 
-    @property
-    def job_running(self) -> bool:
-        return self._job_running
-
     def cancel(self) -> None:
         """End the running job: after the current fruit, or at once when it waits stopped."""
         self._cancel.set()

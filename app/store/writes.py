@@ -23,6 +23,12 @@ RETRY_EVERY_S = 0.5
 RETRYABLE = (OperationalError, DBAPIError, OSError)  # the database, not the write, failed
 
 
+def first_line(e: BaseException) -> str:
+    """An exception's message, its first line only (SQLAlchemy appends the SQL and its
+    parameters), or its type's name when it has none."""
+    return str(e).splitlines()[0] if str(e) else type(e).__name__
+
+
 class WriteQueue:
     """Ordered writes with retry (see the module docstring). ``close()`` stops the retries."""
 
@@ -79,7 +85,7 @@ class WriteQueue:
         try:
             write()
         except RETRYABLE as e:
-            message = f"{type(e).__name__}: {e}".splitlines()[0]
+            message = f"{type(e).__name__}: {first_line(e)}"
             if message != self.last_error:
                 log.error("store: %s failed, kept to retry: %s", what, message)
             self.last_error = message
