@@ -67,6 +67,27 @@ def locked(db_path):
         con.close()
 
 
+class LockAfter:
+    """Wraps a callable so that the database locks (another connection takes the write lock)
+    the first time it returns; ``release()`` gives the database back."""
+
+    def __init__(self, db_path):
+        self.db_path, self._held, self.locked = db_path, contextlib.ExitStack(), False
+
+    def after(self, fn):
+        def wrapped(*a, **kw):
+            out = fn(*a, **kw)
+            if not self.locked:
+                self._held.enter_context(locked(self.db_path))
+                self.locked = True
+            return out
+
+        return wrapped
+
+    def release(self):
+        self._held.close()
+
+
 def _wait(jm, timeout=20):
     end = time.monotonic() + timeout
     while jm.running:
@@ -100,20 +121,13 @@ def test_locked_at_job_creation_refuses_the_job_and_keeps_the_lock_free(tmp_path
 def test_locked_at_job_update_fails_the_job_before_it_moves(tmp_path, short_busy):
     db = tmp_path / "db.sqlite"
     jm, runtime, cell = _manager(db)
-    lock = contextlib.ExitStack()
-    create = runtime.store.create_job
-
-    def create_then_lock(**kw):  # the database locks between the job's creation and start
-        job = create(**kw)
-        lock.enter_context(locked(db))
-        return job
-
-    runtime.store.create_job = create_then_lock
+    lock = LockAfter(db)  # the database locks between the job's creation and start
+    runtime.store.create_job = lock.after(runtime.store.create_job)
     job = jm.submit("centre", None)
     _wait(jm)
     assert not runtime.motion_lock.locked() and _targeted(cell) == []
     assert jm.writes.problem and "job" in jm.writes.problem  # /health shows this
-    lock.close()  # the database is back
+    lock.release()  # the database is back
     _drained(jm)
     row = runtime.store.get_job(job)
     assert row.status == "failed" and "store cannot start the job" in row.error
@@ -124,21 +138,14 @@ def test_locked_at_job_update_fails_the_job_before_it_moves(tmp_path, short_busy
 def test_locked_at_attempt_start_keeps_the_arm_still(tmp_path, short_busy):
     db = tmp_path / "db.sqlite"
     jm, runtime, cell = _manager(db)
-    lock = contextlib.ExitStack()
-    scan = jm.controller.scan
-
-    def scan_then_lock():  # the database locks after the scan, before the first attempt
-        out = scan()
-        lock.enter_context(locked(db))
-        return out
-
-    jm.controller.scan = scan_then_lock
+    lock = LockAfter(db)  # the database locks after the scan, before the first attempt
+    jm.controller.scan = lock.after(jm.controller.scan)
     job = jm.submit("centre", None)
     _wait(jm)
     moves_after = len(_targeted(cell))
     assert moves_after == 1  # the scan's park, and nothing after the refused attempt record
     assert not runtime.motion_lock.locked()
-    lock.close()
+    lock.release()
     _drained(jm)
     row = runtime.store.get_job(job)
     assert row.status == "failed" and "before it moves" in row.error
@@ -156,20 +163,13 @@ def test_locked_at_attempt_end_loses_no_attempt(tmp_path, short_busy):
     db = tmp_path / "db.sqlite"
     jm, runtime, _ = _manager(db)
     published = _attempts_published(runtime)
-    lock = contextlib.ExitStack()
-    place = jm.controller._place
-
-    def place_then_lock():  # the first fruit's outcome meets a lock; the second cannot start
-        place()
-        if not lock._exit_callbacks:
-            lock.enter_context(locked(db))
-
-    jm.controller._place = place_then_lock
+    lock = LockAfter(db)  # the first fruit's outcome meets a lock; the second cannot start
+    jm.controller._place = lock.after(jm.controller._place)
     job = jm.submit("centre", None)
     _wait(jm)
     assert not runtime.motion_lock.locked()
     assert jm.writes.waiting == 2  # the first outcome, and the job's end behind it
-    lock.close()
+    lock.release()
     _drained(jm)
     stored = runtime.store.list_attempts(AttemptFilter(job_id=job))
     assert len(stored) == len(published) == 1  # the second fruit was not tried unrecorded
