@@ -280,6 +280,9 @@ class Runtime:
         proc = self.rig.process if self.rig is not None else None
         if proc is not None and proc.poll() is not None:
             out.append(f"the rig process exited with code {proc.returncode}")
+        for name, part in (("arm", self.cell.arm), ("hand", self.cell.gripper)):
+            if not part.is_connected:
+                out.append(f"the {name} is not connected (the robot was lost; reconnecting)")
         p = self.perception
         if p is not None and p.stalled:
             out.append(f"perception has not finished a cycle lately (last error: {p.last_error})")

@@ -64,7 +64,8 @@ def test_backoff_doubles_to_its_bound_and_the_thread_gives_up():
         time.sleep(0.001)
     assert [n for n, _ in retries] == [1, 2, 3, 4]
     assert [round(w, 3) for _, w in retries] == [0.1, 0.2, 0.4, 0.4]
-    assert s.body.runs == 5 and not s.alive
+    wait_for(lambda: not s.alive, what="the dead thread to end")  # it logs, then returns
+    assert s.body.runs == 5
     assert s.problem() == (
         "the telemetry thread is dead (5 failures): RuntimeError: Flush timed out (run 5)"
     )
