@@ -9,6 +9,11 @@ interpreter can hand the GIL back to the loop in between) and gives FastAPI the 
 model, which it accepts as is. A body that does not validate gets the same 422 as before, its
 errors found in the thread too. What FastAPI would not parse as JSON (another content type,
 an empty body) takes FastAPI's own path.
+
+A router built with ``route_class=RawBody`` goes further: it parses nothing. The route gets
+the body's bytes as ``request.state.raw_body`` and an unvalidated, empty stand-in for its body
+model (the model stays declared for the OpenAPI schema and the docs), and parses the bytes
+where it chooses (``POST /localise``: in a process of its own, :mod:`app.api.localise_worker`).
 """
 
 from __future__ import annotations
@@ -98,6 +103,9 @@ def parse(model: type[BaseModel], raw: bytes) -> BaseModel:
 class OffLoopBody(APIRoute):
     """A route whose JSON body model is parsed and validated in a worker thread."""
 
+    async def body_model(self, model: type[BaseModel], raw: bytes, request: Request) -> BaseModel:
+        return await run_in_threadpool(parse, model, raw)
+
     def get_route_handler(self) -> Callable[[Request], Coroutine[Any, Any, Response]]:
         handler = super().get_route_handler()
         field = self.body_field
@@ -114,7 +122,15 @@ class OffLoopBody(APIRoute):
                 if raw:
                     # Starlette's Request keeps what json() returns: FastAPI's await
                     # request.json() gets the model, and validating an instance is a no-op
-                    request._json = await run_in_threadpool(parse, model, raw)
+                    request._json = await self.body_model(model, raw, request)
             return await handler(request)
 
         return route
+
+
+class RawBody(OffLoopBody):
+    """A route that gets its JSON body's bytes (``request.state.raw_body``), unparsed."""
+
+    async def body_model(self, model: type[BaseModel], raw: bytes, request: Request) -> BaseModel:
+        request.state.raw_body = raw
+        return model.model_construct()  # a stand-in: the route parses the bytes itself

@@ -11,7 +11,8 @@ keep-alive connection:
    back (``MAX_OBSERVATIONS`` observations without clouds, every field given, 0.83 MB:
    the schema's largest batch without clouds, under the default body limit) and
    ``--mjpeg`` clients (default 50) read the cameras' annotated MJPEG streams, as
-   dashboards do.
+   dashboards do. The load runs in a process of its own, so that its clients do not share
+   the interpreter lock with the stops being timed.
 
 Reported per phase: median, p99, max (ms) and n, against the target p99 ≤ 20 ms, and what
 the load achieved (localise requests/s, MJPEG frames/s over all clients). A table on stdout,
@@ -26,6 +27,7 @@ import argparse
 import contextlib
 import json
 import logging
+import multiprocessing
 import statistics
 import sys
 import threading
@@ -50,7 +52,7 @@ def bench_stop(args: argparse.Namespace) -> dict:
         with _load(base, headers, args.localisers, args.mjpeg) as load:
             time.sleep(2.0)  # let the streams and the batches get going
             loaded = _stops(base, headers, n, "under load")
-            achieved = load.figures()
+            achieved = load()
     result = {
         "benchmark": "stop",
         "machine": machine(),
@@ -145,10 +147,50 @@ class _Load:
 
 @contextlib.contextmanager
 def _load(base: str, headers: dict, localisers: int, mjpeg: int):
+    """The load, in a process of its own: its 50-odd client threads must not share the GIL
+    with the stops being timed, or the figures are the client's contention, not the service's.
+    Yields a callable that returns what the load achieved so far."""
+    ctx = multiprocessing.get_context("spawn")
+    stop, ready, figures = ctx.Event(), ctx.Event(), ctx.Queue()
+    proc = ctx.Process(
+        target=_load_process,
+        args=(base, headers, localisers, mjpeg, stop, ready, figures),
+        name="bench-stop-load",
+        daemon=True,
+    )
+    proc.start()
+    if not ready.wait(120):
+        proc.kill()
+        raise RuntimeError("the load did not get going within 120 s (see its log above)")
+    done: list[dict] = []
+
+    def achieved() -> dict:
+        if not done:
+            stop.set()
+            done.append(figures.get(timeout=60))
+        return done[0]
+
+    try:
+        yield achieved
+    finally:
+        stop.set()
+        proc.join(30)
+        if proc.is_alive():
+            proc.kill()
+        _progress(f"load stopped: {achieved() if proc.exitcode == 0 or done else 'no figures'}")
+
+
+def _load_process(base, headers, localisers, mjpeg, stop, ready, figures) -> None:
+    """The load process's body: starts the clients, sets ``ready`` once every stream is open
+    and a batch has been answered, runs until ``stop``, reports figures."""
     from app.api.schemas import MAX_OBSERVATIONS
 
     from .bench_service import _observations
 
+    logging.getLogger("httpx2").setLevel(logging.WARNING)
+    import os
+
+    os.nice(int(os.environ.get("LOADNICE", "0")))
     load = _Load()
     observations = _observations(MAX_OBSERVATIONS, 0)
     for o in observations:  # every field an observation without clouds has: the largest body
@@ -159,7 +201,7 @@ def _load(base: str, headers: dict, localisers: int, mjpeg: int):
     load.body_bytes = len(body)
     _progress(
         f"load: {localisers} threads posting {len(body) / 1e6:.2f} MB batches, "
-        f"{mjpeg} MJPEG clients"
+        f"{mjpeg} MJPEG clients, in a process of their own"
     )
     threads = [
         threading.Thread(target=_localise, args=(base, headers, body, load), daemon=True)
@@ -171,13 +213,19 @@ def _load(base: str, headers: dict, localisers: int, mjpeg: int):
     ]
     for t in threads:
         t.start()
-    try:
-        yield load
-    finally:
-        load.stop.set()
-        for t in threads:
-            t.join(10)
-        _progress(f"load stopped: {load.figures()}")
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and not (
+        load.streams_open + load.streams_refused >= mjpeg and load.localise >= min(localisers, 1)
+    ):
+        time.sleep(0.05)
+    load.started = time.monotonic()  # the rates count from here
+    load.localise = load.frames = 0
+    ready.set()
+    stop.wait()
+    figures.put(load.figures())
+    load.stop.set()
+    for t in threads:
+        t.join(10)
 
 
 def _localise(base: str, headers: dict, body: bytes, load: _Load) -> None:

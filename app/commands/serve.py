@@ -55,5 +55,6 @@ def run(args: argparse.Namespace) -> int:
     logredact.install()  # uvicorn's request lines: no token reaches a log
     sys.setswitchinterval(SWITCH_INTERVAL_S)
     app = create_app(settings)
+    app.state.localise.warm()  # its worker process imports while the cell starts
     uvicorn.run(app, host=settings.host, port=settings.port, log_config=None)
     return 0

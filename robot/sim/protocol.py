@@ -96,12 +96,17 @@ class MessageReader:
                 return None
             self._buf += chunk
 
-    def _read_exact(self, n: int) -> bytes:
-        out = bytearray(self._buf[:n])
-        del self._buf[:n]
-        while len(out) < n:
-            chunk = self.sock.recv(min(n - len(out), 1 << 22))
-            if not chunk:
+    def _read_exact(self, n: int) -> bytearray:
+        """``n`` bytes, received straight into the one buffer returned (a frame is megabytes:
+        each copy made here would hold the interpreter lock)."""
+        out = bytearray(n)
+        have = min(n, len(self._buf))
+        out[:have] = self._buf[:have]
+        del self._buf[:have]
+        view = memoryview(out)
+        while have < n:
+            got = self.sock.recv_into(view[have:], min(n - have, 1 << 22))
+            if not got:
                 raise RigProtocolError("connection closed in the middle of a blob")
-            out += chunk
-        return bytes(out)
+            have += got
+        return out

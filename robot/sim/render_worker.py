@@ -13,6 +13,10 @@ process of its own and they share memory:
 
 The worker builds its own copy of the scene from the scenario (the world is deterministic in
 its seed), so both processes hold the same model.
+
+The worker runs at a lower CPU priority (nice :data:`RENDER_NICE`): on a real cell the
+cameras are hardware of their own, and on a small machine the simulated cameras' software
+rendering must not take the CPU from the physics loop or from the service's stop.
 """
 
 from __future__ import annotations
@@ -20,6 +24,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import multiprocessing as mp
+import os
 import time
 from multiprocessing import shared_memory
 
@@ -32,6 +37,7 @@ from .scene import CAMERAS
 log = logging.getLogger(__name__)
 
 SLOTS = 3
+RENDER_NICE = 10  # a lower CPU priority than the physics and the service (see above)
 
 
 class FrameSlots:
@@ -111,6 +117,7 @@ def worker_main(scenario_json: str, state_name: str, frames_name: str, conn) -> 
     logging.basicConfig(
         level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s"
     )
+    os.nice(RENDER_NICE)
     try:
         world, index, intrinsics, state, slots, shms, renderer = _set_up(
             scenario_json, state_name, frames_name

@@ -10,7 +10,8 @@ import json
 import pytest
 from fastapi.testclient import TestClient
 
-from app.main import MAX_ECHO_CHARS, MAX_ERRORS, create_app
+from app.api.errors import MAX_ECHO_CHARS, MAX_ERRORS
+from app.main import create_app
 from app.store import AttemptFilter, NotFound, Store
 from tests.app.service import make_settings
 
