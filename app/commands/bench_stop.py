@@ -188,9 +188,6 @@ def _load_process(base, headers, localisers, mjpeg, stop, ready, figures) -> Non
     from .bench_service import _observations
 
     logging.getLogger("httpx2").setLevel(logging.WARNING)
-    import os
-
-    os.nice(int(os.environ.get("LOADNICE", "0")))
     load = _Load()
     observations = _observations(MAX_OBSERVATIONS, 0)
     for o in observations:  # every field an observation without clouds has: the largest body
