@@ -11,8 +11,8 @@ import logging
 import sys
 from collections.abc import Sequence
 
-from . import __version__
-from .commands import (
+from app import __version__
+from app.commands import (
     bench,
     calibrate,
     collect,

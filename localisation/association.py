@@ -14,8 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from .observation import DEFAULT_RADIUS, Observation
-from .surface import SurfacePoint
+from localisation.observation import DEFAULT_RADIUS, Observation
+from localisation.surface.points import SurfacePoint
 
 
 @dataclass(frozen=True)

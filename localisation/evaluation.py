@@ -13,9 +13,9 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from .learners import LEARNERS, LearnedLocaliser
-from .localisers import GEOMETRIC, Located
-from .observation import Observation
+from localisation.learners import LEARNERS, LearnedLocaliser
+from localisation.localisers import GEOMETRIC, Located
+from localisation.observation import Observation
 
 log = logging.getLogger(__name__)
 

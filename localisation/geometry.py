@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 
-from .types import Intrinsics
+from localisation.types import Intrinsics
 
 _EPS = 1e-12
 

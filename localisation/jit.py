@@ -18,9 +18,10 @@ log = logging.getLogger(__name__)
 def warm_up() -> list[str]:
     """Run every kernel once with the argument types the project gives it; the kernels and
     their compiled signatures."""
-    from . import spherefit, surface_pixels
-    from .surface import fruit_colour_mask, surface_point
-    from .types import Detection, Intrinsics
+    from localisation import spherefit
+    from localisation.surface import kernels as surface_pixels
+    from localisation.surface.points import fruit_colour_mask, surface_point
+    from localisation.types import Detection, Intrinsics
 
     t0 = time.perf_counter()
     K = Intrinsics(fx=600.0, fy=600.0, cx=320.0, cy=240.0, width=640, height=480)

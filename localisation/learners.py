@@ -26,8 +26,8 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from .localisers import Located, NotLocated, Result
-from .observation import Observation, check_observation
+from localisation.localisers import Located, NotLocated, Result
+from localisation.observation import Observation, check_observation
 
 MM = 1000.0
 RAY_SCALE = 35.0  # learned_full's rays, unit vectors scaled to the order of a fruit radius in mm
@@ -126,20 +126,22 @@ def axis_features(c_fix: np.ndarray, c_eih: np.ndarray) -> list[np.ndarray]:
     return [np.column_stack([c_fix[:, a], c_eih[:, a]]) for a in range(3)]
 
 
+def feature_row(name: str, obs: Observation) -> np.ndarray:
+    """The one layout of a learner's input, in metres and unit rays: c_fix, c_eih, and for
+    ``learned_full`` the two box-centre rays after them ((6,) or (12,)). The ONNX graphs take
+    it as it is; :func:`full_features` scales it for the estimators."""
+    parts = [np.asarray(obs.c_fix, dtype=np.float64), np.asarray(obs.c_eih, dtype=np.float64)]
+    if name == "learned_full":
+        parts += [obs.ray("fix"), obs.ray("eih")]
+    return np.concatenate(parts)
+
+
+FULL_SCALE = np.array([MM] * 6 + [RAY_SCALE] * 6)  # learned_full's features: mm, rays × 35 mm
+
+
 def full_features(obs: Sequence[Observation]) -> np.ndarray:
     """(N, 12): c_fix, c_eih (mm) and the two box-centre rays (unit, scaled by 35 mm)."""
-    rows = [
-        np.concatenate(
-            [
-                np.asarray(o.c_fix) * MM,
-                np.asarray(o.c_eih) * MM,
-                o.ray("fix") * RAY_SCALE,
-                o.ray("eih") * RAY_SCALE,
-            ]
-        )
-        for o in obs
-    ]
-    return np.array(rows)
+    return np.array([feature_row("learned_full", o) for o in obs]) * FULL_SCALE
 
 
 class LearnedLocaliser:

@@ -29,8 +29,8 @@ from typing import ClassVar, Protocol, runtime_checkable
 
 import numpy as np
 
-from .observation import CAMERAS, Observation, check_observation
-from .spherefit import fit_sphere
+from localisation.observation import CAMERAS, Observation, check_observation
+from localisation.spherefit import fit_sphere
 
 
 @dataclass(frozen=True)

@@ -13,7 +13,7 @@ from functools import cached_property
 
 import numpy as np
 
-from . import geometry as g
+from localisation import geometry as g
 
 CAMERAS = ("fix", "eih")
 DEFAULT_RADIUS = 0.035  # m, the paper's artificial orange

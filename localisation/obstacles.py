@@ -11,7 +11,7 @@ the camera's calibrated pose; then
   estimate of it) are dropped: they are the fruit the hand is to grasp.
 
 What is left — bark and branches, which stop a hand, and other fruit, which a hand knocks off —
-is what :mod:`robot.clearance` checks the hand's paths against, one point per centimetre cube
+is what :mod:`robot.safety.clearance` checks the hand's paths against, one point per centimetre cube
 (:func:`voxel_downsample`). Only what the camera sees counts: a branch hidden behind a leaf is
 not there for the planner.
 """
@@ -23,9 +23,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import geometry as g
-from .surface import fruit_colour_mask
-from .types import RGBDFrame
+from localisation import geometry as g
+from localisation.surface.points import fruit_colour_mask
+from localisation.types import RGBDFrame
 
 
 @dataclass(frozen=True)
@@ -92,7 +92,7 @@ def obstacle_points(
     also_fruit: Sequence[np.ndarray] = (),
 ) -> Obstacles:
     """What ``frame`` sees near the fruit at ``centre`` (base frame) that is neither a leaf
-    nor that fruit, told apart by colour (:func:`~localisation.surface.fruit_colour_mask`);
+    nor that fruit, told apart by colour (:func:`~localisation.surface.points.fruit_colour_mask`);
     see the module docstring. ``also_fruit`` are more estimates of the fruit's centre (e.g. the
     rough one from a surface point): what lies near any of them is the fruit too, so that a
     poor estimate does not make the fruit its own obstacle."""

@@ -6,7 +6,7 @@ service's loop, data collection and the harvest controller all call :func:`perce
 The two cameras' steps (detections, then surface points) are independent; given an executor,
 the arm camera's runs on it while the fixed camera's runs in the caller's thread. onnxruntime
 releases the GIL, and so do the compiled pixel loops of the surface points
-(``localisation.surface_pixels``), so on two cores the two cameras' steps overlap. The
+(``localisation.surface.kernels``), so on two cores the two cameras' steps overlap. The
 association and the localisers run in the caller's thread once both are done.
 """
 
@@ -18,12 +18,17 @@ from concurrent.futures import Executor
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
-from .association import associate, observation
-from .detection import Detector
-from .localisers import Localiser, Result
-from .observation import DEFAULT_RADIUS, Observation
-from .surface import NoSurfacePoint, SurfaceConfig, SurfacePoint, frame_surface_point
-from .types import Detection, RGBDFrame
+from localisation.association import associate, observation
+from localisation.detection.onnx import Detector
+from localisation.localisers import Localiser, Result
+from localisation.observation import DEFAULT_RADIUS, Observation
+from localisation.surface.points import (
+    NoSurfacePoint,
+    SurfaceConfig,
+    SurfacePoint,
+    frame_surface_point,
+)
+from localisation.types import Detection, RGBDFrame
 
 
 @dataclass

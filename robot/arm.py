@@ -11,7 +11,7 @@ Every motion is checked before anything moves: joint goals with
 within the joint limits (for :meth:`FrankyArm.move_linear` also at poses along the line).
 A refused target raises :class:`MotionRefused`, a :class:`limits.LimitError`.
 
-Every motion and the stop pass through the cell's :class:`robot.estop.StopLatch`: a motion is
+Every motion and the stop pass through the cell's :class:`robot.safety.estop.StopLatch`: a motion is
 commanded only while the stop is released, atomically with respect to :meth:`FrankyArm.stop`,
 which latches it; nothing moves again until the operator releases it.
 
@@ -33,13 +33,13 @@ from typing import TYPE_CHECKING, Any, Protocol, Self, TypeVar, runtime_checkabl
 
 import numpy as np
 
-from . import limits
-from .estop import StopLatch
-from .motion_checks import check_linear_path, check_tcp_target
-from .motion_checks import mm as _mm
+from robot.safety import limits
+from robot.safety.estop import StopLatch
+from robot.safety.motion_checks import check_linear_path, check_tcp_target
+from robot.safety.motion_checks import mm as _mm
 
 if TYPE_CHECKING:
-    from .kinematics import FR3Kinematics
+    from robot.kinematics import FR3Kinematics
 
 log = logging.getLogger(__name__)
 
@@ -174,7 +174,7 @@ class FrankyArm:
         latch: StopLatch | None = None,
     ):
         if kinematics is None:
-            from .kinematics import FR3Kinematics
+            from robot.kinematics import FR3Kinematics
 
             kinematics = FR3Kinematics()
         self.host = host
@@ -310,8 +310,8 @@ class FrankyArm:
     ) -> np.ndarray:
         """Cartesian motion of the TCP along the line to ``T_base_tcp``; returns the pose sent.
 
-        Checked first along the line (:func:`robot.motion_checks.check_linear_path`): workspace,
-        IK within the joint limits, no joint jumping between samples. The robot
+        Checked first along the line (:func:`robot.safety.motion_checks.check_linear_path`):
+        workspace, IK within the joint limits, no joint jumping between samples. The robot
         solves its own IK while it moves; this is our model's prediction of it. franky's
         Cartesian trajectory is near, not on, the line (seen: up to 2 % of the path length).
         """

@@ -23,9 +23,9 @@ import time
 from dataclasses import dataclass
 from typing import Any, Protocol, Self, runtime_checkable
 
-from . import limits
-from .arm import CONNECT_TIMEOUT_S, call_with_timeout, franky_errors, is_network_error
-from .estop import StopLatch
+from robot.arm import CONNECT_TIMEOUT_S, call_with_timeout, franky_errors, is_network_error
+from robot.safety import limits
+from robot.safety.estop import StopLatch
 
 log = logging.getLogger(__name__)
 

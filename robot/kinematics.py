@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from . import limits
+from robot.safety import limits
 
 log = logging.getLogger(__name__)
 
@@ -108,12 +108,14 @@ class FR3Kinematics:
         self.data = self.model.createData()
         self._frame_ids = {name: self.model.getFrameId(name) for name in FRAMES}
         # The URDF's limits must be the documented ones, or one of the two is wrong; IK then
-        # works within the tighter ranges the arm reaches (see robot.limits).
+        # works within the tighter ranges the arm reaches (see robot.safety.limits).
         if not (
             np.allclose(self.model.lowerPositionLimit, limits.SYSTEM_Q_MIN)
             and np.allclose(self.model.upperPositionLimit, limits.SYSTEM_Q_MAX)
         ):
-            raise ValueError("URDF joint limits differ from robot.limits (Franka's documentation)")
+            raise ValueError(
+                "URDF joint limits differ from robot.safety.limits (Franka's documentation)"
+            )
         self.model.lowerPositionLimit = limits.Q_MIN.copy()
         self.model.upperPositionLimit = limits.Q_MAX.copy()
 

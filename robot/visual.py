@@ -37,7 +37,7 @@ class LinkMesh:
 
 def visual_urdf_path() -> Path:
     """franky-sim's full FR3 URDF (with visuals; the kinematics use its ``fr3_clean``)."""
-    from .kinematics import fr3_urdf_path
+    from robot.kinematics import fr3_urdf_path
 
     path = fr3_urdf_path().with_name("fr3.urdf")
     if not path.is_file():
@@ -90,7 +90,7 @@ def fr3_link_meshes() -> tuple[LinkMesh, ...]:
     """Every link's visual mesh (one per link, parts merged), decimated; cached."""
     import trimesh
 
-    from .sim.scene import decimated_meshes
+    from robot.sim.scene import decimated_meshes
 
     files = visual_files()
     by_dir: dict[Path, list[str]] = {}

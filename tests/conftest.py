@@ -84,7 +84,7 @@ TEST_RIG_PORT = 1377
 @pytest.fixture(scope="session")
 def rig(tmp_path_factory):
     """The real rig process (``pickpoint sim``) on the default scenario, for the session."""
-    from robot.rig import sim_rig
+    from robot.sim.process import sim_rig
 
     log_file = tmp_path_factory.mktemp("rig") / "rig.log"
     with sim_rig("default", host=TEST_RIG_HOST, port=TEST_RIG_PORT, log_file=log_file) as r:

@@ -6,8 +6,8 @@ import argparse
 import logging
 from pathlib import Path
 
-from .recording_args import add_record_arg, recording
-from .sim import add_rig_args, add_scenario_args
+from app.commands.recording_args import add_record_arg, recording
+from app.commands.sim import add_rig_args, add_scenario_args
 
 log = logging.getLogger(__name__)
 
@@ -42,10 +42,10 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from app.calibrate import run_eye_in_hand, run_fixed
+    from app.experiments.calibration import run_eye_in_hand, run_fixed
     from robot.calibration.handeye import CalibrationError
     from robot.calibration.record import CalibrationFileError, latest_records, load_record
-    from robot.rig import sim_rig
+    from robot.sim.process import sim_rig
     from robot.sim.scenario import ScenarioError
 
     if args.poses < 3:

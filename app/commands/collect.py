@@ -6,8 +6,8 @@ import argparse
 import logging
 from pathlib import Path
 
-from .recording_args import add_record_arg, recording
-from .sim import add_calibration_arg, add_rig_args, add_scenario_args
+from app.commands.recording_args import add_record_arg, recording
+from app.commands.sim import add_calibration_arg, add_rig_args, add_scenario_args
 
 log = logging.getLogger(__name__)
 
@@ -44,8 +44,12 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from app.collect import collect, default_detector
-    from localisation.detection import ColourDetector, DetectionError, OnnxDetector
+    from app.experiments.collection import collect
+    from localisation.detection.onnx import (
+        ColourDetector,
+        DetectionError,
+        default_detector,
+    )
     from robot.sim.scenario import ScenarioError
 
     if args.poses < 1:
@@ -55,12 +59,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"pickpoint collect: {args.out} already holds a data set; choose a new --out")
         return 2
     try:
-        if args.detector == "colour":
-            detector = ColourDetector()
-        elif args.model:
-            detector = OnnxDetector(args.model, classes=["orange"])
-        else:
-            detector = default_detector()
+        detector = ColourDetector() if args.detector == "colour" else default_detector(args.model)
     except DetectionError as e:
         print(f"pickpoint collect: {e}")
         return 2

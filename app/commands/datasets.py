@@ -2,13 +2,13 @@
 
 ``render-dataset`` writes labelled images from the simulated rig (``robot.sim.images``).
 ``train-detector`` renders (or reuses) a training set and a held-out set, trains the tiny
-detector (``localisation.detector_model``, needs the ``train`` extra), exports it to
+detector (``localisation.detection.training``, needs the ``train`` extra), exports it to
 ``localisation/models/orange_detector.onnx``, scores it on the held-out images
-(``localisation.detector_eval``) and writes ``orange_detector.json`` beside it.
+(``localisation.detection.metrics``) and writes ``orange_detector.json`` beside it.
 ``export-detector`` exports a trained model again at another input size, scores it again and
 records how in the same JSON. ``quantize-detector`` writes the 8-bit model the cell runs
-(``localisation.detector_quantize``), calibrated on the training images, and scores it beside
-the float one; ``train-detector`` does this too after each training.
+(``localisation.detection.training.quantize``), calibrated on the training images, and scores it
+beside the float one; ``train-detector`` does this too after each training.
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ log = logging.getLogger(__name__)
 
 DEFAULT_DATA = Path("/tmp/pickpoint-data")
 MODELS = Path(__file__).resolve().parents[2] / "localisation" / "models"
-FLOAT_MODEL = MODELS / "orange_detector.onnx"  # localisation.detection's, without importing it
+FLOAT_MODEL = MODELS / "orange_detector.onnx"  # localisation.detection.onnx's, without importing it
 # what quantising can fail with, short of a bug: bad files, a model that is not a float
 # detector, onnxruntime's and onnx's refusals
 QUANTIZE_ERRORS = (OSError, ValueError, RuntimeError)
@@ -166,9 +166,11 @@ def run_train(args: argparse.Namespace) -> int:
     except ImportError:
         print("pickpoint train-detector: needs torch (the train extra: make train-install)")
         return 2
-    from localisation import detector_model as dm
-    from localisation.detector_eval import evaluate_detector
-    from localisation.detector_export import EXPORT_HW, export_onnx
+    from localisation.detection.metrics import evaluate_detector
+    from localisation.detection.training.config import TrainConfig
+    from localisation.detection.training.data import load_samples
+    from localisation.detection.training.export import EXPORT_HW, export_onnx
+    from localisation.detection.training.train import train as train_detector
 
     t0 = time.perf_counter()
     train_dir, heldout_dir = args.data / "train", args.data / "heldout"
@@ -180,15 +182,15 @@ def run_train(args: argparse.Namespace) -> int:
     )
     # Validation during training: the last world of each scenario, held out of training.
     val_worlds = {max(c["worlds"]) for c in train_meta["scenarios"].values()}
-    samples = dm.load_samples(train_dir)
+    samples = load_samples(train_dir)
     world_of = {s.name: int(s.name.split("_s")[-1].split("_")[0]) for s in samples}
-    train = [s for s in samples if world_of[s.name] not in val_worlds]
+    fit = [s for s in samples if world_of[s.name] not in val_worlds]
     val = [s for s in samples if world_of[s.name] in val_worlds]
-    config = dm.TrainConfig(
+    config = TrainConfig(
         epochs=args.epochs, seed=args.seed, activation=args.activation, neck=args.neck
     )
     metrics_path = args.data / "train_metrics.json"
-    model, history = dm.train(train, val, config, metrics_path=metrics_path)
+    model, history = train_detector(fit, val, config, metrics_path=metrics_path)
     out = export_onnx(
         model,
         args.out,
@@ -212,7 +214,7 @@ def run_train(args: argparse.Namespace) -> int:
         "input": [1, 3, *EXPORT_HW],
         "train_data": {
             "seed": args.train_seed,
-            "images": len(train),
+            "images": len(fit),
             "val_images": len(val),
             "val_worlds": sorted(val_worlds),
             "per_scenario": args.train_images,
@@ -271,10 +273,9 @@ def quantize_and_score(
 ) -> int:
     """Quantise ``model`` to ``out`` with ``train``'s images, score both on ``heldout`` when it
     is there, and write ``out``'s JSON; the exit status."""
-    from localisation.detector_eval import evaluate_detector
-    from localisation.detector_quantize import quantize_detector
-
-    from ..files import write_atomic
+    from localisation.detection.metrics import evaluate_detector
+    from localisation.detection.training.quantize import quantize_detector
+    from localisation.files import write_atomic
 
     calibration = sorted((train / "images").glob("*.png"))
     if not calibration:
@@ -319,10 +320,9 @@ def run_export(args: argparse.Namespace) -> int:
     import numpy as np
     import onnxruntime as ort
 
-    from localisation.detector_eval import evaluate_detector
-    from localisation.detector_export import EXPORT_HW, export_onnx, from_onnx
-
-    from ..files import write_atomic
+    from localisation.detection.metrics import evaluate_detector
+    from localisation.detection.training.export import EXPORT_HW, export_onnx, from_onnx
+    from localisation.files import write_atomic
 
     imgsz = tuple(args.imgsz) if args.imgsz else EXPORT_HW
     out = args.out or args.model
@@ -375,6 +375,6 @@ def run_export(args: argparse.Namespace) -> int:
 
 def _onnx_detector(path: Path):
     """The project's OnnxDetector as deployed (NMS IoU 0.45) at a low score threshold (for AP)."""
-    from localisation.detection import OnnxDetector
+    from localisation.detection.onnx import OnnxDetector
 
     return OnnxDetector(path, score_threshold=0.001, threads=1)

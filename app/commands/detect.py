@@ -11,7 +11,7 @@ import json
 import logging
 from pathlib import Path
 
-from app.files import write_atomic
+from localisation.files import write_atomic
 
 log = logging.getLogger(__name__)
 
@@ -55,7 +55,7 @@ def _parse_classes(text: str | None) -> list[int | str] | None:
 def run(args: argparse.Namespace) -> int:
     import cv2
 
-    from localisation import detection
+    from localisation.detection import onnx as detection
 
     def fail(message: str) -> int:
         print(f"pickpoint detect: {message}")

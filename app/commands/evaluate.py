@@ -54,9 +54,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from app.files import write_atomic
     from localisation.dataset import load_dataset
     from localisation.evaluation import METHODS, evaluate, plot, report_markdown
+    from localisation.files import write_atomic
 
     try:
         obs, g, meta = load_dataset(args.data)

@@ -42,7 +42,7 @@ def recording(args: argparse.Namespace, command: str) -> Iterator:
     if not args.record:
         yield _NoRecording()
         return
-    from app.recording import record_command
+    from app.views.command_recording import record_command
     from robot.sim.scenario import load_scenario
 
     sc = load_scenario(args.scenario, seed=args.seed)

@@ -20,7 +20,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "serve",
         help="run the service: REST + WebSocket API and dashboard on the cell",
         description="Run the service. Settings come from PICKPOINT_* variables and .env "
-        "(see app/settings.py); the options here override them. With the simulated rig "
+        "(see app/service/settings.py); the options here override them. With the simulated rig "
         "(the default) the rig process is started here unless one is running.",
     )
     p.add_argument("--host", help="address to bind (default 127.0.0.1)")
@@ -35,9 +35,9 @@ def run(args: argparse.Namespace) -> int:
     import uvicorn
     from pydantic import ValidationError
 
-    from app import logredact
-    from app.main import create_app
-    from app.settings import Settings, SettingsError
+    from app.service import logredact
+    from app.service.main import create_app
+    from app.service.settings import Settings, SettingsError
 
     overrides = {
         k: v

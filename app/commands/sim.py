@@ -68,10 +68,10 @@ def run(args: argparse.Namespace) -> int:
         log.error("%s", e)
         print(f"pickpoint sim: {e}")
         return 2
-    from robot.sim.server import Rig
+    from robot.sim.server import RigServer
 
     try:
-        rig = Rig(scenario)
+        rig = RigServer(scenario)
     except ValueError as e:  # e.g. fruit that cannot be placed
         print(f"pickpoint sim: {e}")
         return 2

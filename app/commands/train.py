@@ -23,7 +23,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from localisation.dataset import load_dataset
     from localisation.learners import LEARNERS, LearnedLocaliser
-    from localisation.serving import save_learner
+    from localisation.onnx.serving import save_learner
 
     methods = [m for m in args.methods.split(",") if m]
     unknown = [m for m in methods if m not in LEARNERS]

@@ -6,8 +6,8 @@ import argparse
 import json
 from pathlib import Path
 
-from .recording_args import add_record_arg, recording
-from .sim import add_calibration_arg, add_rig_args, add_scenario_args
+from app.commands.recording_args import add_record_arg, recording
+from app.commands.sim import add_calibration_arg, add_rig_args, add_scenario_args
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -36,9 +36,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from app.files import write_atomic
-    from app.trial import plot, report_markdown, run_trial
-    from localisation.serving import UnknownMethod
+    from app.experiments.trial import plot, report_markdown, run_trial
+    from localisation.files import write_atomic
+    from localisation.registry import NotTrained, UnknownMethod
     from robot.sim.scenario import ScenarioError
 
     if args.positions < 1 or args.attempts < 1:
@@ -65,10 +65,10 @@ def run(args: argparse.Namespace) -> int:
                 progress=progress,
                 checkpoint=lambda partial: write_atomic(args.json, json.dumps(partial, indent=1)),
             )
-        except (UnknownMethod, ScenarioError) as e:
+        except (UnknownMethod, NotTrained, ScenarioError) as e:
             print(f"pickpoint trial: {e}")
             return 2
-    from .bench import machine
+    from app.commands.bench.machine import machine
 
     result["machine"] = machine()
     write_atomic(args.json, json.dumps(result, indent=1))

@@ -5,13 +5,13 @@ emergency stop that halts the arm from any state.
 The fixed camera's view is taken at the scan, with the arm parked out of it (at an observation
 pose the arm stands between the fixed camera and the fruit), and fused with each eye-in-hand
 view; the controller's home is that parking pose. It drives the cell only through
-:class:`robot.guarded.GuardedArm` (keep-out, then the arm's limit and workspace checks) and the
-gripper; it sees the fruit only through the cameras and the calibration. Its state and every
+:class:`robot.safety.guarded.GuardedArm` (keep-out, then the arm's limit and workspace checks) and
+the gripper; it sees the fruit only through the cameras and the calibration. Its state and every
 attempt are published through ``on_event(type, data)`` (the service's event bus, the
 recorder): types ``state``, ``attempt_started`` (before the attempt's first motion: a
 listener that raises keeps the arm still and fails the job), ``attempt``, ``plan``, ``stop``.
 
-The stop is the cell's latch (:mod:`robot.estop`), not a flag of a job: :meth:`stop` trips it
+The stop is the cell's latch (:mod:`robot.safety.estop`), not a flag of a job: :meth:`stop` trips it
 and halts the arm; every motion and every state change of a job is refused while it holds, and
 only the operator releases it (:meth:`resume`, :meth:`home`, :meth:`cancel`). State changes
 take one lock, so a stop never races a transition.
@@ -26,22 +26,9 @@ from collections.abc import Callable, Mapping, Sequence
 
 import numpy as np
 
-from localisation.association import rough_centre
-from localisation.detection import Detector
-from localisation.localisers import Localiser, NotLocated
-from localisation.obstacles import Obstacles
-from localisation.pipeline import perceive
-from robot.arm import ArmConnectionError, ArmError, MotionStopped, ReflexError
-from robot.grasp import GraspPlan
-from robot.gripper import GripperConnectionError, GripperError, GripperStopped
-from robot.guarded import GuardedArm
-from robot.keepout import KeepOut
-from robot.kinematics import Q_PARK
-from robot.limits import LimitError
-
-from .layout import CellLayout
-from .phases import Abort, AttemptPhases, HarvestConfig
-from .states import (
+from app.harvest.layout import CellLayout
+from app.harvest.phases import Abort, AttemptPhases, HarvestConfig
+from app.harvest.states import (
     ALWAYS_ALLOWED,
     RETRYABLE,
     TOUCHED,
@@ -50,6 +37,18 @@ from .states import (
     State,
     check_transition,
 )
+from localisation.association import rough_centre
+from localisation.detection.onnx import Detector
+from localisation.localisers import Localiser, NotLocated
+from localisation.obstacles import Obstacles
+from localisation.pipeline import perceive
+from robot.arm import ArmConnectionError, ArmError, MotionStopped, ReflexError
+from robot.gripper import GripperConnectionError, GripperError, GripperStopped
+from robot.kinematics import Q_PARK
+from robot.planning.grasp import GraspPlan
+from robot.safety.guarded import GuardedArm
+from robot.safety.keepout import KeepOut
+from robot.safety.limits import LimitError
 
 log = logging.getLogger(__name__)
 

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from robot.keepout import Cylinder
+from robot.safety.keepout import Cylinder
 
 TRUNK_MARGIN = 0.03  # m added to the trunk's radius (bark, sway)
 

@@ -17,20 +17,19 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from app.harvest.planning import PlanError, observation_views, plan_pick, straight_in
+from app.harvest.states import Outcome, State
 from localisation import geometry as g
 from localisation.association import rough_centre
 from localisation.observation import DEFAULT_RADIUS
 from localisation.obstacles import Obstacles, obstacle_points
 from localisation.pipeline import FruitEstimate, perceive
 from robot.arm import ArmError
-from robot.clearance import without_arm
-from robot.grasp import GraspPlan, approach_rotation
 from robot.gripper import HOLDING_MIN_WIDTH, GripperError
-from robot.limits import LimitError
-from robot.viewpoints import NoViewpoint
-
-from .planning import PlanError, observation_views, plan_pick, straight_in
-from .states import Outcome, State
+from robot.planning.grasp import GraspPlan, approach_rotation
+from robot.planning.viewpoints import NoViewpoint
+from robot.safety.clearance import without_arm
+from robot.safety.limits import LimitError
 
 log = logging.getLogger(__name__)
 

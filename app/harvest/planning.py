@@ -20,13 +20,9 @@ import numpy as np
 
 from localisation.observation import DEFAULT_RADIUS
 from localisation.obstacles import Obstacles
-from robot.clearance import blocked, joint_move_hits
-from robot.grasp import PULL_UP, GraspPlan, plan_grasp
-from robot.keepout import KeepOutError
 from robot.kinematics import Q_PARK, FR3Kinematics
-from robot.limits import LimitError, Workspace
-from robot.motion_checks import check_linear_path
-from robot.viewpoints import (
+from robot.planning.grasp import PULL_UP, GraspPlan, plan_grasp
+from robot.planning.viewpoints import (
     VIEW_DISTANCE,
     NoViewpoint,
     Viewpoint,
@@ -34,6 +30,10 @@ from robot.viewpoints import (
     line_of_sight_viewpoint,
     plan_viewpoint,
 )
+from robot.safety.clearance import blocked, joint_move_hits
+from robot.safety.keepout import KeepOutError
+from robot.safety.limits import LimitError, Workspace
+from robot.safety.motion_checks import check_linear_path
 
 ELEVATIONS = (40.0, 30.0, 50.0, 20.0, 60.0)  # as in data collection: the learners' views
 RETRY_ELEVATIONS = (25.0, 10.0, 40.0)

@@ -17,9 +17,8 @@ import numpy as np
 
 from localisation import geometry as g
 from localisation.types import Intrinsics
-
-from .board import board_pose
-from .handeye import CalibrationError
+from robot.calibration.board import board_pose
+from robot.calibration.handeye import CalibrationError
 
 MIN_POINTS = 12
 

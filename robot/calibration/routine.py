@@ -20,12 +20,17 @@ from dataclasses import dataclass
 import numpy as np
 
 from localisation import geometry as g
-
-from .. import limits
-from ..kinematics import Q_PARK, FR3Kinematics
-from .board import DEFAULT_BOARD, BoardNotFound, BoardSpec, BoardView, detect_board
-from .fixed import FixedSolution, solve_fixed
-from .handeye import CalibrationError, HandEyeResult, Residuals, board_residuals, solve_hand_eye
+from robot import limits
+from robot.calibration.board import DEFAULT_BOARD, BoardNotFound, BoardSpec, BoardView, detect_board
+from robot.calibration.fixed import FixedSolution, solve_fixed
+from robot.calibration.handeye import (
+    CalibrationError,
+    HandEyeResult,
+    Residuals,
+    board_residuals,
+    solve_hand_eye,
+)
+from robot.kinematics import Q_PARK, FR3Kinematics
 
 log = logging.getLogger(__name__)
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
-from .base import (
+from robot.cameras.base import (
     Camera,
     CameraBase,
     CameraEndOfStream,
@@ -20,7 +20,7 @@ from .base import (
     FixedMount,
     Mount,
 )
-from .noise import D415Noise, depth_rms
+from robot.cameras.noise import D415Noise, depth_rms
 
 # kind → (module, class); modules are imported lazily by make_camera.
 CAMERA_KINDS: dict[str, tuple[str, str]] = {

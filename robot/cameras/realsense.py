@@ -16,8 +16,7 @@ from typing import Any
 import numpy as np
 
 from localisation.types import Intrinsics, RGBDFrame
-
-from .base import (
+from robot.cameras.base import (
     CameraBase,
     CameraEndOfStream,
     CameraError,

@@ -10,9 +10,8 @@ from __future__ import annotations
 import logging
 
 from localisation.types import Intrinsics, RGBDFrame
-
-from ..sim.client import RigChannel, RigError, RigUnavailable
-from .base import CameraBase, CameraError, CameraTimeout, Mount
+from robot.cameras.base import CameraBase, CameraError, CameraTimeout, Mount
+from robot.sim.client import RigChannel, RigError, RigUnavailable
 
 log = logging.getLogger(__name__)
 

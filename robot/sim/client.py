@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from .protocol import MessageReader, RigProtocolError, send_message
+from robot.sim.protocol import MessageReader, RigProtocolError, send_message
 
 DEFAULT_PORT = 1340
 

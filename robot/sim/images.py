@@ -68,8 +68,8 @@ def render_dataset(
         The metadata written to ``dataset.json``.
     """
     os.environ.setdefault("MUJOCO_GL", "egl")
-    from ..kinematics import FR3Kinematics
-    from .scenario import load_scenario, shipped_scenarios
+    from robot.kinematics import FR3Kinematics
+    from robot.sim.scenario import load_scenario, shipped_scenarios
 
     if images_per_scenario < 1:
         raise ValueError(f"images_per_scenario must be ≥ 1, got {images_per_scenario}")
@@ -132,11 +132,11 @@ def _render_world(out: Path, scenario, kin, n_views: int, *, masks: bool = False
     """Render ``n_views`` images of one world; yields a small stats dict per image."""
     import cv2
 
-    from .render import SceneRenderer
-    from .render_worker import camera_intrinsics, scenario_noise
-    from .scene import SceneIndex, build_model
-    from .truth import instance_labels
-    from .world import generate_world, nominal_extrinsics, rng_for
+    from robot.sim.render import SceneRenderer
+    from robot.sim.render_worker import camera_intrinsics, scenario_noise
+    from robot.sim.scene import SceneIndex, build_model
+    from robot.sim.truth import instance_labels
+    from robot.sim.world import generate_world, nominal_extrinsics, rng_for
 
     world = generate_world(scenario)
     model = build_model(world)
@@ -231,7 +231,7 @@ def _eih_configuration(
 ) -> tuple[np.ndarray, int]:
     """Arm joints that put the eye-in-hand camera 0.25–0.7 m from a fruit, looking at it
     roughly from −x; returns ``(q, failed IK attempts)``. After 20 failures, a random pose."""
-    from ..kinematics import Q_HOME
+    from robot.kinematics import Q_HOME
 
     T_eih_flange = g.invert(T_flange_eih)
     for attempt in range(20):
@@ -262,8 +262,8 @@ def _fixed_view_configuration(rng: np.random.Generator, kin, reaching: list[np.n
 
 
 def _random_arm(rng: np.random.Generator) -> np.ndarray:
-    from .. import limits
-    from ..kinematics import Q_HOME
+    from robot.kinematics import Q_HOME
+    from robot.safety import limits
 
     q = Q_HOME + rng.uniform(-0.8, 0.8, size=7)
     return np.clip(q, limits.Q_MIN + 0.05, limits.Q_MAX - 0.05)

@@ -31,8 +31,7 @@ from multiprocessing import shared_memory
 import numpy as np
 
 from localisation.types import Intrinsics
-
-from .scene import CAMERAS
+from robot.sim.scene import CAMERAS
 
 log = logging.getLogger(__name__)
 
@@ -126,7 +125,7 @@ def worker_main(scenario_json: str, state_name: str, frames_name: str, conn) -> 
         with contextlib.suppress(OSError):
             conn.send(("failed", None, None, f"{type(e).__name__}: {e}"))
         raise
-    from .truth import instance_labels
+    from robot.sim.truth import instance_labels
 
     scenario = world.scenario
     state_shm, frames_shm = shms
@@ -183,10 +182,10 @@ def worker_main(scenario_json: str, state_name: str, frames_name: str, conn) -> 
 
 def _set_up(scenario_json: str, state_name: str, frames_name: str):
     """The camera process's world, shared memory and renderer (an OpenGL context)."""
-    from .render import SceneRenderer
-    from .scenario import Scenario
-    from .scene import SceneIndex, build_model
-    from .world import generate_world
+    from robot.sim.render import SceneRenderer
+    from robot.sim.scenario import Scenario
+    from robot.sim.scene import SceneIndex, build_model
+    from robot.sim.world import generate_world
 
     scenario = Scenario.model_validate_json(scenario_json)
     world = generate_world(scenario)
@@ -203,7 +202,7 @@ def _set_up(scenario_json: str, state_name: str, frames_name: str):
 
 def scenario_noise(scenario):
     """The scenario's D415 noise model and the noise bank a rendering loop draws from."""
-    from ..cameras.noise import D415Noise, NoiseBank
+    from robot.cameras.noise import D415Noise, NoiseBank
 
     cfg = scenario.noise
     noise = D415Noise(
@@ -230,7 +229,7 @@ def start_worker(
 ) -> tuple[mp.Process, object, shared_memory.SharedMemory, shared_memory.SharedMemory]:
     """Create the shared memory and start the camera process; returns (process, pipe, state
     memory, frame memory). The caller unlinks the memory when done."""
-    from .gl import choose_gl_backend
+    from robot.sim.gl import choose_gl_backend
 
     choose_gl_backend()  # the process inherits it: EGL where there is no display
     intrinsics = camera_intrinsics(scenario)

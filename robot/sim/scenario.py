@@ -27,8 +27,8 @@ from pydantic import (
     model_validator,
 )
 
-from .. import limits
-from ..kinematics import TCP_OFFSET
+from robot.kinematics import TCP_OFFSET
+from robot.safety import limits
 
 SCENARIO_DIR = Path(__file__).resolve().parents[1] / "scenarios"
 

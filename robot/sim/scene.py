@@ -24,10 +24,9 @@ import mujoco
 import numpy as np
 
 from localisation import geometry as g
-
-from ..calibration.board import DEFAULT_BOARD, BoardSpec
-from .scenario import Scenario
-from .world import World, true_extrinsics
+from robot.calibration.board import DEFAULT_BOARD, BoardSpec
+from robot.sim.scenario import Scenario
+from robot.sim.world import World, true_extrinsics
 
 log = logging.getLogger(__name__)
 
@@ -144,7 +143,7 @@ def build_model(world: World) -> mujoco.MjModel:
     """The compiled scene without a libfranka server (for the camera process and tests)."""
     from franky_sim.mujoco_simulator import MujocoSimulator
 
-    from .franky_fixes import STABLE_KV
+    from robot.sim.franky_fixes import STABLE_KV
 
     sim = MujocoSimulator()
     sim.add_robot(initial_q=world.scenario.robot.initial_q, initial_hand_width=0.08, kv=STABLE_KV)

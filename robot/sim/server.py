@@ -30,13 +30,13 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
-from .franky_fixes import STABLE_KV, patch_gripper_aborts
-from .protocol import MessageReader, send_message
-from .render_worker import FrameSlots, StateBuffer, camera_intrinsics, start_worker
-from .scenario import Scenario
-from .scene import BOARD_STOWED, CAMERAS, ROBOT_PREFIX, SceneIndex, build_scene
-from .truth import fruit_truth, robot_contacts
-from .world import generate_world, true_extrinsics
+from robot.sim.franky_fixes import STABLE_KV, patch_gripper_aborts
+from robot.sim.protocol import MessageReader, send_message
+from robot.sim.render_worker import FrameSlots, StateBuffer, camera_intrinsics, start_worker
+from robot.sim.scenario import Scenario
+from robot.sim.scene import BOARD_STOWED, CAMERAS, ROBOT_PREFIX, SceneIndex, build_scene
+from robot.sim.truth import fruit_truth, robot_contacts
+from robot.sim.world import generate_world, true_extrinsics
 
 log = logging.getLogger(__name__)
 _EQUALITY = int(mujoco.mjtConstraint.mjCNSTR_EQUALITY)
@@ -66,7 +66,7 @@ class Rates:
     since: float = field(default_factory=time.monotonic)
 
 
-class Rig:
+class RigServer:
     """The simulated cell; ``run()`` blocks until ``stop()`` (or SIGINT/SIGTERM)."""
 
     def __init__(self, scenario: Scenario):

@@ -8,9 +8,8 @@ import numpy as np
 
 from localisation import geometry as g
 from localisation.types import Intrinsics
-
-from .scene import SceneIndex
-from .world import World
+from robot.sim.scene import SceneIndex
+from robot.sim.world import World
 
 
 def fruit_truth(data, index: SceneIndex, world: World) -> list[dict]:

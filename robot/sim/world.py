@@ -13,8 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from localisation import geometry as g
-
-from .scenario import Scenario
+from robot.sim.scenario import Scenario
 
 # A camera looking straight down: optical axis −z_base, image right −y_base, image down −x_base.
 R_DOWN = np.column_stack([[0.0, -1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])

@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 from fastapi.testclient import TestClient
 
-from app.main import create_app
-from app.settings import Settings
+from app.service.main import create_app
+from app.service.settings import Settings
 from localisation import geometry as g
 from localisation.observation import Observation
 

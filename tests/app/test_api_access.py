@@ -16,9 +16,9 @@ from fastapi.testclient import TestClient
 from starlette.websockets import WebSocketDisconnect
 from websockets.sync.client import connect
 
-from app import logredact
-from app.api import auth, cookies, deps
-from app.main import create_app
+from app.service import logredact
+from app.service.api import auth, cookies, deps
+from app.service.main import create_app
 from tests.app.service import (
     BASE,
     OPERATOR,

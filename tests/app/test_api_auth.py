@@ -6,8 +6,8 @@ import pytest
 from pydantic import ValidationError
 from starlette.websockets import WebSocketDisconnect
 
-from app.main import create_app
-from app.settings import SettingsError
+from app.service.main import create_app
+from app.service.settings import SettingsError
 from tests.app.service import OPERATOR, VIEWER, WS, bearer, make_settings, offline_client
 
 

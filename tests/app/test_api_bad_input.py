@@ -10,9 +10,9 @@ import json
 import pytest
 from fastapi.testclient import TestClient
 
-from app.api.errors import MAX_ECHO_CHARS, MAX_ERRORS
-from app.main import create_app
-from app.store import AttemptFilter, NotFound, Store
+from app.service.api.errors import MAX_ECHO_CHARS, MAX_ERRORS
+from app.service.main import create_app
+from app.service.store import AttemptFilter, NotFound, Store
 from tests.app.service import make_settings
 
 BEYOND_INT64 = 2**63

@@ -11,8 +11,8 @@ import time
 import numpy as np
 from fastapi import WebSocketDisconnect
 
-from app.api import ws as ws_api
-from app.events import EventBus
+from app.service.api import ws as ws_api
+from app.service.events import EventBus
 from tests.app.service import WS, offline_client
 
 

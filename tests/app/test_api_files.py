@@ -7,10 +7,10 @@ import time
 import numpy as np
 import pytest
 
-from app.cell import Calibration
-from app.rig import CellUnavailable, load_calibration_info
+from app.service.open_cell import CellUnavailable, load_calibration_info
 from localisation.dataset import DatasetWriter, Sample
 from robot.calibration.record import CalibrationRecord
+from robot.cell import Calibration
 from tests.app.service import bearer, offline_client, random_observation
 
 OPERATOR = "operator-token-for-files-0123"

@@ -23,7 +23,7 @@ from hypothesis.errors import Flaky
 from schemathesis import GenerationMode
 from schemathesis.generation.stateful.state_machine import StepOutput
 
-from app.main import create_app
+from app.service.main import create_app
 from tests.app.service import OPERATOR, VIEWER, free_port, make_settings
 
 pytestmark = pytest.mark.slow
@@ -165,7 +165,7 @@ MOVING = ("/home", "/stop", "/harvest")  # their motions take seconds on the sim
 
 @pytest.fixture(scope="module")
 def cell_service(tmp_path_factory):
-    from robot.rig import sim_rig
+    from robot.sim.process import sim_rig
 
     tmp = tmp_path_factory.mktemp("fuzz-cell")
     with sim_rig("default", host=RIG_HOST, port=RIG_PORT, log_file=tmp / "rig.log") as rig:

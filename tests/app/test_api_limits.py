@@ -12,9 +12,9 @@ import httpx2 as httpx
 import numpy as np
 import pytest
 
-from app.api.limits import DEFAULT_MAX_BODY_BYTES
-from app.api.schemas import MAX_OBSERVATIONS
-from app.main import create_app
+from app.service.api.limits import DEFAULT_MAX_BODY_BYTES
+from app.service.api.schemas import MAX_OBSERVATIONS
+from app.service.main import create_app
 from tests.app.service import live_server, make_settings, offline_client, random_observation
 
 LIMIT = 4096

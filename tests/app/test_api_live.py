@@ -28,7 +28,7 @@ from schemathesis.specs.openapi.checks import (
 )
 from websockets.sync.client import connect
 
-from app.main import create_app
+from app.service.main import create_app
 from tests.app.service import free_port, make_settings
 
 RIG_HOST, RIG_PORT = "127.0.0.88", 1388
@@ -36,7 +36,7 @@ RIG_HOST, RIG_PORT = "127.0.0.88", 1388
 
 @pytest.fixture(scope="module")
 def rig(tmp_path_factory):
-    from robot.rig import sim_rig
+    from robot.sim.process import sim_rig
 
     log_file = tmp_path_factory.mktemp("rig") / "rig.log"
     with sim_rig("default", host=RIG_HOST, port=RIG_PORT, log_file=log_file) as r:

@@ -8,8 +8,8 @@ import time
 import httpx2 as httpx
 import pytest
 
-from app.main import create_app
-from robot.rig import sim_rig
+from app.service.main import create_app
+from robot.sim.process import sim_rig
 from tests.app.service import live_server, make_settings
 
 HOST, PORT = "127.0.0.90", 1390

@@ -11,8 +11,8 @@ import pytest
 from alembic.autogenerate import compare_metadata
 from alembic.migration import MigrationContext
 
-from app.store import AttemptFilter, NotFound, Store
-from app.store.models import Base
+from app.service.store import AttemptFilter, NotFound, Store
+from app.service.store.models import Base
 from tests.app.service import offline_client
 
 T0 = dt.datetime(2026, 6, 1, 8, 0, tzinfo=dt.UTC)

@@ -9,8 +9,8 @@ import time
 import httpx2 as httpx
 import pytest
 
-from app.api import cameras
-from app.main import create_app
+from app.service.api import cameras
+from app.service.main import create_app
 from tests.app.service import FakeFrames, live_server, make_settings
 
 BOUNDARY = b"--" + cameras.BOUNDARY.encode()

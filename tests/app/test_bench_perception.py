@@ -1,7 +1,7 @@
 """``pickpoint bench perception``'s measurement, on synthetic frames (the rig part is the
 harvest loop's observation planning, tested with the harvest)."""
 
-from app.commands.bench_perception import perception_cycle
+from app.commands.bench.perception import perception_cycle
 from tests.localisation.test_pipeline import frame
 
 

@@ -9,12 +9,12 @@ import json
 import numpy as np
 import pytest
 
-from app.cell import Cell
 from app.cli import main
 from localisation import geometry as g
 from robot.calibration.board import BoardNotFound
 from robot.calibration.record import load_calibration, load_record
 from robot.calibration.routine import locate_board
+from robot.cell import Cell
 from robot.sim.client import Mocap
 from tests.conftest import TEST_RIG_HOST, TEST_RIG_PORT
 

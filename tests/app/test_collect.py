@@ -4,7 +4,7 @@ import json
 
 import numpy as np
 
-from app.collect import collect
+from app.experiments.collection import collect
 from localisation.dataset import load_dataset
 from localisation.localisers import AnalyticalRay
 from tests.conftest import TEST_RIG_HOST, TEST_RIG_PORT

@@ -24,9 +24,9 @@ import pytest
 import uvicorn
 from selenium.common.exceptions import TimeoutException
 
-from app import scene_names as N
 from app.harvest.states import Outcome
-from app.main import create_app
+from app.service.main import create_app
+from app.views import names as N
 from tests.app.service import free_port, make_settings
 from tests.app.viser_client import count_updates, scene_nodes
 
@@ -57,7 +57,7 @@ return [...document.querySelectorAll(arguments[0] + ' tbody tr')]
 
 @pytest.fixture(scope="module")
 def rig(tmp_path_factory):
-    from robot.rig import sim_rig
+    from robot.sim.process import sim_rig
 
     log_file = tmp_path_factory.mktemp("rig") / "rig.log"
     with sim_rig("default", host=RIG_HOST, port=RIG_PORT, log_file=log_file) as r:
@@ -333,7 +333,7 @@ def test_a_command_recording_holds_the_rigs_cameras_truth_and_progress(rig, tmp_
     """What collect/trial/calibrate record (by default), beside a run on this rig."""
     from rerun.chunk import RrdReader
 
-    from app.recording import record_command
+    from app.views.command_recording import record_command
 
     with record_command("collect", RIG_HOST, RIG_PORT, tmp_path) as rec:
         rec.text("collect: 1/2 samples")

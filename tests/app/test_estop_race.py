@@ -17,9 +17,9 @@ import pytest
 from app.harvest.states import Outcome, State
 from robot.arm import MotionStopped, MotionTimeout
 from robot.gripper import GripperStopped
-from robot.guarded import GuardedArm
-from robot.keepout import KeepOut
 from robot.kinematics import Q_HOME
+from robot.safety.guarded import GuardedArm
+from robot.safety.keepout import KeepOut
 from tests.utils.fake_franky import fake_cell, scripted_controller
 
 STEP = np.array([0.02, -0.01, 0.0, 0.02, 0.0, 0.01, 0.0])
@@ -179,7 +179,7 @@ def test_a_thousand_stops_during_jobs_never_lose_a_stop_nor_an_attempt():
 
 
 def test_stops_in_a_burst_share_one_halt_but_none_after_a_release(tmp_path):
-    from app.runtime import Runtime
+    from app.service.runtime import Runtime
     from tests.app.service import make_settings
 
     runtime = Runtime(make_settings(tmp_path), cell=fake_cell(motion_s=0.2))

@@ -10,9 +10,9 @@ import httpx2 as httpx
 import numpy as np
 import pytest
 
-from app.main import create_app
+from app.service.main import create_app
 from robot.arm import MotionStopped
-from robot.rig import sim_rig
+from robot.sim.process import sim_rig
 from tests.app.service import live_server, make_settings
 
 HOST, PORT = "127.0.0.96", 1396

@@ -10,15 +10,15 @@ import time
 import numpy as np
 import pytest
 
-from app.cell import Cell
 from app.cli import main
-from app.collect import default_detector
 from app.harvest.controller import HarvestController
 from app.harvest.layout import CellLayout
 from app.harvest.states import Outcome, State
-from localisation.serving import UnknownMethod, load_localisers
-from robot.grasp import plan_grasp
-from robot.keepout import KeepOutError
+from localisation.detection.onnx import default_detector
+from localisation.registry import NotTrained, UnknownMethod, load_localisers
+from robot.cell import Cell
+from robot.planning.grasp import plan_grasp
+from robot.safety.keepout import KeepOutError
 from robot.sim.client import Mocap
 
 
@@ -114,7 +114,7 @@ def test_planner_refuses_a_motion_into_the_trunk(controller):
 def test_unknown_or_untrained_methods_named(tmp_path):
     with pytest.raises(UnknownMethod, match="unknown method 'magic'"):
         load_localisers(["magic"])
-    with pytest.raises(UnknownMethod, match="no trained model"):
+    with pytest.raises(NotTrained, match="no trained model"):
         load_localisers(["adaboost"], tmp_path)
 
 

@@ -5,12 +5,12 @@ import pytest
 
 from app.harvest.planning import PlanError, plan_pick, straight_in
 from localisation.obstacles import Obstacles
-from robot.clearance import path_hits
-from robot.grasp import plan_grasp
-from robot.keepout import Cylinder, KeepOut
 from robot.kinematics import Q_PARK, FR3Kinematics
-from robot.limits import Workspace
-from robot.motion_checks import check_linear_path
+from robot.planning.grasp import plan_grasp
+from robot.safety.clearance import path_hits
+from robot.safety.keepout import Cylinder, KeepOut
+from robot.safety.limits import Workspace
+from robot.safety.motion_checks import check_linear_path
 
 
 @pytest.fixture(scope="module")
@@ -67,9 +67,9 @@ def test_the_line_of_sight_view_looks_along_the_fixed_cameras_ray(kin):
     from localisation import geometry as g
     from localisation.types import Intrinsics
     from robot.cameras.noise import D415Noise
+    from robot.planning.viewpoints import VIEW_DISTANCE, line_of_sight_viewpoint
     from robot.sim.scenario import load_scenario
     from robot.sim.world import nominal_extrinsics
-    from robot.viewpoints import VIEW_DISTANCE, line_of_sight_viewpoint
 
     K615 = Intrinsics(640, 480, 615.0, 615.0, 319.5, 239.5)  # the D415's colour (and depth)
 
@@ -89,9 +89,9 @@ def test_the_line_of_sight_view_looks_along_the_fixed_cameras_ray(kin):
 
 def test_views_are_tried_on_axis_then_along_the_fixed_cameras_ray_then_from_the_side(kin):
     from app.harvest.planning import observation_views
+    from robot.planning.viewpoints import approach_viewpoint
     from robot.sim.scenario import load_scenario
     from robot.sim.world import nominal_extrinsics
-    from robot.viewpoints import approach_viewpoint
 
     T_base_fix, T_flange_eih = nominal_extrinsics(load_scenario("default"))
     target = np.array([0.55, 0.10, 0.70])
@@ -182,7 +182,7 @@ def test_a_joint_motion_through_a_branch_counts_against_its_way_in(kin):
     G = np.array([0.55, 0.0, 0.5])
     free = plan_pick(kin, KeepOut([], kin), Workspace(), G, Q_PARK)
     # a branch on the hand's way from the park to that pre-grasp, clear of the straight paths
-    from robot.clearance import joint_move_hits
+    from robot.safety.clearance import joint_move_hits
 
     q_mid = Q_PARK + 0.5 * (free.q_pregrasp - Q_PARK)
     branch = kin.fk(q_mid)[:3, 3] + _rod([0, -0.03, 0], [0, 0.03, 0], 40)
@@ -194,9 +194,9 @@ def test_a_joint_motion_through_a_branch_counts_against_its_way_in(kin):
 
 def test_a_near_fruit_is_viewed_from_a_turned_axis_and_that_axis_is_planned_first(kin):
     from app.harvest.planning import observation_viewpoint
+    from robot.planning.viewpoints import NoViewpoint, approach_viewpoint
     from robot.sim.scenario import load_scenario
     from robot.sim.world import nominal_extrinsics
-    from robot.viewpoints import NoViewpoint, approach_viewpoint
 
     _, T_flange_eih = nominal_extrinsics(load_scenario("default"))
     G = np.array([0.5, 0.0, 0.5])  # a near fruit: its straight view is too close to the base
@@ -217,9 +217,9 @@ def test_a_near_fruit_is_viewed_from_a_turned_axis_and_that_axis_is_planned_firs
 
 
 def test_a_view_on_a_far_ik_branch_is_not_taken(kin):
+    from robot.planning.viewpoints import MAX_VIEW_JOINT_MOVE, NoViewpoint, approach_viewpoint
     from robot.sim.scenario import load_scenario
     from robot.sim.world import nominal_extrinsics
-    from robot.viewpoints import MAX_VIEW_JOINT_MOVE, NoViewpoint, approach_viewpoint
 
     _, T_flange_eih = nominal_extrinsics(load_scenario("default"))
     q_bin = np.array([0.8089, -1.6607, -1.5803, -2.5766, -0.0404, 4.4917, 2.2836])  # over the bin

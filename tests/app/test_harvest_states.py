@@ -16,7 +16,7 @@ from app.harvest.states import (
     TransitionError,
     check_transition,
 )
-from robot.estop import StopLatch
+from robot.safety.estop import StopLatch
 
 
 def test_every_state_has_transitions_and_is_reachable():

@@ -1,5 +1,5 @@
-"""``POST /localise`` in a process of its own for large batches (app.api.localise_worker): the
-same answers as the inline path, the same 422s, and a worker killed between batches or in the
+"""``POST /localise`` in a process of its own for large batches (app.service.api.localise_worker):
+the same answers as the inline path, the same 422s, and a worker killed between batches or in the
 middle of one answered with a 503 that says so, never a hang, and replaced."""
 
 from __future__ import annotations
@@ -13,9 +13,9 @@ from pathlib import Path
 import pytest
 from fastapi.testclient import TestClient
 
-from app.api.localise_worker import INLINE_MAX_BYTES
-from app.commands.bench_service import _observations
-from app.main import create_app
+from app.commands.bench.service import sample_observations
+from app.service.api.localise_worker import INLINE_MAX_BYTES
+from app.service.main import create_app
 from tests.app.service import make_settings
 
 BATCH = 800  # ~0.45 MB of JSON: past INLINE_MAX_BYTES, goes to the worker
@@ -35,7 +35,7 @@ def _cpu_ticks(pid: int) -> int:
 
 def test_a_large_batch_in_the_worker_answers_as_small_ones_inline(served):
     client, worker = served
-    observations = _observations(BATCH, 7)
+    observations = sample_observations(BATCH, 7)
     body = {"method": "analytical_ray", "observations": observations}
     big = client.post("/api/v1/localise", json=body)
     assert big.status_code == 200, big.text
@@ -52,7 +52,7 @@ def test_a_large_batch_in_the_worker_answers_as_small_ones_inline(served):
 
 def test_a_bad_large_batch_gets_the_same_small_422_as_inline(served):
     client, _ = served
-    observations = _observations(BATCH, 8)
+    observations = sample_observations(BATCH, 8)
     observations[613]["T_base_fix"] = "x" * 5000
     r = client.post("/api/v1/localise", json={"method": "sphere_fit", "observations": observations})
     assert r.status_code == 422
@@ -70,7 +70,7 @@ def test_a_worker_killed_between_batches_is_replaced_and_the_next_batch_answered
     pid = worker.warm().result(60)
     os.kill(pid, signal.SIGKILL)
     time.sleep(0.5)  # the pool notices its process is gone
-    body = {"method": "analytical_ray", "observations": _observations(BATCH, 9)}
+    body = {"method": "analytical_ray", "observations": sample_observations(BATCH, 9)}
     r = client.post("/api/v1/localise", json=body)
     assert r.status_code == 200, r.text
     assert worker.warm().result(60) not in (pid, None)
@@ -79,7 +79,7 @@ def test_a_worker_killed_between_batches_is_replaced_and_the_next_batch_answered
 def test_a_worker_killed_mid_batch_answers_503_and_the_next_batch_works(served):
     client, worker = served
     pid = worker.warm().result(60)
-    body = {"method": "sphere_fit", "observations": _observations(1000, 10)}
+    body = {"method": "sphere_fit", "observations": sample_observations(1000, 10)}
     replies = []
     sender = threading.Thread(
         target=lambda: replies.append(client.post("/api/v1/localise", json=body))

@@ -13,10 +13,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from app import scene_names as N
-from app.recorder import CAPTURE_TIME, PERCEPTION_SEQ, ROBOT_TIME, Recorder, session_file
-from app.recording import SessionRecording, event_text
-from app.scene_data import SceneSources, TruthFeed
+from app.views import names as N
+from app.views.recording import SessionRecording, event_text
+from app.views.rerun_log import CAPTURE_TIME, PERCEPTION_SEQ, ROBOT_TIME, Recorder, session_file
+from app.views.snapshot import SceneSources, TruthFeed
 from robot.kinematics import FR3Kinematics
 from tests.app import scene_fakes
 

@@ -17,11 +17,11 @@ import numpy as np
 import pytest
 import rerun
 
-from app.recorder import Recorder
-from app.recording import SessionRecording
-from app.recording_quota import BUSY_S, Quota, prune
-from app.scene_data import SceneSources, TruthFeed
-from app.settings import Settings
+from app.service.settings import Settings
+from app.views.quota import BUSY_S, Quota, prune
+from app.views.recording import SessionRecording
+from app.views.rerun_log import Recorder
+from app.views.snapshot import SceneSources, TruthFeed
 from robot.kinematics import FR3Kinematics
 from tests.app import scene_fakes
 from tests.app.small_disk import small_disk
@@ -122,7 +122,7 @@ def test_a_small_disk_stops_the_recording_before_it_fills_and_the_file_verifies(
     with small_disk(tmp_path / "disk", 16, monkeypatch) as (folder, kind):
         path = folder / "session.rrd"
         s = session(path, Quota(min_free_bytes=10 * 2**20))
-        with caplog.at_level(logging.ERROR, logger="app.recording"):
+        with caplog.at_level(logging.ERROR, logger="app.views.recording"):
             s.start()
             wait_for(lambda: s.stopped is not None, 60, f"the recording to stop ({kind})")
         m = re.fullmatch(r"disk has (\d+\.\d) MB free, below the 10 MB minimum", s.stopped)
@@ -158,7 +158,7 @@ def test_a_disk_short_of_space_opens_no_recording(tmp_path, monkeypatch):
 FULL_DISK_CHILD = """
 import os, sys, time
 from pathlib import Path
-from app.recording_quota import Quota
+from app.views.quota import Quota
 from tests.app.test_recording_quota import session
 s = session(Path(sys.argv[1]), Quota(), depth_hz=5.0)
 s.start()
@@ -242,7 +242,7 @@ def test_a_failing_flush_restarts_the_recorder_thread_and_its_problem_clears(
     s = SessionRecording(Recorder(path), FR3Kinematics(), live_sources(), hz=10.0)
     s.thread.healthy_after_s = 1.0
     try:
-        with caplog.at_level(logging.ERROR, logger="app.supervisor"):
+        with caplog.at_level(logging.ERROR, logger="app.service.supervisor"):
             s.start()
             wait_for(lambda: s.thread.state == "restarting", 10, "a restart")
             assert "recorder thread failed (RuntimeError: Flush timed out" in s.problem()

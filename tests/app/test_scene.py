@@ -1,5 +1,5 @@
 """The viser scene without a cell: built from a made-up snapshot, checked as a client sees it
-(over viser's own websocket) — node names from app.scene_names, the plan, removal of a fruit
+(over viser's own websocket) — node names from app.views.names, the plan, removal of a fruit
 that is gone, and the redraw rate."""
 
 from __future__ import annotations
@@ -10,9 +10,9 @@ import time
 import numpy as np
 import pytest
 
-from app import scene_names as N
-from app.scene import Scene3D
-from app.scene_data import SceneSources, TruthFeed
+from app.views import names as N
+from app.views.scene import Scene3D
+from app.views.snapshot import SceneSources, TruthFeed
 from robot.kinematics import FR3Kinematics
 from tests.app import scene_fakes
 from tests.app.viser_client import count_updates, scene_nodes

@@ -6,7 +6,7 @@ from __future__ import annotations
 import pytest
 from pydantic import ValidationError
 
-from app.settings import Settings
+from app.service.settings import Settings
 
 
 @pytest.mark.parametrize("host", ["0.0.0.0", "10.0.0.5", "rig.example", "::"])

@@ -15,9 +15,9 @@ from types import SimpleNamespace
 
 import pytest
 
-from app.events import EventBus
-from app.jobs import JobManager, StoreUnavailable
-from app.store import AttemptFilter, Store
+from app.service.events import EventBus
+from app.service.harvest_jobs import JobManager, StoreUnavailable
+from app.service.store import AttemptFilter, Store
 from tests.app.small_disk import small_disk
 from tests.utils.fake_franky import Centre, fake_cell, scripted_controller
 
@@ -33,7 +33,7 @@ class _Methods:
 
 @pytest.fixture
 def short_busy(monkeypatch):
-    monkeypatch.setattr("app.store.db.SQLITE_BUSY_TIMEOUT_MS", 100)
+    monkeypatch.setattr("app.service.store.db.SQLITE_BUSY_TIMEOUT_MS", 100)
 
 
 def _manager(db_path):

@@ -14,8 +14,8 @@ import pytest
 import rerun
 from fastapi.testclient import TestClient
 
-import app.telemetry
-from app.main import create_app
+import app.service.telemetry
+from app.service.main import create_app
 from tests.app.service import make_settings
 from tests.app.small_disk import small_disk
 from tests.app.test_recorder import verify
@@ -25,7 +25,7 @@ RIG_HOST, RIG_PORT = "127.0.0.93", 1393
 
 @pytest.fixture(scope="module")
 def rig(tmp_path_factory):
-    from robot.rig import sim_rig
+    from robot.sim.process import sim_rig
 
     log_file = tmp_path_factory.mktemp("rig") / "rig.log"
     with sim_rig("default", host=RIG_HOST, port=RIG_PORT, log_file=log_file) as r:
@@ -84,7 +84,7 @@ def test_a_failing_recorder_or_telemetry_thread_degrades_health_until_it_recover
         def unreadable(arm_state, gripper_width):
             raise ValueError("a joint reading that cannot be shown")
 
-        monkeypatch.setattr(app.telemetry, "robot_view", unreadable)
+        monkeypatch.setattr(app.service.telemetry, "robot_view", unreadable)
         found = until(
             lambda: problems_with(client, "telemetry thread"), 30, "the telemetry's problem"
         )

@@ -1,5 +1,5 @@
-"""The supervisor of the service's threads (app.supervisor): a body that raises is logged with
-its traceback and restarted after a backoff that doubles up to its bound, its problem names
+"""The supervisor of the service's threads (app.service.supervisor): a body that raises is logged
+with its traceback and restarted after a backoff that doubles up to its bound, its problem names
 the cause while it restarts and clears once it has run well, it gives up after a bounded run
 of failures, and a stop ends it at once, even in a backoff."""
 
@@ -11,7 +11,7 @@ import time
 
 import pytest
 
-from app.supervisor import ErrorLog, Supervised
+from app.service.supervisor import ErrorLog, Supervised
 
 
 def wait_for(fn, timeout=10.0, what="the condition"):
@@ -40,7 +40,7 @@ class Flaky:
 def test_a_failing_body_is_logged_restarted_and_its_problem_clears(caplog):
     body = Flaky(2)
     s = Supervised("recorder", body, backoff_s=0.2, healthy_after_s=2.0)
-    with caplog.at_level(logging.ERROR, logger="app.supervisor"):
+    with caplog.at_level(logging.ERROR, logger="app.service.supervisor"):
         s.start()
         wait_for(lambda: s.state == "restarting", what="a restart")
         problem = s.problem()

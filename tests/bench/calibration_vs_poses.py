@@ -18,11 +18,11 @@ import statistics
 import time
 from pathlib import Path
 
-from app.calibrate import run_eye_in_hand, run_fixed
-from app.commands.bench import machine
+from app.commands.bench.machine import machine
+from app.experiments.calibration import run_eye_in_hand, run_fixed
 from robot.arm import ArmError
 from robot.calibration.handeye import CalibrationError
-from robot.rig import sim_rig
+from robot.sim.process import sim_rig
 
 log = logging.getLogger("calibration_vs_poses")
 
@@ -42,7 +42,7 @@ def main() -> None:
         _plot(runs, args.out / "calibration_vs_poses.png")
         return
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
-    for noisy in ("franky_sim", "trimesh", "robot.arm", "robot.gripper", "app.cell"):
+    for noisy in ("franky_sim", "trimesh", "robot.arm", "robot.gripper", "robot.cell"):
         logging.getLogger(noisy).setLevel(logging.WARNING)
     args.out.mkdir(parents=True, exist_ok=True)
     runs = []

@@ -2,7 +2,7 @@ import numpy as np
 
 from localisation.association import associate, observation
 from localisation.localisers import AnalyticalRay
-from localisation.surface import SurfacePoint
+from localisation.surface.points import SurfacePoint
 
 R = 0.035
 

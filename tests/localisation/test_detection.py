@@ -16,8 +16,13 @@ import pytest
 from onnx import TensorProto, helper, numpy_helper
 
 from app.cli import main
-from localisation import detection
-from localisation.detection import ColourDetector, DetectionError, OnnxDetector, draw_detections
+from localisation.detection import onnx as detection
+from localisation.detection.onnx import (
+    ColourDetector,
+    DetectionError,
+    OnnxDetector,
+    draw_detections,
+)
 
 COCO_APPLE, COCO_ORANGE = 47, 49
 YOLO = "yolov8n_coco_int8.onnx"

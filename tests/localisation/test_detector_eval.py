@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from localisation.detector_eval import average_precision, centre_errors, iou_matrix, recall_at
+from localisation.detection.metrics import average_precision, centre_errors, iou_matrix, recall_at
 from localisation.types import Detection
 
 A = (10.0, 10.0, 50.0, 50.0)

@@ -6,8 +6,8 @@ import pytest
 torch = pytest.importorskip("torch")
 ort = pytest.importorskip("onnxruntime")
 
-from localisation.detection import FLOAT_MODEL, OnnxDetector  # noqa: E402
-from localisation.detector_export import EXPORT_HW, export_onnx, from_onnx  # noqa: E402
+from localisation.detection.onnx import FLOAT_MODEL, OnnxDetector  # noqa: E402
+from localisation.detection.training.export import EXPORT_HW, export_onnx, from_onnx  # noqa: E402
 
 from .test_pipeline import frame  # noqa: E402
 
@@ -49,7 +49,8 @@ def test_an_input_that_is_not_a_stride_multiple_is_refused(tmp_path):
 
 @pytest.mark.parametrize("activation, neck", [("relu", 32), ("silu", 48)])
 def test_either_activation_survives_the_round_trip(tmp_path, activation, neck):
-    from localisation.detector_model import TrainConfig, build_model
+    from localisation.detection.training.config import TrainConfig
+    from localisation.detection.training.network import build_model
 
     model = build_model(TrainConfig(activation=activation, neck=neck))
     gen = torch.Generator().manual_seed(1)

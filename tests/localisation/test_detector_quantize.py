@@ -8,9 +8,9 @@ import onnx
 import pytest
 
 from app.cli import main
-from localisation.detection import DEFAULT_MODEL, FLOAT_MODEL, OnnxDetector
-from localisation.detector_eval import evaluate_detector, iou_matrix
-from localisation.detector_quantize import output_convolutions, quantize_detector
+from localisation.detection.metrics import evaluate_detector, iou_matrix
+from localisation.detection.onnx import DEFAULT_MODEL, FLOAT_MODEL, OnnxDetector
+from localisation.detection.training.quantize import output_convolutions, quantize_detector
 from robot.sim.images import render_dataset
 
 

@@ -9,7 +9,7 @@ def test_every_kernel_compiles_for_the_project_types():
     names = {k.split(":")[0] for k in kernels} - {"localisation.spherefit._cholesky_solve"}
     assert names == {
         "localisation.spherefit._fit",
-        "localisation.surface_pixels.colour_mask",
-        "localisation.surface_pixels.gated_depth",
-        "localisation.surface_pixels.cloud",
+        "localisation.surface.kernels.colour_mask",
+        "localisation.surface.kernels.gated_depth",
+        "localisation.surface.kernels.cloud",
     }

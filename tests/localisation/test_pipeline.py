@@ -5,7 +5,7 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 
 from localisation import geometry as g
-from localisation.detection import ColourDetector
+from localisation.detection.onnx import ColourDetector
 from localisation.localisers import GEOMETRIC
 from localisation.pipeline import perceive
 from localisation.types import Intrinsics, RGBDFrame

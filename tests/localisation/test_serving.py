@@ -5,8 +5,8 @@ from localisation import geometry as g
 from localisation.learners import LEARNERS, LearnedLocaliser, axis_features
 from localisation.localisers import NotLocated
 from localisation.observation import Observation
-from localisation.onnx_trees import split_points
-from localisation.serving import OnnxLearner, load_learner, save_learner
+from localisation.onnx.serving import OnnxLearner, load_learner, save_learner
+from localisation.onnx.trees import split_points
 from tests.localisation.test_learners import dataset
 from tests.localisation.test_localisers import make_obs
 
@@ -172,7 +172,7 @@ def test_unfitted_learners_are_not_saved(tmp_path):
 
 
 def test_a_save_that_fails_half_way_leaves_the_saved_learner_as_it_was(tmp_path, monkeypatch):
-    import localisation.onnx_graphs as graphs
+    import localisation.onnx.graphs as graphs
 
     obs, g_true = dataset(60, 1)
     first = save_learner(LearnedLocaliser("lr", seed=1).fit(obs, g_true), tmp_path)
@@ -193,7 +193,8 @@ def test_a_save_that_fails_half_way_leaves_the_saved_learner_as_it_was(tmp_path,
 
 
 def test_shipped_learners_load_and_predict():
-    from localisation.serving import SHIPPED_LEARNERS, load_localisers
+    from localisation.onnx.serving import SHIPPED_LEARNERS
+    from localisation.registry import load_localisers
 
     names = sorted(p.name for p in SHIPPED_LEARNERS.iterdir() if (p / "meta.json").is_file())
     assert {"adaboost", "lr", "learned_full"} <= set(names)

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from localisation import geometry as g
-from localisation.surface import NoDepthReason, NoSurfacePoint, SurfacePoint, surface_point
+from localisation.surface.points import NoDepthReason, NoSurfacePoint, SurfacePoint, surface_point
 from localisation.types import Detection, Intrinsics
 
 K = Intrinsics(640, 480, 615.0, 615.0, 319.5, 239.5)
@@ -102,7 +102,7 @@ FRUIT_RGB, LEAF_RGB, BARK_RGB = (242, 115, 13), (41, 107, 31), (92, 64, 41)  # t
 
 
 def test_fruit_colour_is_orange_not_leaf_or_bark():
-    from localisation.surface import fruit_colour_mask
+    from localisation.surface.points import fruit_colour_mask
 
     shades = [tuple(int(c * k) for c in FRUIT_RGB) for k in (1.0, 0.6, 0.3)]  # lit to shaded
     px = np.array([[*shades, LEAF_RGB, BARK_RGB, (250, 250, 250), (20, 20, 20)]], np.uint8)
@@ -128,7 +128,7 @@ def test_a_leaf_over_the_box_centre_is_left_out_by_its_colour():
 
 
 def test_the_colour_gate_is_exact_at_its_saturation_threshold():
-    from localisation.surface import fruit_colour_mask
+    from localisation.surface.points import fruit_colour_mask
 
     # chroma 150 of value 250: saturation exactly 0.6 (a float HSV conversion rounds it below)
     px = np.array([[(250, 217, 100), (250, 218, 101), (200, 88, 80), (200, 89, 81)]], np.uint8)
@@ -142,7 +142,7 @@ def test_the_colour_gate_is_exact_at_its_saturation_threshold():
 def test_the_colour_gate_is_the_hsv_definition(hue, saturation, value):
     import colorsys
 
-    from localisation.surface import SurfaceConfig, fruit_colour_mask
+    from localisation.surface.points import SurfaceConfig, fruit_colour_mask
 
     config = SurfaceConfig(max_hue_deg=hue, min_saturation=saturation, min_value=value)
     rgb = np.random.default_rng(3).integers(0, 256, (20000, 3))
@@ -160,7 +160,7 @@ def test_the_colour_gate_is_the_hsv_definition(hue, saturation, value):
 
 
 def test_a_near_fruit_gives_its_cloud_from_a_pixel_grid_and_its_point_from_every_pixel():
-    from localisation.surface import SurfaceConfig
+    from localisation.surface.points import SurfaceConfig
 
     c = np.array([0.0, 0.0, 0.3])  # fills about 20 000 pixels of the box
     depth, det = sphere_depth(c, 0.035)

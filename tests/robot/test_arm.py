@@ -20,7 +20,6 @@ import numpy as np
 import pytest
 
 from localisation import geometry as g
-from robot import limits
 from robot.arm import (
     Arm,
     ArmConnectionError,
@@ -31,6 +30,7 @@ from robot.arm import (
     ReflexError,
 )
 from robot.kinematics import Q_HOME, FR3Kinematics
+from robot.safety import limits
 
 log = logging.getLogger(__name__)
 

@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 from localisation import geometry as g
-from robot.clearance import MIN_HITS, blocked, path_hits, without_arm
-from robot.grasp import plan_grasp
 from robot.kinematics import Q_PARK, FR3Kinematics
+from robot.planning.grasp import plan_grasp
+from robot.safety.clearance import MIN_HITS, blocked, path_hits, without_arm
 
 G = np.array([0.55, 0.0, 0.5])
 
@@ -82,7 +82,7 @@ def test_the_arm_is_not_its_own_obstacle(kin):
 
 
 def test_a_straight_path_is_swept_exactly_where_two_centimetre_samples_miss_the_edges():
-    from robot.clearance import _poses, poses_hits
+    from robot.safety.clearance import _poses, poses_hits
 
     rng = np.random.default_rng(0)
     missed_by_samples = 0
@@ -100,7 +100,7 @@ def test_a_straight_path_is_swept_exactly_where_two_centimetre_samples_miss_the_
 
 
 def test_a_turning_path_turns_about_one_axis_at_a_constant_rate():
-    from robot.motion_checks import interpolated
+    from robot.safety.motion_checks import interpolated
 
     start = g.look_at(G - [0.3, 0.0, 0.0], G)
     end = g.make_transform(g.rot_z(0.6) @ start[:3, :3], G)

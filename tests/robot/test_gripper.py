@@ -10,10 +10,10 @@ from collections.abc import Iterator
 import numpy as np
 import pytest
 
-from robot import limits
 from robot.arm import FrankyArm, call_with_timeout
 from robot.gripper import FrankyGripper, Gripper, GripperError, GripperStopped
 from robot.kinematics import Q_HOME, FR3Kinematics
+from robot.safety import limits
 
 from .test_arm import franky_sim_server
 

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from localisation import geometry as g
-from robot.grasp import plan_grasp
-from robot.keepout import Cylinder, KeepOut, KeepOutError
 from robot.kinematics import Q_HOME, FR3Kinematics
+from robot.planning.grasp import plan_grasp
+from robot.safety.keepout import Cylinder, KeepOut, KeepOutError
 
 TRUNK = Cylinder("tree trunk", 0.85, 0.0, 0.075, 0.0, 1.1)
 

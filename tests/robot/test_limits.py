@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from localisation import geometry as g
-from robot import limits
 from robot.kinematics import Q_HOME, FR3Kinematics
+from robot.safety import limits
 
 
 def test_joint_limit_error_names_the_joint_and_limit():

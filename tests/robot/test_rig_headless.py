@@ -16,8 +16,8 @@ import time
 
 import pytest
 
-from robot.rig import sim_rig
 from robot.sim.client import RigChannel, RigUnavailable
+from robot.sim.process import sim_rig
 
 
 def _headless_env(**extra: str) -> dict[str, str]:

@@ -114,7 +114,7 @@ def test_bad_channel_requests_get_clear_errors(rig, camera):
 def test_surface_points_from_rig_frames_lie_on_the_fruit(rig):
     """Issue 4: within 3 mm + 3 depth-RMS of the true nearest surface point (unoccluded fruit),
     with ground-truth boxes standing in for the detector and the true camera pose."""
-    from localisation.surface import SurfacePoint, surface_point
+    from localisation.surface.points import SurfacePoint, surface_point
     from localisation.types import Detection
 
     mocap = Mocap(rig.channel)
@@ -147,11 +147,11 @@ def test_a_rig_ends_with_the_command_that_started_it():
     import subprocess
     import sys
 
-    from robot.rig import rig_answers
+    from robot.sim.process import rig_answers
 
     host, port = "127.0.0.66", 1366
     code = (
-        "import time; from robot.rig import sim_rig; "
+        "import time; from robot.sim.process import sim_rig; "
         f"ctx = sim_rig('default', host={host!r}, port={port}); ctx.__enter__(); "
         "print('ready', flush=True); time.sleep(300)"
     )

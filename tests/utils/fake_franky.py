@@ -1,7 +1,7 @@
 """A stand-in for franky-control's ``Robot`` and ``Gripper`` that runs in memory, for tests that
 race the stop against motions thousands of times (the real rig takes seconds per motion).
 
-:func:`fake_cell` builds a real :class:`app.cell.Cell` whose real :class:`robot.arm.FrankyArm`
+:func:`fake_cell` builds a real :class:`robot.cell.Cell` whose real :class:`robot.arm.FrankyArm`
 and :class:`robot.gripper.FrankyGripper` drive these stand-ins, so the latch, the epochs and the
 error translation under test are the production code. Every motion handed to the robot is
 recorded with whether the cell's stop was latched at that instant (``FakeRobot.moves``).
@@ -175,12 +175,12 @@ class FakeHand:
 
 
 def fake_cell(motion_s: float = 0.002):
-    """A :class:`app.cell.Cell` on in-memory stand-ins (no cameras); its arm's robot is
+    """A :class:`robot.cell.Cell` on in-memory stand-ins (no cameras); its arm's robot is
     ``cell.arm.robot``, its hand's ``cell.gripper._gripper``."""
-    from app.cell import Cell
     from robot.arm import FrankyArm
-    from robot.estop import StopLatch
+    from robot.cell import Cell
     from robot.gripper import FrankyGripper
+    from robot.safety.estop import StopLatch
 
     latch = StopLatch()
     arm = FrankyArm("stand-in", latch=latch)

@@ -1,0 +1,280 @@
+"""The paper's harvest trial on the simulated cell: random fruit positions, attempts per
+position, success decided by the physics.
+
+Positions are fruit of seeded worlds (the scenario at seed, seed+1, …) as the fixed camera finds
+them. For each world, method and attempt, every fruit is put back on its stem
+(``reset_fruit``) and the controller picks each position (one whose way in brushes another
+fruit after the others, as a harvest job does); an attempt succeeds when the
+motion-capture truth says the fruit is off its stem and in the bin. Truth is read only to
+score (and to report the localisation error), never by the controller.
+"""
+
+from __future__ import annotations
+
+import logging
+import statistics
+import time
+from collections import Counter
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from app.harvest.controller import HarvestController
+from app.harvest.layout import CellLayout
+from app.harvest.phases import HarvestConfig
+from app.harvest.states import Outcome
+from localisation.detection.onnx import default_detector
+from localisation.registry import load_localisers
+from robot.calibration.record import load_calibration
+from robot.cell import Cell
+from robot.sim.client import Mocap
+from robot.sim.process import sim_rig
+
+log = logging.getLogger(__name__)
+
+PAPER_SUCCESS = {"eye_in_hand": 0.777, "analytical": 0.814, "adaboost": 0.888}
+MATCH_GATE = 0.05  # m: a fixed-camera target is this near a true fruit centre to count it
+SETTLE_S = 0.6  # s of robot time for a released fruit to land
+
+
+def run_trial(
+    *,
+    methods: Sequence[str],
+    positions: int = 27,
+    attempts: int = 3,
+    scenario: str | None = None,
+    seed: int | None = None,
+    models_dir: Path | None = None,
+    calibration_dir: Path | None = None,
+    host: str | None = None,
+    port: int | None = None,
+    config: HarvestConfig | None = None,
+    progress: Callable[[str], None] | None = None,
+    checkpoint: Callable[[dict], None] | None = None,
+) -> dict:
+    """Run the trial; ``checkpoint(result)`` gets the results so far after every attempt (the
+    command writes them, so that a crash loses nothing done)."""
+    localisers = load_localisers(methods, models_dir)
+    detector = default_detector()
+    records: dict[str, list[dict]] = {m: [] for m in methods}
+    refusals: Counter = Counter()
+    world, found = 0, 0
+    from robot.sim.scenario import load_scenario
+
+    base_seed = load_scenario(scenario, seed=seed).seed
+    total = len(methods) * positions * attempts
+    while found < positions:
+        with sim_rig(scenario, seed=base_seed + world, host=host, port=port) as rig:
+            mocap = Mocap(rig.channel)
+            cal = rig.nominal_calibration()
+            if calibration_dir is not None:
+                cal = load_calibration(calibration_dir, cal)
+            with Cell.simulated(rig, cal) as cell:
+                ctl = HarvestController(
+                    cell,
+                    detector,
+                    localisers,
+                    CellLayout.from_scenario(rig.scenario),
+                    config=config or HarvestConfig(radius=rig.scenario.nominal_radius),
+                )
+                picks = _positions(ctl.scan(), mocap.fruits())[: positions - found]
+                found += len(picks)
+                log.info("world %d: %d positions (%d of %d)", world, len(picks), found, positions)
+                for method in methods:
+                    for k in range(attempts):
+                        rig.channel.reset_fruit()
+                        ctl.scan()  # a fresh fixed-camera view of the reset tree
+                        pending, put_off = list(picks), set()
+                        while pending:
+                            target, fruit_id = pending.pop(0)
+                            may_defer = fruit_id not in put_off
+                            try:
+                                rec = _attempt(ctl, mocap, target, fruit_id, method, k, may_defer)
+                            except Exception as e:  # recorded as a failure; the trial goes on
+                                log.exception("attempt at fruit %d failed unexpectedly", fruit_id)
+                                rec = _failed(fruit_id, method, k, e)
+                            if rec is None:  # its way in brushes another fruit: after the others
+                                put_off.add(fruit_id)
+                                pending.append((target, fruit_id))
+                                continue
+                            rec.update(world=base_seed + world, deferred=fruit_id in put_off)
+                            records[method].append(rec)
+                            if checkpoint:
+                                partial = summarise(records, positions, attempts, dict(refusals))
+                                checkpoint({**partial, "complete": False})
+                            if progress:
+                                done = sum(len(v) for v in records.values())
+                                progress(f"{done}/{total} {method}: {rec['outcome']}")
+                refusals.update(r.split(":")[0] for r in ctl.arm.refusals)
+        world += 1
+        if world > positions:
+            raise RuntimeError(f"only {found} fruit positions found in {world} worlds")
+    return {**summarise(records, positions, attempts, dict(refusals)), "complete": True}
+
+
+def _positions(targets, truth) -> list[tuple[np.ndarray, int]]:
+    """Fixed-camera targets matched to true fruit (one target per fruit)."""
+    out, used = [], set()
+    for t in targets:
+        d = [(np.linalg.norm(np.array(f["centre"]) - t), f["id"]) for f in truth if f["attached"]]
+        dist, fid = min(d, default=(np.inf, None))
+        if dist < MATCH_GATE and fid not in used:
+            used.add(fid)
+            out.append((t, fid))
+    return out
+
+
+def _attempt(ctl, mocap, target, fruit_id: int, method: str, k: int, may_defer: bool):
+    """The record of one position's attempt, or None when the controller put it off (its
+    way in brushes another fruit) to pick the others first."""
+    fruits_before = {f["id"]: f for f in mocap.fruits()}
+    before = fruits_before[fruit_id]
+    tries = ctl.pick(target, method, may_defer=may_defer)
+    if tries[-1].outcome is Outcome.DEFERRED:
+        return None
+    t0 = ctl.arm.state().time_s
+    while ctl.arm.state().time_s - t0 < SETTLE_S:
+        time.sleep(0.05)
+    fruits_after = {f["id"]: f for f in mocap.fruits()}
+    after = fruits_after[fruit_id]
+    knocked = [
+        i
+        for i, f in fruits_after.items()
+        if i != fruit_id and fruits_before[i]["attached"] and not f["attached"]
+    ]
+    success = bool(after["in_bin"] and not after["attached"])
+    final = tries[-1]
+    errors = [
+        float(np.linalg.norm(np.array(a.g) - np.array(before["centre"])) * 1e3)
+        for a in tries
+        if a.g is not None
+    ]
+    return {
+        "fruit": fruit_id,
+        "attempt": k + 1,
+        "method": method,
+        "success": success,
+        "outcome": str(final.outcome),
+        "tries": [str(a.outcome) for a in tries],
+        "localisation_error_mm": errors,
+        "cycle_time_s": final.cycle_time_s,
+        "wall_time_s": final.wall_time_s,
+        "timings_s": final.timings_s,
+        "detail": final.detail,
+        "knocked_off": knocked,  # other fruit whose stems broke during the attempt
+    }
+
+
+def _failed(fruit_id: int, method: str, k: int, e: Exception) -> dict:
+    return {
+        "fruit": fruit_id,
+        "attempt": k + 1,
+        "method": method,
+        "success": False,
+        "outcome": "error",
+        "tries": ["error"],
+        "localisation_error_mm": [],
+        "cycle_time_s": None,
+        "wall_time_s": None,
+        "timings_s": {},
+        "detail": f"{type(e).__name__}: {e}",
+        "knocked_off": [],
+    }
+
+
+def summarise(records: dict[str, list[dict]], positions: int, attempts: int, refusals) -> dict:
+    out = {}
+    for method, recs in records.items():
+        ok = [r for r in recs if r["success"]]
+        cycles = [r["cycle_time_s"] for r in ok if r["cycle_time_s"] is not None]
+        walls = [r["wall_time_s"] for r in ok if r["wall_time_s"] is not None]
+        errs = [e for r in recs for e in r["localisation_error_mm"]]
+        outcomes = Counter(r["outcome"] for r in recs)
+        # a controller "picked" that physics did not confirm (e.g. fell beside the bin)
+        outcomes["picked_not_in_bin"] = sum(
+            1 for r in recs if r["outcome"] == Outcome.PICKED and not r["success"]
+        )
+        out[method] = {
+            "attempts": len(recs),
+            "successes": len(ok),
+            "success_rate": len(ok) / len(recs) if recs else 0.0,
+            "paper_success_rate": PAPER_SUCCESS.get(method),
+            "cycle_time_s_median": statistics.median(cycles) if cycles else None,
+            "wall_time_s_median": statistics.median(walls) if walls else None,
+            "localisation_error_mm_median": statistics.median(errs) if errs else None,
+            "outcomes": {k: v for k, v in outcomes.items() if v},
+            "knocked_off": sum(len(r["knocked_off"]) for r in recs),
+            "deferred": sum(1 for r in recs if r.get("deferred")),  # picked after the others
+            "records": recs,
+        }
+    return {
+        "positions": positions,
+        "attempts_per_position": attempts,
+        "refusals": refusals,
+        "methods": out,
+    }
+
+
+def report_markdown(result: dict) -> str:
+    lines = [
+        f"# Harvest trial — {result['positions']} positions × {result['attempts_per_position']} "
+        "attempts",
+        "",
+        "| method | success | paper | cycle (robot s, median) | wall s | loc. error mm (median) "
+        "| outcomes |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for name, m in result["methods"].items():
+        paper = f"{m['paper_success_rate']:.1%}" if m["paper_success_rate"] else "–"
+        cyc = f"{m['cycle_time_s_median']:.2f}" if m["cycle_time_s_median"] else "–"
+        wall = f"{m['wall_time_s_median']:.2f}" if m["wall_time_s_median"] else "–"
+        err = m["localisation_error_mm_median"]
+        outcomes = ", ".join(f"{k} {v}" for k, v in sorted(m["outcomes"].items()))
+        lines.append(
+            f"| {name} | {m['successes']}/{m['attempts']} ({m['success_rate']:.1%}) | {paper} "
+            f"| {cyc} | {wall} | {err:.1f} | {outcomes} |"
+            if err is not None
+            else f"| {name} | {m['successes']}/{m['attempts']} ({m['success_rate']:.1%}) | "
+            f"{paper} | {cyc} | {wall} | – | {outcomes} |"
+        )
+    lines += ["", f"Refused motions (planner): {result['refusals'] or 'none'}", ""]
+    lines += [
+        f"{name}: {m['knocked_off']} other fruit knocked off; {m.get('deferred', 0)} picked "
+        "after the others (the way in brushed another fruit)"
+        for name, m in result["methods"].items()
+    ]
+    return "\n".join(lines) + "\n"
+
+
+def plot(result: dict, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = list(result["methods"])
+    ours = [result["methods"][n]["success_rate"] * 100 for n in names]
+    paper = [(result["methods"][n]["paper_success_rate"] or np.nan) * 100 for n in names]
+    x = np.arange(len(names))
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4))
+    a1.bar(x - 0.2, ours, 0.4, label="pickpoint (sim)")
+    a1.bar(x + 0.2, paper, 0.4, label="paper")
+    a1.set_xticks(x, names, rotation=20)
+    a1.set_ylabel("success rate (%)")
+    a1.set_ylim(0, 105)
+    a1.axhline(95, color="k", ls="--", lw=0.8)
+    a1.legend()
+    errs = [
+        [e for r in result["methods"][n]["records"] for e in r["localisation_error_mm"]]
+        for n in names
+    ]
+    a2.boxplot([e or [np.nan] for e in errs], tick_labels=names)
+    a2.set_ylabel("localisation error at each attempt (mm)")
+    a2.tick_params(axis="x", rotation=20)
+    fig.suptitle(
+        f"Harvest trial: {result['positions']} positions × "
+        f"{result['attempts_per_position']} attempts"
+    )
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)

@@ -1,0 +1,69 @@
+"""``GET /health`` and ``GET /state``."""
+
+from __future__ import annotations
+
+import time
+
+from fastapi import APIRouter
+
+from app import __version__
+from app.service.api.auth import VIEWER_ERRORS, Viewer
+from app.service.api.deps import RuntimeDep
+from app.service.api.schemas import CameraStatus, Health, PerceptionStats, State
+from robot.cell import CAMERA_KEYS
+
+router = APIRouter(tags=["status"], dependencies=[Viewer], responses=VIEWER_ERRORS)
+
+IDLE_STATS = {
+    "running": False,
+    "cycle_hz": 0.0,
+    "camera_hz": {},
+    "timings_ms": {},
+    "seq": None,
+    "errors": 0,
+    "last_error": None,
+    "last_error_at": None,
+}
+
+
+@router.get("/health", response_model=Health)
+def health(runtime: RuntimeDep) -> Health:
+    """ok, or degraded with the problems (rig process gone, perception stalled, robot errors)."""
+    problems = runtime.problems()
+    return Health(
+        status="degraded" if problems else "ok",
+        rig=runtime.settings.rig,
+        version=__version__,
+        uptime_s=round(time.time() - (runtime.started_at or time.time()), 1),
+        session_id=runtime.session_id,
+        problems=problems,
+    )
+
+
+@router.get("/state", response_model=State)
+def state(runtime: RuntimeDep) -> State:
+    """The robot (joints, TCP pose, gripper), the harvest state, cameras and perception."""
+    tel, perception = runtime.telemetry, runtime.perception
+    cameras = []
+    if runtime.cell is not None:
+        for key, cam in runtime.cell.cameras.items():
+            at = perception.last_frame_at.get(key) if perception else None
+            connected = cam.is_connected
+            cameras.append(
+                CameraStatus(
+                    name=CAMERA_KEYS[key],
+                    connected=connected,
+                    fps=round(perception.camera_rate[key].hz, 2) if perception else 0.0,
+                    last_frame_age_s=round(time.time() - at, 3) if at else None,
+                    width=cam.intrinsics.width if connected else None,
+                    height=cam.intrinsics.height if connected else None,
+                )
+            )
+    return State(
+        robot=tel.robot if tel else None,
+        robot_error=tel.robot_error if tel else None,
+        harvest={"state": runtime.harvest_state()},
+        cameras=cameras,
+        perception=PerceptionStats(**(perception.stats() if perception else IDLE_STATS)),
+        telemetry_hz=round(tel.rate.hz, 2) if tel else 0.0,
+    )

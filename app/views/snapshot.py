@@ -1,0 +1,160 @@
+"""What the 3D scene and the recording show, taken out of a perception snapshot as plain arrays
+(metres, base frame): the cameras (pose, intrinsics, images, boxes) and the fruits (surface
+points, clouds, G per method), and the simulator's truth matched to them.
+
+Both :mod:`app.views.scene` (viser) and :mod:`app.views.rerun_log` (rerun) read these, so the two
+show the same thing.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from localisation.localisers import Located
+from localisation.types import Intrinsics
+
+log = logging.getLogger(__name__)
+
+TRUTH_GATE_M = 0.06  # a true centre this near a fruit's estimate is that fruit's truth
+
+
+@dataclass(frozen=True)
+class CameraView:
+    key: str  # "fix" | "eih"
+    T_base_cam: np.ndarray | None  # 4×4 from the calibration (and FK); None: not known
+    intrinsics: Intrinsics
+    color: np.ndarray  # uint8 H×W×3 RGB
+    depth: np.ndarray  # float32 H×W, m
+    stamp: float  # capture time, s (wall clock)
+    boxes: np.ndarray  # (N, 4) x0, y0, x1, y1, pixels
+    labels: list[str]
+
+
+@dataclass(frozen=True)
+class FruitView:
+    id: int
+    surface: dict[str, np.ndarray] = field(default_factory=dict)  # camera key → C (3,)
+    clouds: dict[str, np.ndarray] = field(default_factory=dict)  # camera key → (N, 3)
+    g: dict[str, np.ndarray] = field(default_factory=dict)  # method → G (3,)
+
+    @property
+    def centre(self) -> np.ndarray | None:
+        """A rough position: the mean of its G, else of its surface points."""
+        pts = list(self.g.values()) or list(self.surface.values())
+        return np.mean(pts, axis=0) if pts else None
+
+
+def cameras_of(snap) -> dict[str, CameraView]:
+    """The snapshot's frames with their detections."""
+    out = {}
+    for key, frame in snap.frames.items():
+        if frame is None:
+            continue
+        dets = snap.perception.detections.get(key, [])
+        boxes = np.array([d.bbox_xyxy for d in dets], dtype=np.float64).reshape(-1, 4)
+        labels = [f"{d.class_name} {d.score:.2f}" for d in dets]
+        out[key] = CameraView(
+            key=key,
+            T_base_cam=np.asarray(frame.T_base_cam, dtype=np.float64),
+            intrinsics=frame.intrinsics,
+            color=frame.color,
+            depth=frame.depth,
+            stamp=snap.capture_started,
+            boxes=boxes,
+            labels=labels,
+        )
+    return out
+
+
+def fruits_of(snap) -> list[FruitView]:
+    """Every fruit of the snapshot, with what each camera and each method made of it."""
+    out = []
+    for k, f in enumerate(snap.perception.fruits):
+        surface, clouds = {}, {}
+        for key in ("fix", "eih"):
+            sight = getattr(f, key)
+            s = getattr(sight, "surface", None)
+            p = getattr(s, "p_base", None)
+            if p is None:
+                continue
+            surface[key] = np.asarray(p, dtype=np.float64)
+            cloud = getattr(s, "cloud_base", None)
+            if cloud is not None and len(cloud):
+                clouds[key] = np.asarray(cloud, dtype=np.float64).reshape(-1, 3)
+        g = {
+            name: np.asarray(r.g, dtype=np.float64)
+            for name, r in f.estimates.items()
+            if isinstance(r, Located)
+        }
+        out.append(FruitView(k, surface, clouds, g))
+    return out
+
+
+def match_truth(fruits: list[FruitView], truth: list[dict]) -> dict[int, np.ndarray]:
+    """Each fruit's true centre: the nearest one within TRUTH_GATE_M of its rough position."""
+    centres = [np.asarray(t["centre"], dtype=np.float64) for t in truth]
+    out = {}
+    for f in fruits:
+        c = f.centre
+        if c is None or not centres:
+            continue
+        d = [float(np.linalg.norm(t - c)) for t in centres]
+        i = int(np.argmin(d))
+        if d[i] < TRUTH_GATE_M:
+            out[f.id] = centres[i]
+    return out
+
+
+@dataclass
+class SceneSources:
+    """What the 3D scene and the recorder read; every callable returns at once (None:
+    nothing yet)."""
+
+    robot: Callable[[], dict | None]  # the telemetry's robot view: "q" (rad), "time_s", ...
+    snapshot: Callable[[], object]  # the newest PerceptionSnapshot
+    methods: Callable[[], list[str]]  # the enabled localisation methods
+    truth: TruthFeed | None = None  # the simulated rig's motion capture (sim only)
+
+
+class TruthFeed:
+    """The simulator's motion-capture fruit, fetched at most every ``max_age_s`` (thread-safe).
+
+    Args:
+        fetch: returns ``Mocap.fruits()``-style dicts (``id``, ``centre``, ``radius``, …).
+    """
+
+    def __init__(self, fetch: Callable[[], list[dict]], *, max_age_s: float = 0.2):
+        self._fetch, self.max_age_s = fetch, max_age_s
+        self._lock = threading.Lock()
+        self._at = -np.inf
+        self._fruits: list[dict] = []
+        self._error: str | None = None
+
+    @classmethod
+    def for_rig(cls, rig) -> TruthFeed:
+        """Truth from a running simulated rig, on a connection of its own."""
+        from robot.sim.client import Mocap, RigChannel
+
+        mocap = Mocap(RigChannel(rig.channel.host, rig.channel.port, timeout=2.0))
+        return cls(mocap.fruits)
+
+    def fruits(self) -> list[dict]:
+        with self._lock:
+            now = time.monotonic()
+            if now - self._at >= self.max_age_s:
+                self._at = now
+                try:
+                    self._fruits = list(self._fetch())
+                    self._error = None
+                except Exception as e:  # the rig went away: shown without truth, logged once
+                    message = f"{type(e).__name__}: {e}"
+                    if message != self._error:
+                        log.warning("simulator truth unavailable: %s", message)
+                    self._error, self._fruits = message, []
+            return self._fruits

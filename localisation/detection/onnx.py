@@ -1,0 +1,335 @@
+"""Detectors: colour image → boxes (DESIGN.md, data flow step 2).
+
+All detectors take a ``uint8 (H, W, 3)`` RGB image and return :class:`~localisation.types.Detection`
+boxes in original-image pixels (continuous coordinates: the top-left pixel spans 0…1).
+
+* :class:`OnnxDetector` runs a YOLOv8-layout ONNX model (as Ultralytics exports it) with
+  onnxruntime on the CPU: letterbox exactly as Ultralytics does, decode ``[1, 4+nc, N]``, per-class
+  NMS, map back to the original image.
+* :class:`ColourDetector` is an HSV-threshold baseline behind the same interface, for comparison
+  and debugging.
+"""
+
+from __future__ import annotations
+
+import ast
+import logging
+import math
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Protocol, runtime_checkable
+
+import cv2
+import numpy as np
+
+from localisation.detection.letterbox import Letterbox, decode_yolo, letterbox
+from localisation.types import Detection
+
+log = logging.getLogger(__name__)
+
+FLOAT_MODEL = Path(__file__).resolve().parents[1] / "models" / "orange_detector.onnx"
+"""The shipped orange detector as trained (YOLOv8 layout, one class ``orange``), in float: what
+``pickpoint train-detector`` writes and ``export-detector`` and ``quantize-detector`` read."""
+
+DEFAULT_MODEL = FLOAT_MODEL.with_name(f"{FLOAT_MODEL.stem}_int8.onnx")
+"""The detector the cell runs: :data:`FLOAT_MODEL` in 8-bit integers
+(``localisation.detection.training.quantize``), 0.84× its inference time at the same held-out
+recall."""
+
+
+class DetectionError(ValueError):
+    """Bad input to a detector: a missing or corrupt model, an unknown class, a malformed image."""
+
+
+@runtime_checkable
+class Detector(Protocol):
+    """What the perception loop needs from a detector."""
+
+    class_names: dict[int, str]
+
+    def detect(self, image: np.ndarray) -> list[Detection]:
+        """Boxes in ``image`` (``uint8 (H, W, 3)`` RGB), best score first."""
+        ...
+
+
+def check_image(image: object) -> np.ndarray:
+    """``image`` if it is a non-empty ``uint8 (H, W, 3)`` array, else raise DetectionError."""
+    if not isinstance(image, np.ndarray):
+        raise DetectionError(f"image must be a numpy array, got {type(image).__name__}")
+    if image.ndim != 3 or image.shape[2] != 3:
+        raise DetectionError(f"image must be (H, W, 3) RGB, got shape {image.shape}")
+    if image.dtype != np.uint8:
+        raise DetectionError(f"image must be uint8 RGB, got dtype {image.dtype}")
+    if image.shape[0] == 0 or image.shape[1] == 0:
+        raise DetectionError(f"image is empty: shape {image.shape}")
+    return image
+
+
+def parse_names(text: str | None, nc: int | None) -> dict[int, str]:
+    """Class names from Ultralytics' ``names`` metadata (a Python dict literal), else ``class{i}``.
+
+    ``nc`` (the model's class count, when known) fills the ids the metadata does not name.
+    """
+    names: dict[int, str] = {}
+    if text:
+        try:
+            value = ast.literal_eval(text)
+            if isinstance(value, list | tuple):
+                value = dict(enumerate(value))
+            names = {int(k): str(v) for k, v in dict(value).items()}
+        except (ValueError, TypeError, SyntaxError, MemoryError, RecursionError) as e:
+            log.warning("ignoring unreadable class names in model metadata: %s", e)
+    count = nc if nc is not None else (max(names) + 1 if names else 0)
+    return {i: names.get(i, f"class{i}") for i in range(count)}
+
+
+def resolve_classes(
+    classes: Sequence[int | str] | None, names: dict[int, str]
+) -> frozenset[int] | None:
+    """Class ids for a filter given by id or by name; None keeps every class."""
+    if classes is None:
+        return None
+    by_name = {n: i for i, n in names.items()}
+    ids = set()
+    for c in classes:
+        if isinstance(c, str):
+            if c not in by_name:
+                shown = ", ".join(repr(n) for n in list(by_name)[:8])
+                more = ", …" if len(by_name) > 8 else ""
+                raise DetectionError(f"unknown class name {c!r}; the model has {shown}{more}")
+            ids.add(by_name[c])
+        elif int(c) in names:
+            ids.add(int(c))
+        else:
+            raise DetectionError(f"unknown class id {c}; the model has ids 0…{len(names) - 1}")
+    return frozenset(ids)
+
+
+class OnnxDetector:
+    """A YOLOv8-layout ONNX detector run with onnxruntime on the CPU.
+
+    The model takes ``images`` ``float32 [1, 3, H, W]`` RGB/255 (letterboxed, grey 114) and gives
+    ``[1, 4+nc, N]``: box centre x, y, width, height in input pixels, then ``nc`` class scores
+    (already sigmoid-ed); no objectness and no NMS inside the model. Class names come from the
+    model's ``names`` metadata.
+
+    Args:
+        model_path: the ``.onnx`` file.
+        classes: keep only these classes (ids or names); None keeps all. As in Ultralytics, each
+            box takes its best class first, then the filter applies.
+        score_threshold: keep boxes whose class score is above this, in [0, 1].
+        iou_threshold: per-class NMS suppresses boxes overlapping a better one by more than this.
+        threads: onnxruntime intra-op threads (inter-op is 1).
+        max_detections: at most this many boxes, best first.
+    """
+
+    def __init__(
+        self,
+        model_path: str | Path,
+        *,
+        classes: Sequence[int | str] | None = None,
+        score_threshold: float = 0.25,
+        iou_threshold: float = 0.45,
+        threads: int = 1,
+        max_detections: int = 300,
+    ) -> None:
+        import onnxruntime as ort
+
+        if not 0.0 <= score_threshold <= 1.0 or not 0.0 <= iou_threshold <= 1.0:
+            raise DetectionError(
+                f"thresholds must be in [0, 1], got score {score_threshold}, iou {iou_threshold}"
+            )
+        if threads < 1 or max_detections < 1:
+            raise DetectionError(
+                f"threads and max_detections must be ≥ 1, got {threads}, {max_detections}"
+            )
+        self.model_path = Path(model_path)
+        if not self.model_path.is_file():
+            raise DetectionError(f"model file not found: {self.model_path}")
+        opts = ort.SessionOptions()
+        opts.intra_op_num_threads = threads
+        opts.inter_op_num_threads = 1
+        opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+        try:
+            self.session = ort.InferenceSession(
+                str(self.model_path), sess_options=opts, providers=["CPUExecutionProvider"]
+            )
+        except (OSError, *_ort_errors()) as e:
+            raise DetectionError(f"cannot load ONNX model {self.model_path}: {e}") from e
+        inp, out = self.session.get_inputs()[0], self.session.get_outputs()[0]
+        if len(inp.shape) != 4 or not all(isinstance(d, int) for d in inp.shape[2:]):
+            raise DetectionError(
+                f"{self.model_path}: expected a fixed-size input [1, 3, H, W], got {inp.shape}"
+            )
+        self.input_name = inp.name
+        self.input_hw: tuple[int, int] = (int(inp.shape[2]), int(inp.shape[3]))
+        self.input_dtype = np.float16 if inp.type == "tensor(float16)" else np.float32
+        nc = out.shape[1] - 4 if len(out.shape) == 3 and isinstance(out.shape[1], int) else None
+        if nc is not None and nc < 1:
+            raise DetectionError(f"{self.model_path}: output {out.shape} is not [1, 4+nc, N]")
+        meta = self.session.get_modelmeta().custom_metadata_map
+        self.class_names: dict[int, str] = parse_names(meta.get("names"), nc)
+        if not self.class_names:
+            raise DetectionError(f"{self.model_path}: neither output shape nor metadata give nc")
+        self.classes = resolve_classes(classes, self.class_names)
+        self._wanted = np.zeros(len(self.class_names), dtype=bool)  # by class id
+        self._wanted[list(self.classes if self.classes is not None else ())] = True
+        self.score_threshold = float(score_threshold)
+        self.iou_threshold = float(iou_threshold)
+        self.max_detections = int(max_detections)
+        log.info(
+            "loaded %s: input %s %dx%d, %d classes, %d thread(s)",
+            self.model_path,
+            self.input_name,
+            self.input_hw[1],
+            self.input_hw[0],
+            len(self.class_names),
+            threads,
+        )
+
+    def preprocess(self, image: np.ndarray) -> tuple[np.ndarray, float, tuple[int, int]]:
+        """Letterbox as Ultralytics' ``LetterBox(auto=False, scaleup=True, center=True)``.
+
+        Returns the ``[1, 3, H, W]`` tensor (RGB/255), the scale ``r`` (input pixels per image
+        pixel) and the padding ``(left, top)`` in input pixels.
+        """
+        image = check_image(image)
+        H, W = self.input_hw
+        padded, box = letterbox(image, H, W)
+        # HWC → CHW plane by plane (cv2.split), each scaled into place: a fifth of the time of
+        # transposing and converting the interleaved image in numpy
+        tensor = np.empty((1, 3, H, W), dtype=self.input_dtype)
+        for i, plane in enumerate(cv2.split(padded)):
+            np.divide(plane, self.input_dtype(255), out=tensor[0, i], dtype=self.input_dtype)
+        return tensor, box.r, (box.left, box.top)
+
+    def detect(self, image: np.ndarray) -> list[Detection]:
+        """Boxes in ``image`` (``uint8 (H, W, 3)`` RGB) in its pixels, best score first."""
+        tensor, _, _ = self.preprocess(image)
+        (pred,) = self.session.run(None, {self.input_name: tensor})[:1]
+        if pred.ndim != 3 or pred.shape[0] != 1 or pred.shape[1] != 4 + len(self.class_names):
+            raise DetectionError(
+                f"{self.model_path}: output {pred.shape} is not [1, 4+{len(self.class_names)}, N]"
+            )
+        h, w = image.shape[:2]
+        xyxy, scores, class_ids = decode_yolo(
+            pred[0].T.astype(np.float32),
+            Letterbox.fit(h, w, *self.input_hw),
+            (h, w),
+            score_threshold=self.score_threshold,
+            iou_threshold=self.iou_threshold,
+            wanted=self._wanted if self.classes is not None else None,
+            max_detections=self.max_detections,
+        )
+        return [
+            Detection(tuple(b), float(sc), int(c), self.class_names[int(c)])
+            for b, sc, c in zip(xyxy.tolist(), scores, class_ids, strict=True)
+        ]
+
+
+def _ort_errors() -> tuple[type[Exception], ...]:
+    """onnxruntime's own exception types (plain ``Exception`` subclasses, not RuntimeError)."""
+    from onnxruntime.capi import onnxruntime_pybind11_state as s
+
+    names = "Fail InvalidArgument InvalidGraph InvalidProtobuf NoModel NoSuchFile NotImplemented"
+    names += " RuntimeException EPFail"
+    return (*(getattr(s, n) for n in names.split() if hasattr(s, n)), RuntimeError)
+
+
+class ColourDetector:
+    """HSV-threshold baseline: one box per connected blob of fruit colour.
+
+    ``hsv_lower``/``hsv_upper`` are OpenCV HSV bounds (H in 0…179, S and V in 0…255); a lower
+    hue above the upper one wraps through red. ``min_area`` is in pixels. The score is how
+    disc-like the blob is: 1 when its fill ratio in its box is π/4 (a disc), falling linearly
+    to 0 at fill 0 or π/2. Touching fruit merge into one box: this is a baseline.
+    """
+
+    def __init__(
+        self,
+        *,
+        hsv_lower: tuple[int, int, int] = (5, 120, 80),
+        hsv_upper: tuple[int, int, int] = (25, 255, 255),
+        min_area: int = 60,
+        class_name: str = "orange",
+    ) -> None:
+        self.hsv_lower = tuple(int(v) for v in hsv_lower)
+        self.hsv_upper = tuple(int(v) for v in hsv_upper)
+        self.min_area = int(min_area)
+        self.class_names = {0: class_name}
+        self._kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5))
+
+    def mask(self, image: np.ndarray) -> np.ndarray:
+        """``uint8 (H, W)`` mask, 255 where the colour is in range (after open and close)."""
+        hsv = cv2.cvtColor(check_image(image), cv2.COLOR_RGB2HSV)
+        lo, hi = np.array(self.hsv_lower, np.uint8), np.array(self.hsv_upper, np.uint8)
+        if lo[0] <= hi[0]:
+            m = cv2.inRange(hsv, lo, hi)
+        else:  # hue range through 0 (reds)
+            m = cv2.inRange(hsv, lo, np.array([179, hi[1], hi[2]], np.uint8))
+            m |= cv2.inRange(hsv, np.array([0, lo[1], lo[2]], np.uint8), hi)
+        m = cv2.morphologyEx(m, cv2.MORPH_OPEN, self._kernel)
+        return cv2.morphologyEx(m, cv2.MORPH_CLOSE, self._kernel)
+
+    def detect(self, image: np.ndarray) -> list[Detection]:
+        """One box per blob of at least ``min_area`` pixels, most disc-like first."""
+        n, _, stats, _ = cv2.connectedComponentsWithStats(self.mask(image), connectivity=8)
+        out = []
+        for x, y, bw, bh, area in stats[1:n]:
+            if area < self.min_area:
+                continue
+            fill = area / float(bw * bh)
+            score = float(max(0.0, 1.0 - abs(fill - math.pi / 4) / (math.pi / 4)))
+            out.append(
+                Detection(
+                    (float(x), float(y), float(x + bw), float(y + bh)),
+                    score,
+                    0,
+                    self.class_names[0],
+                )
+            )
+        return sorted(out, key=lambda d: -d.score)
+
+
+_PALETTE = [(255, 128, 0), (220, 20, 60), (0, 160, 255), (60, 180, 75), (145, 30, 180)]
+
+
+def default_detector(
+    model: str | Path | None = None, *, score_threshold: float = 0.25, threads: int = 1
+) -> Detector:
+    """The cell's orange detector, the one place it is built: ``model`` (default the shipped
+    :data:`DEFAULT_MODEL`) keeping class "orange". Without ``model`` and without the shipped
+    file (a partial install), the colour baseline, with a warning; a ``model`` given that
+    cannot be loaded is a :class:`DetectionError`."""
+    if model is None and not DEFAULT_MODEL.is_file():
+        log.warning("shipped detector %s not found: using the colour baseline", DEFAULT_MODEL)
+        return ColourDetector()
+    return OnnxDetector(
+        model or DEFAULT_MODEL, classes=["orange"], score_threshold=score_threshold, threads=threads
+    )
+
+
+def draw_detections(image: np.ndarray, detections: Sequence[Detection]) -> np.ndarray:
+    """A copy of ``image`` (RGB) with each box and its ``"name score"`` label drawn."""
+    out = check_image(image).copy()
+    scale = max(0.4, min(out.shape[:2]) / 800)
+    thick = max(1, round(2 * scale))
+    for d in detections:
+        colour = _PALETTE[d.class_id % len(_PALETTE)]
+        x0, y0, x1, y1 = (round(v) for v in d.bbox_xyxy)
+        cv2.rectangle(out, (x0, y0), (x1 - 1, y1 - 1), colour, thick)
+        label = f"{d.class_name} {d.score:.2f}"
+        (tw, th), base = cv2.getTextSize(label, cv2.FONT_HERSHEY_SIMPLEX, scale, 1)
+        ty = y0 - th - base if y0 - th - base >= 0 else y0
+        cv2.rectangle(out, (x0, ty), (x0 + tw, ty + th + base), colour, -1)
+        cv2.putText(
+            out,
+            label,
+            (x0, ty + th),
+            cv2.FONT_HERSHEY_SIMPLEX,
+            scale,
+            (255, 255, 255),
+            1,
+            cv2.LINE_AA,
+        )
+    return out

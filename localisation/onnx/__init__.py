@@ -1,0 +1,1 @@
+"""Learned localisers served with onnxruntime: the graphs, tree ensembles and building blocks."""

@@ -1,0 +1,115 @@
+"""The cell as the software drives it: arm, hand, both cameras on their calibrated mounts.
+
+The same object serves the simulated rig and a real cell; only the backends differ. Cameras
+are stamped from the calibration (the fixed camera's extrinsics, FK + hand-eye for the
+eye-in-hand camera), never from simulator truth.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+
+from localisation.types import RGBDFrame
+from robot.arm import FrankyArm
+from robot.calibration.record import Calibration
+from robot.cameras import Camera, EyeInHandMount, FixedMount
+from robot.gripper import FrankyGripper, GripperError
+from robot.kinematics import FR3Kinematics
+from robot.safety.estop import StopLatch
+
+log = logging.getLogger(__name__)
+
+CAMERA_KEYS = {"fix": "fixed", "eih": "eih"}  # localisation's names → the rig's camera names
+
+
+__all__ = ["CAMERA_KEYS", "Calibration", "Cell"]
+
+
+class Cell:
+    """Arm, gripper and cameras, connected together (a context manager).
+
+    ``latch`` is the cell's one stop (:mod:`robot.safety.estop`), shared by the arm and the hand:
+    :meth:`stop` trips it and halts both; every command is refused until it is released.
+    """
+
+    def __init__(
+        self,
+        arm: FrankyArm,
+        gripper: FrankyGripper,
+        cameras: dict[str, Camera],
+        calibration: Calibration,
+    ):
+        self.arm, self.gripper, self.cameras, self.calibration = arm, gripper, cameras, calibration
+        self.kinematics = arm.kinematics
+        if gripper.latch is not arm.latch:
+            raise ValueError("the arm and the hand of a cell must share one StopLatch")
+        self.latch: StopLatch = arm.latch
+
+    @classmethod
+    def simulated(cls, rig, calibration: Calibration | None = None) -> Cell:
+        """A cell on a running :class:`robot.sim.process.SimRig`."""
+        from robot.cameras.sim import SimCamera
+
+        calibration = calibration or rig.nominal_calibration()
+        latch = StopLatch()
+        arm = FrankyArm(rig.robot_host, latch=latch)
+        gripper = FrankyGripper(rig.robot_host, latch=latch)
+        host, port = rig.channel.host, rig.channel.port
+        eih_mount = EyeInHandMount(lambda: arm.state().q, FR3Kinematics(), calibration.T_flange_eih)
+        cameras = {
+            "fix": SimCamera(
+                "fixed", mount=FixedMount(calibration.T_base_fix), host=host, port=port
+            ),
+            "eih": SimCamera("eih", mount=eih_mount, host=host, port=port),
+        }
+        return cls(arm, gripper, cameras, calibration)
+
+    def stop(self, reason: str = "emergency stop", *, on_preempted=None) -> float:
+        """Latch the stop, then halt the arm and the hand; returns the seconds it took. The
+        latch holds even when halting fails (a lost arm raises its error after the hand).
+        ``on_preempted()`` is called as soon as the arm's motion is preempted."""
+        t0 = time.perf_counter()
+        self.latch.trip(reason)
+        try:
+            self.arm.stop(reason, on_preempted=on_preempted)
+        finally:
+            try:
+                self.gripper.stop(reason)
+            except GripperError as e:  # the hand may be idle; the arm is what must stop
+                log.debug("gripper stop: %s", e)
+        return time.perf_counter() - t0
+
+    def connect(self) -> None:
+        self.arm.connect()
+        self.gripper.connect()
+        for cam in self.cameras.values():
+            cam.connect()
+        log.info("cell connected; calibration: %s", self.calibration.source)
+
+    def disconnect(self) -> None:
+        for cam in self.cameras.values():
+            cam.disconnect()
+        self.gripper.disconnect()
+        self.arm.disconnect()
+
+    def __enter__(self) -> Cell:
+        self.connect()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.disconnect()
+
+    def capture(
+        self, *, fresh: bool = True, timeout: float = 5.0, cameras: tuple[str, ...] = ("fix", "eih")
+    ) -> dict[str, RGBDFrame]:
+        """A frame from each camera (keys ``"fix"``, ``"eih"``). With ``fresh``, the frame is
+        one whose rendering started after this call (the arm should be at rest). ``cameras``
+        limits the capture to some of them."""
+        frames = {}
+        for key in cameras:
+            cam = self.cameras[key]
+            if fresh:
+                cam.read(timeout=timeout)  # may have been exposed before the call
+            frames[key] = cam.read(timeout=timeout)
+        return frames

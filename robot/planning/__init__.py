@@ -1,0 +1,1 @@
+"""Where the arm goes: grasp poses and the views it takes of a fruit."""
