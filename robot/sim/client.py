@@ -10,6 +10,7 @@ from __future__ import annotations
 import contextlib
 import socket
 import threading
+import time
 from typing import Any
 
 import numpy as np
@@ -71,11 +72,29 @@ class RigChannel:
         """``q`` (7 joint positions, rad), ``gripper_width`` (m) and ``sim_time`` (s)."""
         return self.request("joints")[0]
 
-    def place_board(self, T_base_board: np.ndarray | None) -> None:
+    def place_board(self, T_base_board: np.ndarray | None, timeout: float = 10.0) -> None:
         """Have the rig put the calibration board at ``T_base_board`` (``None``: stow it), as
-        an operator would place it on a real cell. Calibration must not use this pose."""
+        an operator would place it on a real cell. Calibration must not use this pose.
+
+        Returns once each camera has a frame rendered with the board where it now is (an
+        operator's placement is done when it is in view), so that a frame read after this
+        call shows it; the cameras render a little behind the physics."""
         T = None if T_base_board is None else np.asarray(T_base_board, dtype=float).tolist()
-        self.request("place_board", T_base_board=T)
+        placed = float(self.request("place_board", T_base_board=T)[0]["sim_time"])
+        deadline = time.monotonic() + timeout
+        for camera in self.hello()["cameras"]:
+            seq = 0
+            while True:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise RigError(
+                        f"camera {camera!r} rendered no frame with the board moved "
+                        f"within {timeout:.0f} s"
+                    )
+                header, *_ = self.frame(camera, after=seq, timeout=min(left, 2.0))
+                if float(header["stamp"]) >= placed:
+                    break
+                seq = int(header["seq"])
 
     def reset_fruit(self) -> None:
         """Put every fruit back on its stem (simulated trials repeat attempts on one world)."""
