@@ -14,8 +14,9 @@ from functools import cached_property
 import numpy as np
 
 from localisation import geometry as g
+from localisation.types import CAMERA_KEYS, CAMERA_TITLE
 
-CAMERAS = ("fix", "eih")
+CAMERAS = CAMERA_KEYS
 DEFAULT_RADIUS = 0.035  # m, the paper's artificial orange
 
 
@@ -128,4 +129,4 @@ def _camera_problem(obs: Observation, cam: str) -> str | None:
 
 
 def _name(cam: str) -> str:
-    return {"fix": "fixed", "eih": "eye-in-hand"}[cam]
+    return CAMERA_TITLE[cam]

@@ -9,8 +9,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
+
+# The two cameras, the one vocabulary: perception, the cell, the views and the API key them so.
+CameraKey = Literal["fix", "eih"]
+CAMERA_KEYS: tuple[CameraKey, ...] = ("fix", "eih")
+RIG_CAMERA: dict[CameraKey, str] = {"fix": "fixed", "eih": "eih"}  # the rig's and URLs' names
+CAMERA_TITLE: dict[CameraKey, str] = {"fix": "fixed", "eih": "eye-in-hand"}  # in messages
 
 
 @dataclass(frozen=True)

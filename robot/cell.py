@@ -20,10 +20,8 @@ from robot.safety.estop import StopLatch
 
 log = logging.getLogger(__name__)
 
-CAMERA_KEYS = {"fix": "fixed", "eih": "eih"}  # localisation's names → the rig's camera names
 
-
-__all__ = ["CAMERA_KEYS", "Calibration", "Cell"]
+__all__ = ["Calibration", "Cell"]
 
 
 class Cell:

@@ -26,12 +26,10 @@ from app.views import names as N
 from app.views.recording import FLUSH_EVERY_S
 from app.views.rerun_log import Recorder
 from app.views.snapshot import CameraView
-from localisation.types import Intrinsics
+from localisation.types import RIG_CAMERA, Intrinsics
 from robot.visual import arm_poses
 
 log = logging.getLogger(__name__)
-
-RIG_CAMERAS = {"fix": "fixed", "eih": "eih"}
 
 
 class RigSampler:
@@ -106,7 +104,7 @@ class RigSampler:
         T_fix, T_flange_eih = mounts
         T_eih = self.kin.fk(q, "flange") @ T_flange_eih
         views = []
-        for key, cam in RIG_CAMERAS.items():
+        for key, cam in RIG_CAMERA.items():
             header, colour, depth, _ = channel.frame(cam, after=seqs.get(key, 0), timeout=0.5)
             if header.get("seq", 0) == seqs.get(key):
                 continue

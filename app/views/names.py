@@ -24,7 +24,7 @@ Non-3D series (text logs, scalars) live beside ``world``: :data:`HARVEST_LOG`,
 
 from __future__ import annotations
 
-CAMERA_KEYS = ("fix", "eih")  # the cell's camera keys
+from localisation.types import CAMERA_KEYS
 
 WORLD = "world"
 GRID = "world/grid"

@@ -24,6 +24,7 @@ import mujoco
 import numpy as np
 
 from localisation import geometry as g
+from localisation.types import RIG_CAMERA
 from robot.calibration.board import DEFAULT_BOARD, BoardSpec
 from robot.sim.scenario import Scenario
 from robot.sim.world import World, true_extrinsics
@@ -31,7 +32,7 @@ from robot.sim.world import World, true_extrinsics
 log = logging.getLogger(__name__)
 
 ROBOT_PREFIX = "robot0_"
-CAMERAS = ("fixed", "eih")
+CAMERAS = tuple(RIG_CAMERA.values())  # the rig's camera names
 BOARD = "calibration_board"
 BOARD_STOWED = np.array([0.0, 0.0, -1.0])  # under the ground, out of every camera's view
 FLANGE_IN_LINK7 = 0.107  # m, the flange is link7 translated along z

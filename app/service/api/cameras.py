@@ -24,6 +24,7 @@ from app.service.api.deps import SnapshotDep
 from app.service.api.schemas import NO_CELL, problem
 from app.service.perception import PerceptionSnapshot
 from localisation.detection.onnx import draw_detections
+from localisation.types import RIG_CAMERA
 
 log = logging.getLogger(__name__)
 
@@ -39,7 +40,7 @@ class CameraName(StrEnum):
     eih = "eih"
 
 
-KEYS = {CameraName.fixed: "fix", CameraName.eih: "eih"}  # URL name → the cell's key
+KEYS = {CameraName(name): key for key, name in RIG_CAMERA.items()}  # URL name → the cell's key
 
 DrawBoxes = Annotated[bool, Query(description="draw the detection boxes")]
 Quality = Annotated[int, Query(ge=10, le=100, description="JPEG quality")]

@@ -10,7 +10,7 @@ from app import __version__
 from app.service.api.auth import VIEWER_ERRORS, Viewer
 from app.service.api.deps import RuntimeDep
 from app.service.api.schemas import CameraStatus, Health, PerceptionStats, State
-from robot.cell import CAMERA_KEYS
+from localisation.types import RIG_CAMERA
 
 router = APIRouter(tags=["status"], dependencies=[Viewer], responses=VIEWER_ERRORS)
 
@@ -51,7 +51,7 @@ def state(runtime: RuntimeDep) -> State:
             connected = cam.is_connected
             cameras.append(
                 CameraStatus(
-                    name=CAMERA_KEYS[key],
+                    name=RIG_CAMERA[key],
                     connected=connected,
                     fps=round(perception.camera_rate[key].hz, 2) if perception else 0.0,
                     last_frame_age_s=round(time.time() - at, 3) if at else None,
