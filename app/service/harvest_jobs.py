@@ -188,12 +188,13 @@ class JobManager:
     def _truth_near(self, g) -> list[float] | None:
         """The motion-capture centre nearest G on the simulated rig (evaluation only: a truth
         feed that does not answer leaves the error blank, never fails the attempt)."""
-        if self.runtime.rig is None:
+        truth = self.runtime.site.truth if self.runtime.site is not None else None
+        if truth is None:
             return None
-        from robot.sim.client import Mocap, RigUnavailable
+        from robot.sim.client import RigUnavailable
 
         try:
-            fruits = Mocap(self.runtime.rig.channel).fruits()
+            fruits = truth()
         except RigUnavailable as e:
             log.warning("no motion-capture truth for this attempt: %s", e)
             return None

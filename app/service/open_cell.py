@@ -1,5 +1,6 @@
 """The cell the settings ask for: the simulated rig (started here when none runs), a real FR3
-with two RealSense cameras, or none.
+with two RealSense cameras, or none; and the :class:`CellSite`, what the service knows of where
+that cell stands (the runtime asks it, never whether the cell is simulated).
 
 Everything opened is entered on the caller's :class:`contextlib.ExitStack`, so closing the
 stack disconnects the cell and stops a rig process this service started.
@@ -10,12 +11,20 @@ from __future__ import annotations
 import contextlib
 import datetime as dt
 import logging
+import subprocess
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
+from app.harvest.layout import CellLayout
 from app.service.settings import Settings
+from localisation.observation import DEFAULT_RADIUS
 from robot.calibration.record import assemble, latest_records
 from robot.cell import Calibration, Cell
+from robot.kinematics import Q_HOME
+from robot.safety.keepout import Cylinder
 from robot.sim.process import SimRig, sim_rig
 
 log = logging.getLogger(__name__)
@@ -33,6 +42,65 @@ class CalibrationInfo:
     calibrated_at: dt.datetime | None = None
     paths: tuple[Path, ...] = ()
     meta: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class CellSite:
+    """Where the cell stands: from the scenario on the simulated rig, from the settings on a
+    real cell (settings override the scenario where they give a value).
+
+    Attributes:
+        scenario, seed: the simulated world (None on a real cell), for the session's record.
+        radius: the fruit's nominal radius, m.
+        layout: the bin and the keep-out zones; None when there is no bin (harvest jobs off).
+        home_q: where ``POST /home`` goes.
+        truth: the simulator's motion-capture fruit (evaluation only); None on a real cell.
+        process: the rig process this service started, to watch; None otherwise.
+    """
+
+    scenario: str | None = None
+    seed: int | None = None
+    radius: float = DEFAULT_RADIUS
+    layout: CellLayout | None = None
+    home_q: np.ndarray = field(default_factory=Q_HOME.copy)
+    truth: Callable[[], list[dict]] | None = None
+    process: subprocess.Popen | None = None
+
+    @classmethod
+    def of(cls, settings: Settings, rig: SimRig | None = None) -> CellSite:
+        """The site of ``rig`` (the simulated cell), or of a real cell from ``settings``."""
+        s = settings
+        home = None if s.home_q is None else np.array(s.home_q, dtype=np.float64)
+        if rig is None:
+            return cls(
+                radius=DEFAULT_RADIUS if s.fruit_radius is None else s.fruit_radius,
+                layout=_settings_layout(s),
+                home_q=Q_HOME.copy() if home is None else home,
+            )
+        from robot.sim.client import Mocap, RigChannel
+
+        sc = rig.scenario
+        # Q_HOME drives the hand into a branch of the default scenario: its start is clear
+        start = np.array(sc.robot.initial_q, dtype=np.float64)
+        mocap = Mocap(RigChannel(rig.channel.host, rig.channel.port, timeout=2.0))
+        return cls(
+            scenario=sc.name,
+            seed=sc.seed,
+            radius=sc.nominal_radius if s.fruit_radius is None else s.fruit_radius,
+            layout=CellLayout.from_scenario(sc),
+            home_q=start if home is None else home,
+            truth=mocap.fruits,
+            process=rig.process,
+        )
+
+
+def _settings_layout(s: Settings) -> CellLayout | None:
+    if s.bin_position is None:
+        return None
+    zones = tuple(
+        Cylinder(f"keep-out {i}", x, y, r, 0.0, h) for i, (x, y, r, h) in enumerate(s.keep_out)
+    )
+    return CellLayout(np.array(s.bin_position, float), s.bin_top, zones)
 
 
 def load_calibration_info(folder: Path, nominal: Calibration | None) -> CalibrationInfo:

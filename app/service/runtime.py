@@ -27,13 +27,13 @@ import logging
 import threading
 import time
 from concurrent.futures import Future, ThreadPoolExecutor
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from app import __version__
 from app.service.events import EventBus
-from app.service.open_cell import CalibrationInfo
+from app.service.open_cell import CalibrationInfo, CellSite, open_cell
 from app.service.perception import PerceptionLoop
 from app.service.settings import Settings
 from app.service.store import Store
@@ -41,7 +41,13 @@ from app.service.telemetry import TelemetryLoop
 from app.service.training_jobs import Trainer
 from localisation.registry import MethodRegistry
 from robot.cell import Cell
-from robot.sim.process import SimRig
+
+if TYPE_CHECKING:  # annotations only: these modules are imported where they are started
+    from app.harvest.controller import HarvestController
+    from app.service.harvest_jobs import JobManager
+    from app.views.recording import SessionRecording
+    from app.views.scene import Scene3D
+    from robot.safety.guarded import GuardedArm
 
 log = logging.getLogger(__name__)
 
@@ -68,7 +74,7 @@ class Runtime:
         self.settings = settings
         self.cell = cell
         self.store = store
-        self.rig: SimRig | None = None
+        self.site: CellSite | None = None  # where the cell stands (see CellSite); set at start
         self.calibration: CalibrationInfo | None = (
             CalibrationInfo(cell.calibration) if cell is not None else None
         )
@@ -78,12 +84,12 @@ class Runtime:
         self.perception: PerceptionLoop | None = None
         self.telemetry: TelemetryLoop | None = None
         self.trainer: Trainer | None = None
-        self.harvest: Any = None  # the harvest controller (None without a cell)
-        self.scene: Any = None  # app.views.scene.Scene3D, when the 3D scene is on
-        self.recording: Any = None  # app.views.recording.SessionRecording, when recording
-        self.jobs: Any = None  # app.service.harvest_jobs.JobManager
+        self.harvest: HarvestController | None = None  # None without a cell or a bin
+        self.scene: Scene3D | None = None  # when the 3D scene is on
+        self.recording: SessionRecording | None = None  # when recording
+        self.jobs: JobManager | None = None
         self.motion_lock = threading.Lock()
-        self.guarded: Any = None  # robot.safety.guarded.GuardedArm: how the service moves the arm
+        self.guarded: GuardedArm | None = None  # how the service moves the arm
         # halts run here, never in the request thread pool (two: one may hang on a lost arm)
         self._halts = ThreadPoolExecutor(2, thread_name_prefix="estop")
         self._halt_lock = threading.Lock()
@@ -106,15 +112,15 @@ class Runtime:
         self.started_at = time.time()
 
     def _open(self, s: Settings) -> None:
-        from app.service.open_cell import open_cell
-
         if self.store is None:
             self.store = Store.open(s.database_url)
             self._stack.callback(self.store.close)
+        rig = None
         if self.cell is None:
-            self.rig, self.cell, self.calibration = open_cell(s, self._stack)
+            rig, self.cell, self.calibration = open_cell(s, self._stack)
         elif not self.cell.arm.is_connected:
             self._stack.enter_context(self.cell)
+        self.site = CellSite.of(s, rig)
         if self.calibration is not None:
             c = self.calibration
             self.calibration_id = self.store.record_calibration(
@@ -127,8 +133,8 @@ class Runtime:
         self.session_id = self.store.start_session(
             version=__version__,
             rig=s.rig,
-            scenario=self.rig.scenario.name if self.rig else None,
-            seed=self.rig.scenario.seed if self.rig else None,
+            scenario=self.site.scenario,
+            seed=self.site.seed,
             calibration_id=self.calibration_id,
             settings=s.describe(),
         )
@@ -145,7 +151,7 @@ class Runtime:
         from localisation.detection.onnx import default_detector
 
         detector = default_detector(s.detector_model, score_threshold=s.detector_score)
-        self.radius = self._radius(s)
+        self.radius = self.site.radius
         self.perception = PerceptionLoop(
             self.cell.cameras,
             detector,
@@ -166,7 +172,7 @@ class Runtime:
         )
         self.telemetry.start()
         self._stack.callback(self.telemetry.stop)
-        layout = self._layout(s)
+        layout = self.site.layout
         if layout is not None:
             from app.service.harvest_jobs import JobManager
 
@@ -175,6 +181,7 @@ class Runtime:
             self.guarded = self.harvest.arm
             self._stack.callback(self.jobs.close)
         else:
+            log.warning("no PICKPOINT_BIN_POSITION: harvest jobs are disabled on this cell")
             from robot.safety.guarded import GuardedArm
             from robot.safety.keepout import KeepOut
 
@@ -193,7 +200,7 @@ class Runtime:
             robot=lambda: self.telemetry.robot if self.telemetry else None,
             snapshot=lambda: self.perception.latest if self.perception else None,
             methods=lambda: list(self.methods.enabled_names),
-            truth=TruthFeed.for_rig(self.rig) if self.rig is not None else None,
+            truth=TruthFeed(self.site.truth) if self.site.truth is not None else None,
         )
         if s.scene:
             from app.views.scene import Scene3D
@@ -224,29 +231,6 @@ class Runtime:
             self.events.listen(self.recording.on_event)
             self._stack.callback(self.events.unlisten, self.recording.on_event)
 
-    def _radius(self, s: Settings) -> float:
-        from localisation.observation import DEFAULT_RADIUS
-
-        if s.fruit_radius is not None:
-            return s.fruit_radius
-        return DEFAULT_RADIUS if self.rig is None else self.rig.scenario.nominal_radius
-
-    def _layout(self, s: Settings):
-        """Where the bin is and what to keep out of: the scenario's on the simulated rig,
-        the settings' on a real cell (no harvest jobs without a bin)."""
-        from app.harvest.layout import CellLayout
-        from robot.safety.keepout import Cylinder
-
-        if self.rig is not None:
-            return CellLayout.from_scenario(self.rig.scenario)
-        if s.bin_position is None:
-            log.warning("no PICKPOINT_BIN_POSITION: harvest jobs are disabled on this cell")
-            return None
-        zones = tuple(
-            Cylinder(f"keep-out {i}", x, y, r, 0.0, h) for i, (x, y, r, h) in enumerate(s.keep_out)
-        )
-        return CellLayout(np.array(s.bin_position, float), s.bin_top, zones)
-
     def stop(self) -> None:
         self._stack.close()
         self._halts.shutdown(wait=False, cancel_futures=False)
@@ -272,7 +256,7 @@ class Runtime:
         out = []
         if self.cell is None:
             return out if self.settings.rig == "none" else ["the cell is not open"]
-        proc = self.rig.process if self.rig is not None else None
+        proc = self.site.process if self.site is not None else None
         if proc is not None and proc.poll() is not None:
             out.append(f"the rig process exited with code {proc.returncode}")
         for name, part in (("arm", self.cell.arm), ("hand", self.cell.gripper)):
@@ -343,16 +327,9 @@ class Runtime:
 
     @property
     def home_q(self) -> np.ndarray:
-        """Where ``POST /home`` goes: ``settings.home_q``, else the simulated rig's starting
-        configuration (clear of its tree; Q_HOME drives the hand into a branch of the default
-        scenario), else :data:`robot.kinematics.Q_HOME`."""
-        from robot.kinematics import Q_HOME
-
-        if self.settings.home_q is not None:
-            return np.array(self.settings.home_q, dtype=np.float64)
-        if self.rig is not None:
-            return np.array(self.rig.scenario.robot.initial_q, dtype=np.float64)
-        return Q_HOME.copy()
+        """Where ``POST /home`` goes: ``settings.home_q``, else the cell's (see
+        :class:`~app.service.open_cell.CellSite`)."""
+        return self.site.home_q.copy()
 
     def home_arm(self) -> dict:
         """Reset the stop and go home through the guarded path (keep-out, limits,

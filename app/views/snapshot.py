@@ -136,14 +136,6 @@ class TruthFeed:
         self._fruits: list[dict] = []
         self._error: str | None = None
 
-    @classmethod
-    def for_rig(cls, rig) -> TruthFeed:
-        """Truth from a running simulated rig, on a connection of its own."""
-        from robot.sim.client import Mocap, RigChannel
-
-        mocap = Mocap(RigChannel(rig.channel.host, rig.channel.port, timeout=2.0))
-        return cls(mocap.fruits)
-
     def fruits(self) -> list[dict]:
         with self._lock:
             now = time.monotonic()

@@ -47,7 +47,7 @@ def _manager(db_path):
         motion_lock=threading.Lock(),
         cell=cell,
         radius=0.035,
-        rig=None,
+        site=None,
         perception=None,
     )
     jm = JobManager(runtime, scripted_controller(cell, None).layout, detector=None)
