@@ -15,6 +15,8 @@ from pathlib import Path
 import pytest
 from hypothesis import settings
 
+from tests.fixtures.rig import TEST_RIG_HOST, TEST_RIG_PORT
+
 # Property tests check correctness, not speed: hypothesis's default 200 ms per example fails
 # them on a loaded machine (the suite's rig shares its two cores). Timing is measured in
 # benchmarks instead.
@@ -73,12 +75,6 @@ def real_file():
         return path
 
     return get
-
-
-# The rig under test runs on its own loopback address so that it never meets a rig a developer
-# has running on 127.0.0.1.
-TEST_RIG_HOST = "127.0.0.77"
-TEST_RIG_PORT = 1377
 
 
 @pytest.fixture(scope="session")

@@ -19,7 +19,7 @@ from websockets.sync.client import connect
 from app.service import logredact
 from app.service.api import auth, cookies, deps
 from app.service.main import create_app
-from tests.app.service import (
+from tests.fixtures.service import (
     BASE,
     OPERATOR,
     VIEWER,

@@ -8,7 +8,7 @@ from starlette.websockets import WebSocketDisconnect
 
 from app.service.main import create_app
 from app.service.settings import SettingsError
-from tests.app.service import OPERATOR, VIEWER, WS, bearer, make_settings, offline_client
+from tests.fixtures.service import OPERATOR, VIEWER, WS, bearer, make_settings, offline_client
 
 
 @pytest.fixture(scope="module")

@@ -13,7 +13,7 @@ from fastapi.testclient import TestClient
 from app.service.api.errors import MAX_ECHO_CHARS, MAX_ERRORS
 from app.service.main import create_app
 from app.service.store import AttemptFilter, NotFound, Store
-from tests.app.service import make_settings
+from tests.fixtures.service import make_settings
 
 BEYOND_INT64 = 2**63
 T0 = dt.datetime(2026, 6, 1, 8, 0, tzinfo=dt.UTC)

@@ -13,7 +13,7 @@ from fastapi import WebSocketDisconnect
 
 from app.service.api import ws as ws_api
 from app.service.events import EventBus
-from tests.app.service import WS, offline_client
+from tests.fixtures.service import WS, offline_client
 
 
 def test_publish_never_waits_for_a_slow_subscriber_and_counts_what_it_drops():

@@ -11,7 +11,7 @@ from app.service.open_cell import CellUnavailable, load_calibration_info
 from localisation.dataset import DatasetWriter, Sample
 from robot.calibration.record import CalibrationRecord
 from robot.cell import Calibration
-from tests.app.service import bearer, offline_client, random_observation
+from tests.fixtures.service import bearer, offline_client, random_observation
 
 OPERATOR = "operator-token-for-files-0123"
 

@@ -24,7 +24,7 @@ from schemathesis import GenerationMode
 from schemathesis.generation.stateful.state_machine import StepOutput
 
 from app.service.main import create_app
-from tests.app.service import OPERATOR, VIEWER, free_port, make_settings
+from tests.fixtures.service import OPERATOR, VIEWER, free_port, make_settings
 
 pytestmark = pytest.mark.slow
 

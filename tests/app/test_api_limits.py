@@ -15,7 +15,7 @@ import pytest
 from app.service.api.limits import DEFAULT_MAX_BODY_BYTES
 from app.service.api.schemas import MAX_OBSERVATIONS
 from app.service.main import create_app
-from tests.app.service import live_server, make_settings, offline_client, random_observation
+from tests.fixtures.service import live_server, make_settings, offline_client, random_observation
 
 LIMIT = 4096
 

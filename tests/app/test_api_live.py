@@ -29,7 +29,7 @@ from schemathesis.specs.openapi.checks import (
 from websockets.sync.client import connect
 
 from app.service.main import create_app
-from tests.app.service import free_port, make_settings
+from tests.fixtures.service import free_port, make_settings
 
 RIG_HOST, RIG_PORT = "127.0.0.88", 1388
 

@@ -9,7 +9,7 @@ from localisation.learners import LearnedLocaliser
 from localisation.localisers import GEOMETRIC, Located
 from localisation.observation import Observation
 from localisation.onnx.serving import OnnxLearner, save_learner
-from tests.app.service import offline_client, random_observation
+from tests.fixtures.service import offline_client, random_observation
 
 URL = "/api/v1/localise"
 

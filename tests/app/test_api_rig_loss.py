@@ -10,7 +10,7 @@ import pytest
 
 from app.service.main import create_app
 from robot.sim.process import sim_rig
-from tests.app.service import live_server, make_settings
+from tests.fixtures.service import live_server, make_settings
 
 HOST, PORT = "127.0.0.90", 1390
 

@@ -13,7 +13,7 @@ from alembic.migration import MigrationContext
 
 from app.service.store import AttemptFilter, NotFound, Store
 from app.service.store.models import Base
-from tests.app.service import offline_client
+from tests.fixtures.service import offline_client
 
 T0 = dt.datetime(2026, 6, 1, 8, 0, tzinfo=dt.UTC)
 

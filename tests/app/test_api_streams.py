@@ -11,7 +11,7 @@ import pytest
 
 from app.service.api import cameras
 from app.service.main import create_app
-from tests.app.service import FakeFrames, live_server, make_settings
+from tests.fixtures.service import FakeFrames, live_server, make_settings
 
 BOUNDARY = b"--" + cameras.BOUNDARY.encode()
 

@@ -2,7 +2,7 @@
 harvest loop's observation planning, tested with the harvest)."""
 
 from app.commands.bench.perception import perception_cycle
-from tests.localisation.test_pipeline import frame
+from tests.fixtures.frames import frame
 
 
 def test_the_cycle_is_timed_in_turn_and_side_by_side_with_every_stage():

@@ -16,7 +16,7 @@ from robot.calibration.record import load_calibration, load_record
 from robot.calibration.routine import locate_board
 from robot.cell import Cell
 from robot.sim.client import Mocap
-from tests.conftest import TEST_RIG_HOST, TEST_RIG_PORT
+from tests.fixtures.rig import TEST_RIG_HOST, TEST_RIG_PORT
 
 RIG = ["--host", TEST_RIG_HOST, "--port", str(TEST_RIG_PORT)]
 

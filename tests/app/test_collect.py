@@ -7,7 +7,7 @@ import numpy as np
 from app.experiments.collection import collect
 from localisation.dataset import load_dataset
 from localisation.localisers import AnalyticalRay
-from tests.conftest import TEST_RIG_HOST, TEST_RIG_PORT
+from tests.fixtures.rig import TEST_RIG_HOST, TEST_RIG_PORT
 
 
 def test_collect_writes_a_dataset_of_labelled_poses(rig, tmp_path):

@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 from pydantic import ValidationError
 
-from tests.app.service import make_settings, offline_client
+from tests.fixtures.service import make_settings, offline_client
 
 STATIC = Path(__file__).resolve().parents[2] / "static"
 

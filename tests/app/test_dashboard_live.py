@@ -27,8 +27,8 @@ from selenium.common.exceptions import TimeoutException
 from app.harvest.states import Outcome
 from app.service.main import create_app
 from app.views import names as N
-from tests.app.service import free_port, make_settings
-from tests.app.viser_client import count_updates, scene_nodes
+from tests.fixtures.service import free_port, make_settings
+from tests.fixtures.viser_client import count_updates, scene_nodes
 
 RIG_HOST, RIG_PORT = "127.0.0.89", 1389
 CHROMIUM, DRIVER = shutil.which("chromium"), shutil.which("chromedriver")

@@ -1,6 +1,6 @@
 """The latched stop against everything that moves, raced thousands of times: the real
 FrankyArm, FrankyGripper, GuardedArm and HarvestController on in-memory stand-ins for franky
-(tests/utils/fake_franky.py). Whatever the timing: no motion is commanded while the stop is
+(tests/fixtures/fake_franky.py). Whatever the timing: no motion is commanded while the stop is
 latched, no TransitionError, every attempt started is published, and a stopped job waits for
 the operator."""
 
@@ -20,7 +20,7 @@ from robot.gripper import GripperStopped
 from robot.kinematics import Q_HOME
 from robot.safety.guarded import GuardedArm
 from robot.safety.keepout import KeepOut
-from tests.utils.fake_franky import fake_cell, scripted_controller
+from tests.fixtures.fake_franky import fake_cell, scripted_controller
 
 STEP = np.array([0.02, -0.01, 0.0, 0.02, 0.0, 0.01, 0.0])
 
@@ -180,7 +180,7 @@ def test_a_thousand_stops_during_jobs_never_lose_a_stop_nor_an_attempt():
 
 def test_stops_in_a_burst_share_one_halt_but_none_after_a_release(tmp_path):
     from app.service.runtime import Runtime
-    from tests.app.service import make_settings
+    from tests.fixtures.service import make_settings
 
     runtime = Runtime(make_settings(tmp_path), cell=fake_cell(motion_s=0.2))
     robot = runtime.cell.arm.robot

@@ -16,7 +16,7 @@ from fastapi.testclient import TestClient
 from app.commands.bench.service import sample_observations
 from app.service.api.localise_worker import INLINE_MAX_BYTES
 from app.service.main import create_app
-from tests.app.service import make_settings
+from tests.fixtures.service import make_settings
 
 BATCH = 800  # ~0.45 MB of JSON: past INLINE_MAX_BYTES, goes to the worker
 

@@ -5,8 +5,6 @@ scheme, the timelines, the blueprint — and a recording cut off without close()
 from __future__ import annotations
 
 import shutil
-import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -18,10 +16,10 @@ from app.views.recording import SessionRecording, event_text
 from app.views.rerun_log import CAPTURE_TIME, PERCEPTION_SEQ, ROBOT_TIME, Recorder, session_file
 from app.views.snapshot import SceneSources, TruthFeed
 from robot.kinematics import FR3Kinematics
-from tests.app import scene_fakes
+from tests.fixtures import scene_fakes
+from tests.fixtures.recordings import contents, verify
 
 METHODS = ["analytical", "sphere_fit"]
-RERUN = Path(sys.executable).with_name("rerun")
 
 
 def record_session(path: Path, *, close: bool = True) -> SessionRecording:
@@ -50,24 +48,6 @@ def record_session(path: Path, *, close: bool = True) -> SessionRecording:
     if close:
         s.stop()
     return s
-
-
-def verify(path: Path) -> subprocess.CompletedProcess:
-    assert RERUN.is_file(), f"the rerun CLI is missing at {RERUN}"
-    return subprocess.run(
-        [str(RERUN), "rrd", "verify", str(path)], capture_output=True, text=True, timeout=120
-    )
-
-
-def contents(path: Path) -> tuple[set[str], set[str]]:
-    """(entity paths, timeline names) as rerun's own reader finds them."""
-    from rerun.chunk import RrdReader
-
-    entities, timelines = set(), set()
-    for chunk in RrdReader(path).stream():
-        entities.add(chunk.entity_path.lstrip("/"))
-        timelines |= set(chunk.timeline_names)
-    return entities, timelines
 
 
 def test_session_file_is_a_plain_name_in_the_folder(tmp_path):

@@ -13,7 +13,6 @@ import re
 import time
 from pathlib import Path
 
-import numpy as np
 import pytest
 import rerun
 
@@ -21,11 +20,9 @@ from app.service.settings import Settings
 from app.views.quota import BUSY_S, Quota, prune
 from app.views.recording import SessionRecording
 from app.views.rerun_log import Recorder
-from app.views.snapshot import SceneSources, TruthFeed
 from robot.kinematics import FR3Kinematics
-from tests.app import scene_fakes
-from tests.app.small_disk import small_disk
-from tests.app.test_recorder import contents, verify
+from tests.fixtures.recordings import contents, live_sources, session, verify
+from tests.fixtures.small_disk import small_disk
 
 MB = 1_000_000
 
@@ -37,30 +34,6 @@ def wait_for(fn, timeout, what):
             return
         time.sleep(0.05)
     pytest.fail(f"{what} within {timeout} s")
-
-
-def live_sources() -> SceneSources:
-    """A robot that moves and a new perception snapshot five times a second."""
-    cache = {}
-
-    def snapshot():
-        seq = int(time.monotonic() * 5)
-        if seq not in cache:
-            cache.clear()
-            cache[seq] = scene_fakes.snapshot(seq)
-        return cache[seq]
-
-    return SceneSources(
-        robot=lambda: {"q": scene_fakes.Q + 0.1 * np.sin(time.time()), "time_s": time.time()},
-        snapshot=snapshot,
-        methods=lambda: ["analytical"],
-        truth=TruthFeed(scene_fakes.truth),
-    )
-
-
-def session(path: Path, quota: Quota, **rates) -> SessionRecording:
-    rates = {"hz": 10.0, "image_hz": 5.0, "depth_hz": 1.0, **rates}
-    return SessionRecording(path, FR3Kinematics(), live_sources(), quota=quota, **rates)
 
 
 def past(folder: Path, name: str, size: int, age_s: float) -> Path:
@@ -159,7 +132,7 @@ FULL_DISK_CHILD = """
 import os, sys, time
 from pathlib import Path
 from app.views.quota import Quota
-from tests.app.test_recording_quota import session
+from tests.fixtures.recordings import session
 s = session(Path(sys.argv[1]), Quota(), depth_hz=5.0)
 s.start()
 end = time.monotonic() + 90

@@ -14,8 +14,8 @@ from app.views import names as N
 from app.views.scene import Scene3D
 from app.views.snapshot import SceneSources, TruthFeed
 from robot.kinematics import FR3Kinematics
-from tests.app import scene_fakes
-from tests.app.viser_client import count_updates, scene_nodes
+from tests.fixtures import scene_fakes
+from tests.fixtures.viser_client import count_updates, scene_nodes
 
 METHODS = ["analytical", "sphere_fit"]
 

@@ -3,7 +3,7 @@ connection, and one on a full disk (a tmpfs filled to the last byte), at job cre
 update and attempt record. The motion lock is always released, nothing moves after a write that
 must come first has failed, what waits is retried in order once the database is back, and the
 counts of stored records show nothing lost. The job runs the real JobManager and controller on
-in-memory franky stand-ins (tests/utils/fake_franky.py)."""
+in-memory franky stand-ins (tests/fixtures/fake_franky.py)."""
 
 from __future__ import annotations
 
@@ -18,8 +18,8 @@ import pytest
 from app.service.events import EventBus
 from app.service.harvest_jobs import JobManager, StoreUnavailable
 from app.service.store import AttemptFilter, Store
-from tests.app.small_disk import small_disk
-from tests.utils.fake_franky import Centre, fake_cell, scripted_controller
+from tests.fixtures.fake_franky import Centre, fake_cell, scripted_controller
+from tests.fixtures.small_disk import small_disk
 
 
 class _Methods:
@@ -211,7 +211,7 @@ def test_disk_full_at_attempt_end_loses_no_attempt(tmp_path, monkeypatch):
 
 
 def test_a_broken_store_answers_503_with_the_cause(tmp_path):
-    from tests.app.service import offline_client
+    from tests.fixtures.service import offline_client
 
     with offline_client(tmp_path) as client:
         con = sqlite3.connect(tmp_path / "pickpoint.db")

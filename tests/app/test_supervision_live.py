@@ -16,9 +16,9 @@ from fastapi.testclient import TestClient
 
 import app.service.telemetry
 from app.service.main import create_app
-from tests.app.service import make_settings
-from tests.app.small_disk import small_disk
-from tests.app.test_recorder import verify
+from tests.fixtures.recordings import verify
+from tests.fixtures.service import make_settings
+from tests.fixtures.small_disk import small_disk
 
 RIG_HOST, RIG_PORT = "127.0.0.93", 1393
 

@@ -4,7 +4,7 @@ import numpy as np
 
 from localisation import geometry as g
 from localisation.dataset import with_extrinsics
-from tests.app.service import random_observation
+from tests.fixtures.service import random_observation
 
 
 def test_reexpressed_points_follow_the_cameras_and_round_trip():

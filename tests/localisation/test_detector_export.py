@@ -8,8 +8,7 @@ ort = pytest.importorskip("onnxruntime")
 
 from localisation.detection.onnx import FLOAT_MODEL, OnnxDetector  # noqa: E402
 from localisation.detection.training.export import EXPORT_HW, export_onnx, from_onnx  # noqa: E402
-
-from .test_pipeline import frame  # noqa: E402
+from tests.fixtures.frames import frame  # noqa: E402
 
 
 def _run(path, x):

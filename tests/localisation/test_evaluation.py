@@ -6,7 +6,7 @@ import pytest
 from app.cli import main
 from localisation.dataset import DatasetWriter, Sample, load_dataset
 from localisation.evaluation import evaluate, report_markdown
-from tests.localisation.test_learners import dataset
+from tests.fixtures.observations import dataset
 
 
 @pytest.fixture

@@ -3,26 +3,7 @@ import pytest
 
 from localisation.learners import LEARNERS, LearnedLocaliser
 from localisation.localisers import Located, NotLocated
-from tests.localisation.test_localisers import make_obs
-
-
-def dataset(n, seed):
-    """Observations whose surface points are the centre minus the radius along each axis,
-    with noise: the learners must learn the offset."""
-    rng = np.random.default_rng(seed)
-    obs, gs = [], []
-    base = make_obs()
-    for _ in range(n):
-        g = np.array([0.55, 0.0, 0.5]) + rng.uniform(-0.1, 0.1, 3)
-        d_fix, d_eih = base.T_base_fix[:3, 2], base.T_base_eih[:3, 2]
-        obs.append(
-            make_obs(
-                c_fix=g - 0.035 * d_fix + rng.normal(0, 0.001, 3),
-                c_eih=g - 0.035 * d_eih + rng.normal(0, 0.001, 3),
-            )
-        )
-        gs.append(g)
-    return obs, np.array(gs)
+from tests.fixtures.observations import dataset, make_obs
 
 
 @pytest.mark.parametrize("name", LEARNERS)

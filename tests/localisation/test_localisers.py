@@ -3,41 +3,7 @@ import pytest
 
 from localisation import geometry as g
 from localisation.localisers import GEOMETRIC, Located, NotLocated
-from localisation.observation import Observation
-
-G = np.array([0.55, 0.05, 0.5])
-R = 0.035
-EYE_FIX = np.array([-0.15, 0.0, 1.15])
-EYE_EIH = np.array([0.25, 0.02, 0.75])
-
-
-def cap(T_base_cam, centre, r, n, rng, noise=0.0):
-    """Points on the part of the sphere that the camera sees."""
-    eye = T_base_cam[:3, 3]
-    d = rng.normal(size=(n * 4, 3))
-    d /= np.linalg.norm(d, axis=1, keepdims=True)
-    pts = centre + r * d
-    visible = ((pts - centre) * (eye - centre)).sum(1) > 0.3 * r * np.linalg.norm(eye - centre)
-    pts = pts[visible][:n]
-    return pts + rng.normal(0, noise, pts.shape)
-
-
-def make_obs(rng=None, noise=0.0, **over):
-    rng = rng or np.random.default_rng(0)
-    T_fix, T_eih = g.look_at(EYE_FIX, G), g.look_at(EYE_EIH, G)
-    fields = dict(
-        c_fix=G - R * T_fix[:3, 2],
-        c_eih=G - R * T_eih[:3, 2],
-        T_base_fix=T_fix,
-        T_base_eih=T_eih,
-        ray_fix=T_fix[:3, 2],
-        ray_eih=T_eih[:3, 2],
-        cloud_fix=cap(T_fix, G, R, 400, rng, noise),
-        cloud_eih=cap(T_eih, G, R, 800, rng, noise),
-        radius=R,
-    )
-    fields.update(over)
-    return Observation(**fields)
+from tests.fixtures.observations import EYE_EIH, EYE_FIX, G, R, cap, make_obs
 
 
 @pytest.mark.parametrize(

@@ -4,35 +4,10 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
-from localisation import geometry as g
 from localisation.detection.onnx import ColourDetector
 from localisation.localisers import GEOMETRIC
 from localisation.pipeline import perceive
-from localisation.types import Intrinsics, RGBDFrame
-
-K = Intrinsics(640, 480, 615.0, 615.0, 319.5, 239.5)
-R = 0.035
-FRUIT = [np.array([0.55, 0.05, 0.5]), np.array([0.58, -0.12, 0.56])]
-EYES = {"fix": np.array([-0.15, 0.0, 1.15]), "eih": np.array([0.25, 0.02, 0.62])}
-ORANGE, WALL = (242, 115, 13), (90, 90, 90)
-
-
-def frame(cam: str) -> RGBDFrame:
-    """What a camera at ``EYES[cam]`` looking at the first fruit sees: both spheres, a wall."""
-    T = g.look_at(EYES[cam], FRUIT[0])
-    v, u = np.mgrid[0 : K.height, 0 : K.width].astype(np.float64)
-    rays = np.stack([(u - K.cx) / K.fx, (v - K.cy) / K.fy, np.ones_like(u)], -1)
-    rays /= np.linalg.norm(rays, axis=-1, keepdims=True)
-    t = np.full(u.shape, np.inf)
-    for centre in FRUIT:
-        c = g.transform_points(g.invert(T), centre)
-        b = rays @ c
-        disc = b * b - (c @ c - R * R)
-        t = np.minimum(t, np.where(disc > 0, b - np.sqrt(np.maximum(disc, 0)), np.inf))
-    hit = np.isfinite(t)
-    depth = np.where(hit, t * rays[..., 2], 2.5).astype(np.float32)
-    color = np.where(hit[..., None], ORANGE, WALL).astype(np.uint8)
-    return RGBDFrame(color, depth, K, T, 0.0, cam)
+from tests.fixtures.frames import EYES, FRUIT, R, frame
 
 
 def test_a_cycle_finds_both_fruit_in_both_cameras_and_locates_them():

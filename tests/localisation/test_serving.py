@@ -7,8 +7,7 @@ from localisation.localisers import NotLocated
 from localisation.observation import Observation
 from localisation.onnx.serving import OnnxLearner, load_learner, save_learner
 from localisation.onnx.trees import split_points
-from tests.localisation.test_learners import dataset
-from tests.localisation.test_localisers import make_obs
+from tests.fixtures.observations import dataset, make_obs
 
 
 def random_observations(train, n, seed):

@@ -5,13 +5,7 @@ The server runs in a subprocess on its own loopback address, started once for th
 
 from __future__ import annotations
 
-import contextlib
 import logging
-import os
-import select
-import socket
-import subprocess
-import sys
 import threading
 import time
 from collections.abc import Iterator
@@ -31,66 +25,11 @@ from robot.arm import (
 )
 from robot.kinematics import Q_HOME, FR3Kinematics
 from robot.safety import limits
+from tests.fixtures.franky_server import franky_sim_server
 
 log = logging.getLogger(__name__)
 
 HOST = "127.0.0.57"
-
-# The server carries the project's franky-sim fixes (robot/sim/franky_fixes.py), as the rig does.
-SIM_SCRIPT = """
-import sys
-import xml.etree.ElementTree as ET
-import franky_sim
-from franky_sim.mujoco_simulator import MujocoSimulator
-from robot.sim.franky_fixes import STABLE_KV, patch_gripper_aborts
-patch_gripper_aborts()
-sim = MujocoSimulator()
-sim.add_robot(kv=STABLE_KV)
-if len(sys.argv) > 2:  # a fixed 20 x 30 x 20 mm block (30 mm along base y) at argv[2]
-    ET.SubElement(sim.worldbody, "geom", type="box", size="0.01 0.015 0.01", pos=sys.argv[2])
-with sim, franky_sim.SimulationServer(sim, hostname_candidates=[sys.argv[1]]) as server:
-    print("ready", flush=True)
-    server.run_forever()
-"""
-
-
-@contextlib.contextmanager
-def franky_sim_server(
-    host: str, *, block_at: tuple[float, float, float] | None = None, timeout: float = 20.0
-) -> Iterator[subprocess.Popen]:
-    """A franky-sim server on ``host``, serving once this returns.
-
-    ``block_at``: base-frame position (m) of a fixed 30 mm block, e.g. between the fingers.
-    """
-    with socket.socket() as probe:  # refuse to run the tests against someone else's server
-        if probe.connect_ex((host, 1337)) == 0:
-            raise RuntimeError(f"something already serves the libfranka port on {host}")
-    args = [sys.executable, "-c", SIM_SCRIPT, host]
-    if block_at is not None:
-        args.append(" ".join(map(str, block_at)))
-    env = dict(os.environ, MUJOCO_GL="egl")
-    proc = subprocess.Popen(args, env=env, stdout=subprocess.PIPE, text=True)
-    try:
-        # Readiness from the server itself: a franky client made and dropped here would leave
-        # franky's Gripper.stop() in this process blocking until the running command ends.
-        deadline = time.monotonic() + timeout
-        line = None
-        while line != "ready":
-            remaining = deadline - time.monotonic()
-            if remaining <= 0 or not select.select([proc.stdout], [], [], remaining)[0]:
-                raise RuntimeError(f"franky-sim did not start on {host} within {timeout} s")
-            line = proc.stdout.readline()
-            if not line:
-                raise RuntimeError(f"franky-sim exited with code {proc.wait()} on {host}")
-            line = line.strip()
-        yield proc
-    finally:
-        proc.terminate()
-        try:
-            proc.wait(5)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
 
 
 @pytest.fixture(scope="module")

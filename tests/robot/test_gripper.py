@@ -14,8 +14,7 @@ from robot.arm import FrankyArm, call_with_timeout
 from robot.gripper import FrankyGripper, Gripper, GripperError, GripperStopped
 from robot.kinematics import Q_HOME, FR3Kinematics
 from robot.safety import limits
-
-from .test_arm import franky_sim_server
+from tests.fixtures.franky_server import franky_sim_server
 
 HOST = "127.0.0.58"
 BLOCK_WIDTH = 0.030  # m, along the fingers' closing direction
