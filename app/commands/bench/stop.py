@@ -16,7 +16,8 @@ keep-alive connection:
 
 Reported per phase: median, p99, max (ms) and n, against the target p99 ≤ 20 ms, and what
 the load achieved (localise requests/s, MJPEG frames/s over all clients). A table on stdout,
-the figures as JSON too (``--json OUT``). Beside each stop, ``OPTIONS /api/v1/stop`` (a 405 from
+the figures as JSON too (``--json OUT``), the distribution of both phases as a plot
+(``--plot OUT.png``). Beside each stop, ``OPTIONS /api/v1/stop`` (a 405 from
 the router, on the event loop, no halt) shows how long a request waits in the service
 before its route runs, apart from the halt the stop waits for.
 """
@@ -48,10 +49,12 @@ def bench_stop(args: argparse.Namespace) -> dict:
     logging.getLogger("httpx2").setLevel(logging.WARNING)  # a line per request otherwise
     with _target(args) as (base, headers):
         _progress("the service is up; stops alone")
-        alone = _stops(base, headers, n, "alone")
+        alone, samples = _stops(base, headers, n, "alone"), {}
+        samples["alone"] = alone.pop("samples_ms")
         with _load(base, headers, args.localisers, args.mjpeg) as load:
             time.sleep(2.0)  # let the streams and the batches get going
             loaded = _stops(base, headers, n, "under load")
+            samples["under load"] = loaded.pop("samples_ms")
             achieved = load()
     result = {
         "benchmark": "stop",
@@ -61,6 +64,9 @@ def bench_stop(args: argparse.Namespace) -> dict:
         "under_load": {**loaded, "load": achieved},
     }
     _table(result)
+    if args.plot:
+        plot(result, samples, args.plot)
+        _progress(f"plot in {args.plot}")
     return result
 
 
@@ -108,7 +114,40 @@ def _stops(base: str, headers: dict, n: int, label: str) -> dict:
         "not_200": failures,
         "meets_target": bool(np.percentile(ms, 99) <= TARGET_P99_MS),
         "loop_probe": _figures(np.asarray(probes) * 1e3),
+        "samples_ms": ms,
     }
+
+
+def plot(result: dict, samples: dict[str, np.ndarray], path: str) -> None:
+    """Each phase's stop times as a distribution (the share of stops answered within t), the
+    target marked."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for name, ms in samples.items():
+        ms = np.sort(ms)
+        p99 = np.percentile(ms, 99)
+        ax.step(
+            ms,
+            np.arange(1, len(ms) + 1) / len(ms),
+            where="post",
+            label=f"{name}: median {np.median(ms):.1f} ms, p99 {p99:.1f} ms",
+        )
+    ax.axvline(
+        TARGET_P99_MS, color="k", ls="--", lw=0.8, label=f"target p99 {TARGET_P99_MS:.0f} ms"
+    )
+    ax.axhline(0.99, color="grey", ls=":", lw=0.8)
+    ax.set_xscale("log")
+    ax.set_xlabel("POST /api/v1/stop, ms (log)")
+    ax.set_ylabel("share of stops answered")
+    ax.set_title(f"pickpoint bench stop on {result['machine']}", fontsize=9)
+    ax.legend(fontsize=8, loc="lower right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
 
 
 def _figures(ms: np.ndarray) -> dict:
@@ -298,3 +337,4 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--token", help="stop: an operator token for --url's service")
     p.add_argument("--localisers", type=int, default=3, help="stop: /localise load threads")
     p.add_argument("--mjpeg", type=int, default=50, help="stop: MJPEG clients under load")
+    p.add_argument("--plot", metavar="OUT.png", help="stop: the two phases' distribution")
