@@ -20,7 +20,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from localisation import geometry as g
-from robot import limits
 from robot.calibration.board import DEFAULT_BOARD, BoardNotFound, BoardSpec, BoardView, detect_board
 from robot.calibration.fixed import FixedSolution, solve_fixed
 from robot.calibration.handeye import (
@@ -31,6 +30,7 @@ from robot.calibration.handeye import (
     solve_hand_eye,
 )
 from robot.kinematics import Q_PARK, FR3Kinematics
+from robot.safety import limits
 
 log = logging.getLogger(__name__)
 
