@@ -12,7 +12,7 @@ from pydantic import ValidationError
 
 from tests.fixtures.service import make_settings, offline_client
 
-STATIC = Path(__file__).resolve().parents[2] / "static"
+STATIC = Path(__file__).resolve().parents[3] / "static"
 
 
 def test_the_dashboard_is_served_at_the_root(tmp_path):

@@ -161,7 +161,7 @@ def test_a_disk_filled_to_the_last_byte_stops_the_recording_and_nothing_crashes(
                 capture_output=True,
                 text=True,
                 timeout=180,
-                cwd=Path(__file__).resolve().parents[2],
+                cwd=Path(__file__).resolve().parents[3],
             )
             lines = dict(line.split(" ", 1) for line in child.stdout.splitlines() if " " in line)
             assert child.returncode == 0, child.stdout + child.stderr[-2000:]
