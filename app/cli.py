@@ -16,8 +16,8 @@ from app.commands import (
     bench,
     calibrate,
     collect,
-    datasets,
     detect,
+    detector,
     evaluate,
     replay,
     serve,
@@ -35,7 +35,7 @@ COMMANDS = (
     train,
     trial,
     detect,
-    datasets,
+    detector,
     bench,
     replay,
 )

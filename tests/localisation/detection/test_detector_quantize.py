@@ -122,7 +122,7 @@ def test_cli_quantises_scores_both_and_refuses_bad_input(rendered, tmp_path, cap
 
 
 def test_the_commands_default_models_are_the_ones_the_cell_loads():
-    from app.commands import datasets
+    from app.commands.detector import common as datasets
 
     assert datasets.FLOAT_MODEL == FLOAT_MODEL
     assert datasets.int8_of(datasets.FLOAT_MODEL) == DEFAULT_MODEL
