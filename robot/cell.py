@@ -11,10 +11,11 @@ import logging
 import time
 
 from localisation.types import RGBDFrame
-from robot.arm import FrankyArm
+from robot.arm.franky import FrankyArm
 from robot.calibration.record import Calibration
 from robot.cameras import Camera, EyeInHandMount, FixedMount
-from robot.gripper import FrankyGripper, GripperError
+from robot.gripper.base import GripperError
+from robot.gripper.franky import FrankyGripper
 from robot.kinematics import FR3Kinematics
 from robot.safety.estop import StopLatch
 

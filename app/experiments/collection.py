@@ -23,7 +23,7 @@ from localisation.dataset import DatasetWriter, Sample
 from localisation.detection.onnx import Detector, default_detector
 from localisation.localisers import AnalyticalRay, Located
 from localisation.pipeline import FruitEstimate, perceive
-from robot.arm import ArmConnectionError, ArmError
+from robot.arm.base import ArmConnectionError, ArmError
 from robot.calibration.record import load_calibration
 from robot.cell import Calibration, Cell
 from robot.kinematics import Q_PARK

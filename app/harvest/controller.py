@@ -42,8 +42,8 @@ from localisation.detection.onnx import Detector
 from localisation.localisers import Localiser, NotLocated
 from localisation.obstacles import Obstacles
 from localisation.pipeline import perceive
-from robot.arm import ArmConnectionError, ArmError, MotionStopped, ReflexError
-from robot.gripper import GripperConnectionError, GripperError, GripperStopped
+from robot.arm.base import ArmConnectionError, ArmError, MotionStopped, ReflexError
+from robot.gripper.base import GripperConnectionError, GripperError, GripperStopped
 from robot.kinematics import Q_PARK
 from robot.planning.grasp import GraspPlan
 from robot.safety.guarded import GuardedArm

@@ -24,8 +24,8 @@ from localisation.association import rough_centre
 from localisation.observation import DEFAULT_RADIUS
 from localisation.obstacles import Obstacles, obstacle_points
 from localisation.pipeline import FruitEstimate, perceive
-from robot.arm import ArmError
-from robot.gripper import HOLDING_MIN_WIDTH, GripperError
+from robot.arm.base import ArmError
+from robot.gripper.base import HOLDING_MIN_WIDTH, GripperError
 from robot.planning.grasp import GraspPlan, approach_rotation
 from robot.planning.viewpoints import NoViewpoint
 from robot.safety.clearance import without_arm
@@ -288,5 +288,5 @@ class AttemptPhases:
 
 
 def _near(p: np.ndarray, within: float):
-    """``until`` for :meth:`robot.arm.Arm.wait_settled`: the TCP within ``within`` of ``p``."""
+    """``until`` for :meth:`robot.arm.base.Arm.wait_settled`: the TCP within ``within`` of ``p``."""
     return lambda s: float(np.linalg.norm(s.T_base_tcp[:3, 3] - p)) <= within

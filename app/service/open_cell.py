@@ -156,9 +156,9 @@ def open_cell(
 
 def real_cell(settings: Settings, calibration: Calibration) -> Cell:
     """An FR3 at ``robot_ip`` with RealSense cameras by serial (needs the ``realsense`` extra)."""
-    from robot.arm import FrankyArm
+    from robot.arm.franky import FrankyArm
     from robot.cameras import EyeInHandMount, FixedMount, make_camera
-    from robot.gripper import FrankyGripper
+    from robot.gripper.franky import FrankyGripper
     from robot.kinematics import FR3Kinematics
     from robot.safety.estop import StopLatch
 

@@ -27,7 +27,7 @@ from localisation.localisers import Localiser, Located, Result
 from localisation.observation import DEFAULT_RADIUS
 from localisation.pipeline import FruitEstimate, Perception, perceive
 from localisation.types import RGBDFrame
-from robot.arm import ArmError
+from robot.arm.base import ArmError
 from robot.cameras import CameraError
 
 log = logging.getLogger(__name__)

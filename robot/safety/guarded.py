@@ -1,6 +1,6 @@
 """Motions that pass the keep-out check before the arm's own limit and workspace checks.
 
-:class:`GuardedArm` wraps an :class:`robot.arm.Arm`: a joint motion is checked along its
+:class:`GuardedArm` wraps an :class:`robot.arm.base.Arm`: a joint motion is checked along its
 (sampled) joint path, a Cartesian goal through its IK solution, a linear motion along the line;
 only then is the arm asked, and the arm checks the joint limits and the workspace again. A
 refusal raises :class:`robot.safety.keepout.KeepOutError` and counts it in ``refusals``.
@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from robot.arm import Arm, MotionRefused, MotionStopped
+from robot.arm.base import Arm, MotionRefused, MotionStopped
 from robot.safety import limits
 from robot.safety.keepout import KeepOut, KeepOutError
 from robot.safety.motion_checks import LINEAR_PATH_SAMPLES, check_tcp_target, interpolate

@@ -20,7 +20,7 @@ from pathlib import Path
 
 from app.commands.bench.machine import machine
 from app.experiments.calibration import run_eye_in_hand, run_fixed
-from robot.arm import ArmError
+from robot.arm.base import ArmError
 from robot.calibration.handeye import CalibrationError
 from robot.sim.process import sim_rig
 

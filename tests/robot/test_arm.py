@@ -14,15 +14,15 @@ import numpy as np
 import pytest
 
 from localisation import geometry as g
-from robot.arm import (
+from robot.arm.base import (
     Arm,
     ArmConnectionError,
     ArmError,
-    FrankyArm,
     MotionRefused,
     MotionStopped,
     ReflexError,
 )
+from robot.arm.franky import FrankyArm
 from robot.kinematics import Q_HOME, FR3Kinematics
 from robot.safety import limits
 from tests.fixtures.franky_server import franky_sim_server

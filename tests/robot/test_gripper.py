@@ -10,8 +10,10 @@ from collections.abc import Iterator
 import numpy as np
 import pytest
 
-from robot.arm import FrankyArm, call_with_timeout
-from robot.gripper import FrankyGripper, Gripper, GripperError, GripperStopped
+from robot.arm.franky import FrankyArm
+from robot.franky_link import call_with_timeout
+from robot.gripper.base import Gripper, GripperError, GripperStopped
+from robot.gripper.franky import FrankyGripper
 from robot.kinematics import Q_HOME, FR3Kinematics
 from robot.safety import limits
 from tests.fixtures.franky_server import franky_sim_server
@@ -87,7 +89,7 @@ def test_stop_interrupts_a_move(gripper):
 def test_a_command_out_of_time_is_stopped_and_the_hand_takes_the_next(gripper, monkeypatch):
     gripper.open()
     travel_s = limits.HAND_MAX_WIDTH / limits.HAND_MAX_SPEED
-    monkeypatch.setattr("robot.gripper.COMMAND_MARGIN_S", 0.1 - travel_s)  # 0.1 s allowed
+    monkeypatch.setattr("robot.gripper.franky.COMMAND_MARGIN_S", 0.1 - travel_s)  # 0.1 s allowed
     t0 = time.monotonic()
     with pytest.raises(GripperError, match=r"did not finish within 0\.1 s"):
         gripper.move(0.0)  # ~0.9 s of travel

@@ -126,7 +126,8 @@ def bench_rig_stress(args: argparse.Namespace) -> dict:
     counts the motions that failed (communication errors, reflexes)."""
     import threading
 
-    from robot.arm import ArmError, FrankyArm
+    from robot.arm.base import ArmError
+    from robot.arm.franky import FrankyArm
     from robot.cameras import FixedMount
     from robot.cameras.sim import SimCamera
     from robot.kinematics import Q_HOME

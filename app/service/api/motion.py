@@ -18,7 +18,7 @@ from app.service.api.auth import OPERATOR_ERRORS, Operator
 from app.service.api.deps import CellDep, RuntimeDep
 from app.service.api.schemas import Homed, Stopped, problem
 from app.service.runtime import Busy, NoCell
-from robot.arm import ArmConnectionError, ArmError
+from robot.arm.base import ArmConnectionError, ArmError
 from robot.safety.limits import LimitError
 
 router = APIRouter(tags=["motion"], dependencies=[Operator], responses=OPERATOR_ERRORS)

@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 
 from app.harvest.states import Outcome, State
-from robot.arm import MotionStopped, MotionTimeout
-from robot.gripper import GripperStopped
+from robot.arm.base import MotionStopped, MotionTimeout
+from robot.gripper.base import GripperStopped
 from robot.kinematics import Q_HOME
 from robot.safety.guarded import GuardedArm
 from robot.safety.keepout import KeepOut

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from app.service.main import create_app
-from robot.arm import MotionStopped
+from robot.arm.base import MotionStopped
 from robot.sim.process import sim_rig
 from tests.fixtures.service import live_server, make_settings
 

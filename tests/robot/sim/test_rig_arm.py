@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from localisation import geometry as g
-from robot.arm import FrankyArm
-from robot.gripper import FrankyGripper
+from robot.arm.franky import FrankyArm
+from robot.gripper.franky import FrankyGripper
 from robot.kinematics import FR3Kinematics
 from robot.sim.client import Mocap
 

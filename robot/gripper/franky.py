@@ -15,99 +15,28 @@ object at the set force either way. libfranka's own success test (final width wi
 ``GraspResult.grasped`` is ``final width > HOLDING_MIN_WIDTH``.
 """
 
-from __future__ import annotations
-
 import logging
 import math
 import time
-from dataclasses import dataclass
-from typing import Any, Protocol, Self, runtime_checkable
+from typing import Any, Self
 
-from robot.arm import CONNECT_TIMEOUT_S, call_with_timeout, franky_errors, is_network_error
+from robot.franky_link import CONNECT_TIMEOUT_S, call_with_timeout, franky_errors, is_network_error
+from robot.gripper.base import (
+    HOLDING_MIN_WIDTH,
+    GraspResult,
+    GripperConnectionError,
+    GripperError,
+    GripperState,
+    GripperStopped,
+)
 from robot.safety import limits
 from robot.safety.estop import StopLatch
 
 log = logging.getLogger(__name__)
 
-HOLDING_MIN_WIDTH = 0.005  # m; fingers closed on nothing end below this (franky-sim: 1.6 mm)
 COMMAND_MARGIN_S = 3.0  # s allowed beyond travel / speed before a command is given up on
 WALL_BACKSTOP = 10.0  # × that, in wall time, if the hand's clock stands still
 POLL_S = 0.02  # s between checks of a running command (for stop() and the timeout)
-
-
-class GripperError(RuntimeError):
-    """The hand failed, refused, timed out or cannot be reached; the message says which."""
-
-
-class GripperConnectionError(GripperError):
-    """The hand cannot be reached or the connection was lost (the robot's, as a rule)."""
-
-
-class GripperStopped(GripperError):
-    """The command was cut short by :meth:`FrankyGripper.stop`."""
-
-
-@dataclass(frozen=True)
-class GripperState:
-    """The hand's state: ``width_m`` and ``max_width_m`` (m), ``is_grasped`` as the hand
-    reports it (see the module docstring for why grasps are judged by width),
-    ``temperature_c`` (°C), ``time_s`` (controller time, s)."""
-
-    width_m: float
-    max_width_m: float
-    is_grasped: bool
-    temperature_c: float
-    time_s: float
-
-
-@dataclass(frozen=True)
-class GraspResult:
-    """What a grasp did.
-
-    Attributes:
-        width_m: finger distance after the grasp, m.
-        grasped: something is held (``width_m > HOLDING_MIN_WIDTH``).
-        force_n: the force applied, N, after clipping into the hand's range.
-        commanded_width_m: the width commanded, m, after clipping.
-        speed_mps: the closing speed applied, m/s.
-    """
-
-    width_m: float
-    grasped: bool
-    force_n: float
-    commanded_width_m: float
-    speed_mps: float
-
-
-@runtime_checkable
-class Gripper(Protocol):
-    """A parallel gripper; widths in metres, forces in newtons, speeds in m/s. ``latch`` is
-    the cell's stop: :meth:`stop` trips it, and no command starts while tripped."""
-
-    latch: StopLatch
-
-    @property
-    def is_connected(self) -> bool: ...
-    def connect(self) -> None: ...
-    def disconnect(self) -> None: ...
-    def __enter__(self) -> Self: ...
-    def __exit__(self, *exc: object) -> None: ...
-    def state(self) -> GripperState: ...
-    def width(self) -> float: ...
-    def move(self, width: float, speed: float = limits.HAND_MAX_SPEED) -> float: ...
-    def open(
-        self, speed: float = limits.HAND_MAX_SPEED, *, until_width: float | None = None
-    ) -> float: ...
-    def grasp(
-        self,
-        *,
-        width: float = 0.0,
-        force: float = 40.0,
-        speed: float = limits.HAND_MAX_SPEED,
-        epsilon_inner: float = 0.005,
-        epsilon_outer: float = 0.08,
-    ) -> GraspResult: ...
-    def stop(self, reason: str = "emergency stop") -> None: ...
 
 
 class FrankyGripper:

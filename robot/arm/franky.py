@@ -24,15 +24,23 @@ so the caller knows the motion failed; its ``recovered`` says whether the recove
 from __future__ import annotations
 
 import logging
-import threading
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, Protocol, Self, TypeVar, runtime_checkable
+from typing import TYPE_CHECKING, Any, Self
 
 import numpy as np
 
+from robot.arm.base import (
+    ArmConnectionError,
+    ArmError,
+    ArmState,
+    MotionRefused,
+    MotionStopped,
+    MotionTimeout,
+    ReflexError,
+)
+from robot.franky_link import CONNECT_TIMEOUT_S, call_with_timeout, franky_errors, is_network_error
 from robot.safety import limits
 from robot.safety.estop import StopLatch
 from robot.safety.motion_checks import check_linear_path, check_tcp_target
@@ -48,101 +56,6 @@ SETTLE_TIME_CONSTANT_S = 0.3  # s; |dq| × this bounds the joint error still to 
 SETTLE_POLL_S = 0.02  # s between samples in wait_settled
 STOP_HOLD_MS = 50  # ms of zero joint velocity commanded after robot.stop()
 MOTION_TIMEOUT_S = 60.0  # s of wall time a blocking motion may take before it is stopped
-CONNECT_TIMEOUT_S = 10.0  # s; libfranka waits for ever while another client holds the robot
-
-T = TypeVar("T")
-
-
-class ArmError(RuntimeError):
-    """Something went wrong with the arm; the message says what and where."""
-
-
-class ArmConnectionError(ArmError):
-    """The FR3 cannot be reached or the connection was lost; the message names the host."""
-
-
-class ReflexError(ArmError):
-    """The robot aborted a motion; recovery was tried once (``recovered`` says if it worked)."""
-
-    def __init__(self, message: str, *, recovered: bool):
-        super().__init__(message)
-        self.recovered = recovered
-
-
-class MotionStopped(ArmError):
-    """The motion was cut short by :meth:`FrankyArm.stop`."""
-
-
-class MotionTimeout(ArmError):
-    """A blocking motion did not finish in time (e.g. pushing against an obstacle that a
-    simulator without collision reflexes lets it push against); the arm was stopped."""
-
-
-class MotionRefused(limits.LimitError, ArmError):
-    """A motion target violates the joint limits or the workspace; nothing moved."""
-
-
-@dataclass(frozen=True)
-class ArmState:
-    """A snapshot of the arm.
-
-    Attributes:
-        q: joint positions (7,), rad. dq: joint velocities (7,), rad/s.
-        T_base_flange, T_base_tcp: 4×4, base frame, from our FR3Kinematics at ``q``.
-        time_s: the controller's timestamp, s (monotonic; its zero is not wall time).
-    """
-
-    q: np.ndarray
-    dq: np.ndarray
-    T_base_flange: np.ndarray
-    T_base_tcp: np.ndarray
-    time_s: float
-
-
-@runtime_checkable
-class Arm(Protocol):
-    """A 7-joint arm; poses are ``T_base_tcp`` (4×4, metres, base frame), joints radians.
-    ``latch`` is the cell's stop: :meth:`stop` trips it, and no motion starts while tripped."""
-
-    latch: StopLatch
-
-    @property
-    def is_connected(self) -> bool: ...
-    def connect(self) -> None: ...
-    def disconnect(self) -> None: ...
-    def __enter__(self) -> Self: ...
-    def __exit__(self, *exc: object) -> None: ...
-    def state(self) -> ArmState: ...
-    def move_joints(
-        self, q: np.ndarray, *, dynamics_factor: float | None = None, asynchronous: bool = False
-    ) -> np.ndarray: ...
-    def move_to_pose(
-        self,
-        T_base_tcp: np.ndarray,
-        *,
-        q_hint: np.ndarray | None = None,
-        dynamics_factor: float | None = None,
-        asynchronous: bool = False,
-    ) -> np.ndarray: ...
-    def move_linear(
-        self,
-        T_base_tcp: np.ndarray,
-        *,
-        dynamics_factor: float | None = None,
-        asynchronous: bool = False,
-    ) -> np.ndarray: ...
-    def wait(self, timeout: float | None = None) -> bool: ...
-    def wait_settled(
-        self,
-        tolerance_rad: float = 1e-3,
-        timeout: float = 3.0,
-        *,
-        until: Callable[[ArmState], bool] | None = None,
-    ) -> bool: ...
-    def stop(
-        self, reason: str = "emergency stop", *, on_preempted: Callable[[], None] | None = None
-    ) -> None: ...
-    def recover(self) -> bool: ...
 
 
 class FrankyArm:
@@ -494,42 +407,8 @@ class FrankyArm:
         return ReflexError(message, recovered=recovered)
 
 
-def is_network_error(e: BaseException) -> bool:
-    """libfranka's own socket errors (Poco's ``NetException`` and its kind) reach Python as a
-    plain RuntimeError, e.g. "Net Exception" once the robot's process is gone."""
-    return type(e) is RuntimeError and "net" in str(e).lower()
-
-
 def _checked_factor(factor: float) -> float:
     try:
         return limits.check_dynamics_factor(factor)
     except limits.LimitError as e:
         raise MotionRefused(str(e)) from e
-
-
-def franky_errors(f: Any) -> tuple[type[BaseException], ...]:
-    """Every exception class franky raises (several do not derive from ``franky.Exception``)."""
-    names = "Exception InvalidMotionTypeException MotionReuseException ReactionRecursionException"
-    names += " TorqueSignalTimeoutException GripperException"
-    return tuple(getattr(f, n) for n in names.split() if hasattr(f, n))
-
-
-def call_with_timeout(fn: Callable[[], T], timeout: float) -> T:
-    """``fn()`` in a daemon thread; TimeoutError if it takes longer than ``timeout`` s (the
-    thread is then abandoned: libfranka's connect cannot be cancelled)."""
-    box: dict[str, Any] = {}
-
-    def run() -> None:
-        try:
-            box["value"] = fn()
-        except BaseException as e:
-            box["error"] = e
-
-    thread = threading.Thread(target=run, daemon=True, name="franky-connect")
-    thread.start()
-    thread.join(timeout)
-    if thread.is_alive():
-        raise TimeoutError
-    if "error" in box:
-        raise box["error"]
-    return box["value"]

@@ -1,0 +1,107 @@
+"""The arm's contract: the :class:`Arm` protocol every driver meets, the :class:`ArmState` it
+reports, and the errors it raises (:class:`ArmError` and its kinds). Poses are 4×4 float64
+transforms in the robot's ``base`` frame; ``T_base_tcp`` is the Franka Hand TCP. Joint
+positions are radians (7,), velocities rad/s, times seconds."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Protocol, Self, runtime_checkable
+
+import numpy as np
+
+from robot.safety import limits
+from robot.safety.estop import StopLatch
+
+
+class ArmError(RuntimeError):
+    """Something went wrong with the arm; the message says what and where."""
+
+
+class ArmConnectionError(ArmError):
+    """The FR3 cannot be reached or the connection was lost; the message names the host."""
+
+
+class ReflexError(ArmError):
+    """The robot aborted a motion; recovery was tried once (``recovered`` says if it worked)."""
+
+    def __init__(self, message: str, *, recovered: bool):
+        super().__init__(message)
+        self.recovered = recovered
+
+
+class MotionStopped(ArmError):
+    """The motion was cut short by :meth:`FrankyArm.stop`."""
+
+
+class MotionTimeout(ArmError):
+    """A blocking motion did not finish in time (e.g. pushing against an obstacle that a
+    simulator without collision reflexes lets it push against); the arm was stopped."""
+
+
+class MotionRefused(limits.LimitError, ArmError):
+    """A motion target violates the joint limits or the workspace; nothing moved."""
+
+
+@dataclass(frozen=True)
+class ArmState:
+    """A snapshot of the arm.
+
+    Attributes:
+        q: joint positions (7,), rad. dq: joint velocities (7,), rad/s.
+        T_base_flange, T_base_tcp: 4×4, base frame, from our FR3Kinematics at ``q``.
+        time_s: the controller's timestamp, s (monotonic; its zero is not wall time).
+    """
+
+    q: np.ndarray
+    dq: np.ndarray
+    T_base_flange: np.ndarray
+    T_base_tcp: np.ndarray
+    time_s: float
+
+
+@runtime_checkable
+class Arm(Protocol):
+    """A 7-joint arm; poses are ``T_base_tcp`` (4×4, metres, base frame), joints radians.
+    ``latch`` is the cell's stop: :meth:`stop` trips it, and no motion starts while tripped."""
+
+    latch: StopLatch
+
+    @property
+    def is_connected(self) -> bool: ...
+    def connect(self) -> None: ...
+    def disconnect(self) -> None: ...
+    def __enter__(self) -> Self: ...
+    def __exit__(self, *exc: object) -> None: ...
+    def state(self) -> ArmState: ...
+    def move_joints(
+        self, q: np.ndarray, *, dynamics_factor: float | None = None, asynchronous: bool = False
+    ) -> np.ndarray: ...
+    def move_to_pose(
+        self,
+        T_base_tcp: np.ndarray,
+        *,
+        q_hint: np.ndarray | None = None,
+        dynamics_factor: float | None = None,
+        asynchronous: bool = False,
+    ) -> np.ndarray: ...
+    def move_linear(
+        self,
+        T_base_tcp: np.ndarray,
+        *,
+        dynamics_factor: float | None = None,
+        asynchronous: bool = False,
+    ) -> np.ndarray: ...
+    def wait(self, timeout: float | None = None) -> bool: ...
+    def wait_settled(
+        self,
+        tolerance_rad: float = 1e-3,
+        timeout: float = 3.0,
+        *,
+        until: Callable[[ArmState], bool] | None = None,
+    ) -> bool: ...
+    def stop(
+        self, reason: str = "emergency stop", *, on_preempted: Callable[[], None] | None = None
+    ) -> None: ...
+    def recover(self) -> bool: ...
