@@ -141,6 +141,13 @@ def plot(result: dict, samples: dict[str, np.ndarray], path: str) -> None:
     )
     ax.axhline(0.99, color="grey", ls=":", lw=0.8)
     ax.set_xscale("log")
+    ticks = [
+        t
+        for t in (1, 2, 5, 10, 20, 50, 100, 200, 500)
+        if t <= max(map(np.max, samples.values())) * 2
+    ]
+    ax.set_xticks(ticks, [str(t) for t in ticks])
+    ax.minorticks_off()
     ax.set_xlabel("POST /api/v1/stop, ms (log)")
     ax.set_ylabel("share of stops answered")
     ax.set_title(f"pickpoint bench stop on {result['machine']}", fontsize=9)
