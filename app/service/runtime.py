@@ -189,12 +189,11 @@ class Runtime:
         self._start_viewers(s)
 
     def _start_viewers(self, s: Settings) -> None:
-        """The 3D scene and the session recording: each in a thread of its own, reading what
-        the loops already have, told of events by the bus."""
+        """The 3D scene and the session recording (:mod:`app.views.start`)."""
         if not (s.scene or s.record):
             return
         from app.views.snapshot import SceneSources, TruthFeed
-        from robot.kinematics import FR3Kinematics
+        from app.views.start import start_views
 
         sources = SceneSources(
             robot=lambda: self.telemetry.robot if self.telemetry else None,
@@ -202,34 +201,9 @@ class Runtime:
             methods=lambda: list(self.methods.enabled_names),
             truth=TruthFeed(self.site.truth) if self.site.truth is not None else None,
         )
-        if s.scene:
-            from app.views.scene import Scene3D
-
-            self.scene = Scene3D(
-                FR3Kinematics(), sources, host=s.scene_host, port=s.scene_port, hz=s.scene_hz
-            )
-            self.scene.start()
-            self._stack.callback(self.scene.stop)
-            self.events.listen(self.scene.on_event)
-            self._stack.callback(self.events.unlisten, self.scene.on_event)
-        if s.record:
-            from app.views.quota import Quota
-            from app.views.recording import SessionRecording
-            from app.views.rerun_log import session_file
-
-            self.recording = SessionRecording(
-                session_file(s.recordings_dir, self.session_id),  # opened if the disk allows
-                FR3Kinematics(),
-                sources,
-                hz=s.record_hz,
-                image_hz=s.record_images_hz,
-                depth_hz=s.record_depth_hz,
-                quota=Quota.of(s),
-            )
-            self.recording.start()
-            self._stack.callback(self.recording.stop)
-            self.events.listen(self.recording.on_event)
-            self._stack.callback(self.events.unlisten, self.recording.on_event)
+        self.scene, self.recording = start_views(
+            s, sources, self.session_id, self.events, self._stack
+        )
 
     def stop(self) -> None:
         self._stack.close()
