@@ -29,6 +29,9 @@ from __future__ import annotations
 
 import json
 import socket
+import socketserver
+import threading
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -110,3 +113,39 @@ class MessageReader:
                 raise RigProtocolError("connection closed in the middle of a blob")
             have += got
         return out
+
+
+def serve(
+    host: str, port: int, handle: Callable[[dict], tuple[dict, dict]]
+) -> socketserver.ThreadingTCPServer:
+    """Serve the rig channel on ``host:port`` in threads of its own, one per client: each
+    request goes to ``handle(request) -> (header, blobs)`` and its answer back with ``ok``; a
+    ValueError, TimeoutError or KeyError is answered ``ok: false`` with its message. Returns
+    the server (``shutdown()`` and ``server_close()`` end it); RuntimeError if the address is
+    taken."""
+
+    class Handler(socketserver.BaseRequestHandler):
+        def handle(self) -> None:
+            self.request.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            reader = MessageReader(self.request)
+            while True:
+                msg = reader.read()
+                if msg is None:
+                    return
+                req, _ = msg
+                try:
+                    header, blobs = handle(req)
+                    send_message(self.request, {"ok": True, **header}, blobs)
+                except (ValueError, TimeoutError, KeyError) as e:
+                    send_message(self.request, {"ok": False, "error": str(e)})
+
+    class Server(socketserver.ThreadingTCPServer):
+        daemon_threads = True
+        allow_reuse_address = True
+
+    try:
+        srv = Server((host, port), Handler)
+    except OSError as e:
+        raise RuntimeError(f"cannot open the rig channel on {host}:{port}: {e}") from e
+    threading.Thread(target=srv.serve_forever, name="rig-channel", daemon=True).start()
+    return srv

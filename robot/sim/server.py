@@ -7,8 +7,9 @@ Two processes, sharing memory:
   pace with the wall clock. After each step it breaks stems pulled past their force and, every
   few steps, leaves a snapshot of the joint positions for the cameras.
 - **cameras** (robot/sim/render_worker.py, a process of its own so that rendering never takes
-  the GIL from the physics loop): renders both cameras from the latest snapshot, applies the
-  D415 noise model and publishes frames (and, when asked, the instance labels).
+  the GIL from the physics loop, fed and read by robot/sim/camera_feed.py): renders both
+  cameras from the latest snapshot, applies the D415 noise model and publishes frames (and,
+  when asked, the instance labels).
 - **channel** threads here serve the rig channel (robot/sim/protocol.py), one per client.
 
 The libfranka server is franky-sim's, so franky connects to ``robot.host`` exactly as to a real
@@ -17,12 +18,9 @@ FR3.
 
 from __future__ import annotations
 
-import contextlib
 import logging
 import os
 import signal
-import socket
-import socketserver
 import threading
 import time
 from dataclasses import dataclass, field
@@ -30,9 +28,10 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
+from robot.sim.camera_feed import CameraFeed
 from robot.sim.franky_fixes import STABLE_KV, patch_gripper_aborts
-from robot.sim.protocol import MessageReader, send_message
-from robot.sim.render_worker import FrameSlots, StateBuffer, camera_intrinsics, start_worker
+from robot.sim.protocol import serve
+from robot.sim.render_worker import camera_intrinsics
 from robot.sim.scenario import Scenario
 from robot.sim.scene import BOARD_STOWED, CAMERAS, ROBOT_PREFIX, SceneIndex, build_scene
 from robot.sim.truth import fruit_truth, robot_contacts
@@ -43,19 +42,8 @@ _EQUALITY = int(mujoco.mjtConstraint.mjCNSTR_EQUALITY)
 
 TICK = 0.001  # s, libfranka's control period
 SNAPSHOT_EVERY = 2  # physics steps between render snapshots
-CAMERA_START_TIMEOUT = 60.0  # s
 STEM_EVERY = 4  # physics steps between stem-force checks
 STEM_FILTER = 0.4  # weight of the newest stem-force sample (≈10 ms time constant)
-
-
-@dataclass
-class PublishedFrame:
-    seq: int
-    stamp: float
-    color: np.ndarray
-    depth: np.ndarray
-    instances: np.ndarray | None = None
-    labels: list[dict] | None = None
 
 
 @dataclass
@@ -87,11 +75,7 @@ class RigServer:
         self.lock = threading.Lock()  # guards sim.data between physics and channel threads
         self.running = False
         self.rates = Rates()
-        self._latest: dict[str, tuple | None] = dict.fromkeys(CAMERAS)
-        self._frame_cond = threading.Condition()
-        self._labels_wanted = dict.fromkeys(CAMERAS, 0)
-        self._pipe_lock = threading.Lock()
-        self.cameras_alive = False
+        self.cameras: CameraFeed | None = None  # started in run()
         self._steps = 0
         self._started = time.monotonic()
         self.events: list[dict] = []
@@ -124,15 +108,16 @@ class RigServer:
             self._fruit_qpos0 = {
                 a: self.data.qpos[a : a + 7].copy() for a in self.index.fruit_joint_qpos
             }
+            self.cameras = CameraFeed(self.scenario, self.intrinsics, self.model.nq, self._count)
             try:
-                self._start_cameras()  # raises (cleaned up) when they cannot start
+                self.cameras.start(self.data.qpos, float(self.data.time))  # raises, cleaned up
             except BaseException:
                 server.cleanup()
                 raise
             try:
-                channel = self._start_channel()
+                channel = serve(self.scenario.robot.host, self.scenario.robot.rig_port, self.handle)
             except BaseException:
-                self._stop_cameras()
+                self.cameras.stop()
                 server.cleanup()
                 raise
             self.running = True
@@ -151,7 +136,7 @@ class RigServer:
                 self.running = False
                 channel.shutdown()
                 channel.server_close()
-                self._stop_cameras()
+                self.cameras.stop()
                 server.cleanup()
 
     def stop(self) -> None:
@@ -224,115 +209,10 @@ class RigServer:
             log.info("fruit %d detached: stem force %.1f N", i, self._stem_force[i])
 
     def _take_snapshot(self) -> None:
-        self._state.write(self.data.qpos, float(self.data.time))
+        self.cameras.snapshot(self.data.qpos, float(self.data.time))
 
-    # ------------------------------------------------------------------ camera process
-
-    def _start_cameras(self) -> None:
-        self._camera_proc, self._camera_pipe, self._state_shm, self._frames_shm = start_worker(
-            self.scenario, self.model.nq
-        )
-        self._state = StateBuffer(self._state_shm, self.model.nq)
-        self._slots = FrameSlots(self._frames_shm, self.intrinsics)
-        self._take_snapshot()
-        self._cameras_ready = threading.Event()
-        self._camera_failure: str | None = None
-        threading.Thread(target=self._receive_frames, name="rig-frames", daemon=True).start()
-        started = self._cameras_ready.wait(CAMERA_START_TIMEOUT)
-        if started and self.cameras_alive:
-            return
-        # A rig without cameras must not say it is ready: every frame would time out.
-        self._camera_proc.join(timeout=5)
-        why = self._camera_failure or (
-            f"exit code {self._camera_proc.exitcode}"
-            if started
-            else f"it did not start within {CAMERA_START_TIMEOUT:.0f} s"
-        )
-        self._stop_cameras()
-        gl, display = os.environ.get("MUJOCO_GL", ""), os.environ.get("DISPLAY", "")
-        hint = "" if gl == "egl" else "; without a display, unset MUJOCO_GL or set it to egl"
-        raise RuntimeError(
-            f"the camera process failed to start: {why} "
-            f"(MUJOCO_GL={gl!r}, DISPLAY={display!r}{hint})"
-        )
-
-    def _stop_cameras(self) -> None:
-        with self._pipe_lock, contextlib.suppress(OSError):
-            self._camera_pipe.send(("stop",))
-        self._camera_proc.join(timeout=5)
-        if self._camera_proc.is_alive():
-            self._camera_proc.terminate()
-        for shm in (self._state_shm, self._frames_shm):
-            shm.close()
-            shm.unlink()
-
-    def _receive_frames(self) -> None:
-        while True:
-            try:
-                kind, cam, seq, payload = self._camera_pipe.recv()
-            except (EOFError, OSError):
-                if self.running:
-                    log.error(
-                        "the camera process stopped (exit code %s)", self._camera_proc.exitcode
-                    )
-                self.cameras_alive = False
-                self._cameras_ready.set()
-                with self._frame_cond:
-                    self._frame_cond.notify_all()
-                return
-            if kind == "ready":
-                self.cameras_alive = True
-                self._cameras_ready.set()
-                log.info("camera process ready")
-                continue
-            if kind == "failed":  # then the process exits, and the pipe ends
-                self._camera_failure = payload
-                continue
-            stamp, labels = payload
-            with self._frame_cond:
-                self._latest[cam] = (seq, stamp, labels)
-                self.rates.frames[cam] += 1
-                self._frame_cond.notify_all()
-
-    def _want_labels(self, cam: str, delta: int) -> None:
-        with self._pipe_lock:
-            before = self._labels_wanted[cam]
-            self._labels_wanted[cam] += delta
-            if (before > 0) != (self._labels_wanted[cam] > 0):
-                self._camera_pipe.send(("labels", cam, self._labels_wanted[cam] > 0))
-
-    def wait_frame(self, cam: str, after: int, timeout: float, labels: bool) -> PublishedFrame:
-        if cam not in CAMERAS:
-            raise ValueError(f"unknown camera {cam!r}; cameras: {', '.join(CAMERAS)}")
-        end = time.monotonic() + timeout
-        if labels:
-            self._want_labels(cam, +1)
-        try:
-            while True:
-                with self._frame_cond:
-                    latest = self._latest[cam]
-                    if latest is None or latest[0] <= after or (labels and latest[2] is None):
-                        left = end - time.monotonic()
-                        if left <= 0 or not self.cameras_alive:
-                            why = "" if self.cameras_alive else " (the camera process is down)"
-                            raise TimeoutError(f"no new {cam} frame within {timeout:.1f} s{why}")
-                        self._frame_cond.wait(left)
-                        continue
-                seq, stamp, lab = latest
-                data = self._slots.read(cam, seq)
-                if data is not None:
-                    return PublishedFrame(
-                        seq,
-                        stamp,
-                        data["color"],
-                        data["depth"],
-                        data["instances"] if lab is not None else None,
-                        lab,
-                    )
-                after = seq - 1  # overwritten while copying: take the next one
-        finally:
-            if labels:
-                self._want_labels(cam, -1)
+    def _count(self, cam: str) -> None:
+        self.rates.frames[cam] += 1
 
     # ------------------------------------------------------------------ channel
 
@@ -343,7 +223,7 @@ class RigServer:
             "uptime_s": time.monotonic() - self._started,
             "physics_hz": self.rates.physics_steps / elapsed,
             "render_hz": {c: n / elapsed for c, n in self.rates.frames.items()},
-            "cameras_alive": self.cameras_alive,
+            "cameras_alive": self.cameras.alive,
             "overruns": self.rates.overruns,
             "stems_attached": int(self.data.eq_active[self.index.stem_eq].sum()),
             "events": self.events[-50:],
@@ -363,7 +243,7 @@ class RigServer:
         if cmd == "status":
             return self.status(), {}
         if cmd == "frame":
-            f = self.wait_frame(
+            f = self.cameras.wait_frame(
                 str(req.get("camera")),
                 int(req.get("after", 0)),
                 float(req.get("timeout", 2.0)),
@@ -443,33 +323,3 @@ class RigServer:
             self._take_snapshot()
         log.info("calibration board %s", "stowed" if T_base_board is None else "placed")
         return {"T_base_board": T.tolist(), "sim_time": float(self.data.time)}
-
-    def _start_channel(self) -> socketserver.ThreadingTCPServer:
-        rig = self
-
-        class Handler(socketserver.BaseRequestHandler):
-            def handle(self) -> None:
-                self.request.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-                reader = MessageReader(self.request)
-                while True:
-                    msg = reader.read()
-                    if msg is None:
-                        return
-                    req, _ = msg
-                    try:
-                        header, blobs = rig.handle(req)
-                        send_message(self.request, {"ok": True, **header}, blobs)
-                    except (ValueError, TimeoutError, KeyError) as e:
-                        send_message(self.request, {"ok": False, "error": str(e)})
-
-        class Server(socketserver.ThreadingTCPServer):
-            daemon_threads = True
-            allow_reuse_address = True
-
-        host, port = self.scenario.robot.host, self.scenario.robot.rig_port
-        try:
-            srv = Server((host, port), Handler)
-        except OSError as e:
-            raise RuntimeError(f"cannot open the rig channel on {host}:{port}: {e}") from e
-        threading.Thread(target=srv.serve_forever, name="rig-channel", daemon=True).start()
-        return srv
