@@ -17,6 +17,8 @@ class Letterbox:
     """How an ``h``×``w`` image sits in an ``H``×``W`` input: scaled by ``r``, ``new_w``×``new_h``
     pixels, padded ``left``/``top``/``right``/``bottom`` (Ultralytics' ``auto=False``, centred)."""
 
+    h: int
+    w: int
     r: float
     new_w: int
     new_h: int
@@ -31,7 +33,15 @@ class Letterbox:
         new_w, new_h = round(w * r), round(h * r)
         dw, dh = (W - new_w) / 2, (H - new_h) / 2
         return cls(
-            r, new_w, new_h, round(dw - 0.1), round(dh - 0.1), round(dw + 0.1), round(dh + 0.1)
+            h,
+            w,
+            r,
+            new_w,
+            new_h,
+            round(dw - 0.1),
+            round(dh - 0.1),
+            round(dw + 0.1),
+            round(dh + 0.1),
         )
 
     def apply(self, image: np.ndarray) -> np.ndarray:
@@ -58,7 +68,6 @@ def letterbox(image: np.ndarray, H: int, W: int) -> tuple[np.ndarray, Letterbox]
 def decode_yolo(
     pred: np.ndarray,
     box: Letterbox,
-    image_hw: tuple[int, int],
     *,
     score_threshold: float,
     iou_threshold: float,
@@ -69,7 +78,8 @@ def decode_yolo(
     then the class scores) → ``(xyxy in image pixels, scores, class ids)``, best first: each
     box takes its best class, then ``wanted[class]`` (if given) and the score threshold
     filter, then per-class NMS, then, as Ultralytics' ``scale_boxes``, the padding removed,
-    the scale undone and the box clipped to the image; a box entirely in the padding goes."""
+    the scale undone and the box clipped to the image (``box``'s source); a box entirely in the
+    padding goes."""
     scores_all = pred[:, 4:]
     class_ids = scores_all.argmax(axis=1)
     scores = scores_all[np.arange(len(pred)), class_ids]
@@ -90,7 +100,7 @@ def decode_yolo(
     )
     idx = np.asarray(idx, dtype=int).reshape(-1)
     idx = idx[np.argsort(-scores[idx], kind="stable")][:max_detections]
-    h, w = image_hw
+    h, w = box.h, box.w
     pad = [box.left, box.top, box.left, box.top]
     xyxy = np.concatenate([xywh[idx, :2], xywh[idx, :2] + boxes[idx, 2:]], axis=1)
     xyxy = np.clip((xyxy - pad) / box.r, 0, [w, h, w, h])

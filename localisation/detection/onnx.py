@@ -193,6 +193,10 @@ class OnnxDetector:
         Returns the ``[1, 3, H, W]`` tensor (RGB/255), the scale ``r`` (input pixels per image
         pixel) and the padding ``(left, top)`` in input pixels.
         """
+        tensor, box = self._letterboxed(image)
+        return tensor, box.r, (box.left, box.top)
+
+    def _letterboxed(self, image: np.ndarray) -> tuple[np.ndarray, Letterbox]:
         image = check_image(image)
         H, W = self.input_hw
         padded, box = letterbox(image, H, W)
@@ -201,21 +205,19 @@ class OnnxDetector:
         tensor = np.empty((1, 3, H, W), dtype=self.input_dtype)
         for i, plane in enumerate(cv2.split(padded)):
             np.divide(plane, self.input_dtype(255), out=tensor[0, i], dtype=self.input_dtype)
-        return tensor, box.r, (box.left, box.top)
+        return tensor, box
 
     def detect(self, image: np.ndarray) -> list[Detection]:
         """Boxes in ``image`` (``uint8 (H, W, 3)`` RGB) in its pixels, best score first."""
-        tensor, _, _ = self.preprocess(image)
+        tensor, box = self._letterboxed(image)
         (pred,) = self.session.run(None, {self.input_name: tensor})[:1]
         if pred.ndim != 3 or pred.shape[0] != 1 or pred.shape[1] != 4 + len(self.class_names):
             raise DetectionError(
                 f"{self.model_path}: output {pred.shape} is not [1, 4+{len(self.class_names)}, N]"
             )
-        h, w = image.shape[:2]
         xyxy, scores, class_ids = decode_yolo(
             pred[0].T.astype(np.float32),
-            Letterbox.fit(h, w, *self.input_hw),
-            (h, w),
+            box,
             score_threshold=self.score_threshold,
             iou_threshold=self.iou_threshold,
             wanted=self._wanted if self.classes is not None else None,

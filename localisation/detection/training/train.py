@@ -57,30 +57,19 @@ def predict_letterboxed(model, images: list[np.ndarray], *, score_threshold=0.00
     try:
         with torch.no_grad():
             for image in images:
-                x = (
-                    torch.from_numpy(letterbox(image, IMGSZ, IMGSZ)[0])
-                    .permute(2, 0, 1)[None]
-                    .float()
-                    / 255
-                )
+                padded, box = letterbox(image, IMGSZ, IMGSZ)
+                x = torch.from_numpy(padded).permute(2, 0, 1)[None].float() / 255
                 pred = model(x)[0].numpy()
-                out.append(decode(pred, image.shape[:2], score_threshold, iou))
+                out.append(decode(pred, box, score_threshold, iou))
     finally:
         model.export = was
     return out
 
 
-def decode(pred: np.ndarray, image_hw, score_threshold: float, iou: float):
-    """``[4+nc, N]`` YOLOv8 output of an ``IMGSZ``×``IMGSZ`` letterboxed image → ``[(xyxy,
-    score)]`` in the original image after NMS, best first (as the ONNX detector decodes)."""
-    h, w = image_hw
-    xyxy, scores, _ = decode_yolo(
-        pred.T,
-        Letterbox.fit(h, w, IMGSZ, IMGSZ),
-        (h, w),
-        score_threshold=score_threshold,
-        iou_threshold=iou,
-    )
+def decode(pred: np.ndarray, box: Letterbox, score_threshold: float, iou: float):
+    """``[4+nc, N]`` YOLOv8 output of an image letterboxed as ``box`` → ``[(xyxy, score)]`` in
+    the original image after NMS, best first (as the ONNX detector decodes)."""
+    xyxy, scores, _ = decode_yolo(pred.T, box, score_threshold=score_threshold, iou_threshold=iou)
     return [(tuple(b), float(s)) for b, s in zip(xyxy.tolist(), scores, strict=True)]
 
 
