@@ -124,7 +124,6 @@ class LocaliseWorker:
         self._pool: ProcessPoolExecutor | None = None
         self._pool_lock = threading.Lock()
         self._inline_lock = threading.Lock()
-        self.restarts = 0
 
     def warm(self) -> Future:
         """Start the worker now (it takes a few seconds to import); the future gives its pid."""
@@ -133,24 +132,21 @@ class LocaliseWorker:
     async def run(self, raw: bytes) -> Reply:
         if len(raw) <= INLINE_MAX_BYTES:
             return await run_in_threadpool(self._inline, raw)
-        for attempt in (1, 2):
+        pool = self._current()
+        try:
+            future = pool.submit(_in_worker, raw)
+        except BrokenProcessPool:  # it died before this batch: the batch goes to a new one
+            self._replace(pool, "it was found dead")
             pool = self._current()
-            try:
-                future = pool.submit(_in_worker, raw)
-            except BrokenProcessPool:  # it died before this batch: the batch goes to a new one
-                self._replace(pool, "it was found dead")
-                if attempt == 2:
-                    raise
-                continue
-            try:
-                return await asyncio.wrap_future(future)
-            except BrokenProcessPool:
-                self._replace(pool, "it died while computing a batch")
-                return 503, (
-                    "the localise worker died while computing this batch (killed, or out of "
-                    "memory); a new one takes the next batch"
-                )
-        raise AssertionError("unreachable")
+            future = pool.submit(_in_worker, raw)
+        try:
+            return await asyncio.wrap_future(future)
+        except BrokenProcessPool:
+            self._replace(pool, "it died while computing a batch")
+            return 503, (
+                "the localise worker died while computing this batch (killed, or out of "
+                "memory); a new one takes the next batch"
+            )
 
     def close(self) -> None:
         with self._pool_lock:
@@ -177,6 +173,5 @@ class LocaliseWorker:
         with self._pool_lock:
             if self._pool is broken:
                 self._pool = None
-                self.restarts += 1
                 log.error("the localise worker is gone (%s); starting a new one", why)
         broken.shutdown(wait=False, cancel_futures=True)
