@@ -29,6 +29,7 @@ import contextlib
 import json
 import logging
 import multiprocessing
+import queue
 import statistics
 import sys
 import threading
@@ -49,13 +50,12 @@ def bench_stop(args: argparse.Namespace) -> dict:
     logging.getLogger("httpx2").setLevel(logging.WARNING)  # a line per request otherwise
     with _target(args) as (base, headers):
         _progress("the service is up; stops alone")
-        alone, samples = _stops(base, headers, n, "alone"), {}
-        samples["alone"] = alone.pop("samples_ms")
-        with _load(base, headers, args.localisers, args.mjpeg) as load:
+        alone, alone_ms = _stops(base, headers, n, "alone")
+        with _load(base, headers, args.localisers, args.mjpeg) as achieved:
             time.sleep(2.0)  # let the streams and the batches get going
-            loaded = _stops(base, headers, n, "under load")
-            samples["under load"] = loaded.pop("samples_ms")
-            achieved = load()
+            loaded, loaded_ms = _stops(base, headers, n, "under load")
+    if not achieved:
+        raise RuntimeError("the load process sent no figures; its log is above")
     result = {
         "benchmark": "stop",
         "machine": machine(),
@@ -65,7 +65,7 @@ def bench_stop(args: argparse.Namespace) -> dict:
     }
     _table(result)
     if args.plot:
-        plot(result, samples, args.plot)
+        plot(result, {"alone": alone_ms, "under load": loaded_ms}, args.plot)
         _progress(f"plot in {args.plot}")
     return result
 
@@ -86,7 +86,7 @@ def _target(args: argparse.Namespace):
         yield base, headers
 
 
-def _stops(base: str, headers: dict, n: int, label: str) -> dict:
+def _stops(base: str, headers: dict, n: int, label: str) -> tuple[dict, np.ndarray]:
     import httpx2 as httpx
 
     times, probes, failures = [], [], 0
@@ -114,8 +114,7 @@ def _stops(base: str, headers: dict, n: int, label: str) -> dict:
         "not_200": failures,
         "meets_target": bool(np.percentile(ms, 99) <= TARGET_P99_MS),
         "loop_probe": _figures(np.asarray(probes) * 1e3),
-        "samples_ms": ms,
-    }
+    }, ms
 
 
 def plot(result: dict, samples: dict[str, np.ndarray], path: str) -> None:
@@ -194,7 +193,7 @@ class _Load:
 def _load(base: str, headers: dict, localisers: int, mjpeg: int):
     """The load, in a process of its own: its 50-odd client threads must not share the GIL
     with the stops being timed, or the figures are the client's contention, not the service's.
-    Yields a callable that returns what the load achieved so far."""
+    Yields a dict that holds what the load achieved once the block is left."""
     ctx = multiprocessing.get_context("spawn")
     stop, ready, figures = ctx.Event(), ctx.Event(), ctx.Queue()
     proc = ctx.Process(
@@ -207,22 +206,19 @@ def _load(base: str, headers: dict, localisers: int, mjpeg: int):
     if not ready.wait(120):
         proc.kill()
         raise RuntimeError("the load did not get going within 120 s (see its log above)")
-    done: list[dict] = []
-
-    def achieved() -> dict:
-        if not done:
-            stop.set()
-            done.append(figures.get(timeout=60))
-        return done[0]
-
+    achieved: dict = {}
     try:
         yield achieved
     finally:
         stop.set()
+        try:  # the process sends its figures when told to stop, then ends its clients
+            achieved.update(figures.get(timeout=60 if proc.is_alive() else 1))
+        except queue.Empty:
+            log.error("the load process sent no figures (exit code %s)", proc.exitcode)
         proc.join(30)
         if proc.is_alive():
             proc.kill()
-        _progress(f"load stopped: {achieved() if proc.exitcode == 0 or done else 'no figures'}")
+        _progress(f"load stopped: {achieved or 'no figures'}")
 
 
 def _load_process(base, headers, localisers, mjpeg, stop, ready, figures) -> None:
