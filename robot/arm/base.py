@@ -101,6 +101,22 @@ def wait_for_rest(
         time.sleep(SETTLE_POLL_S)
 
 
+def checked_waypoints(waypoints: np.ndarray) -> np.ndarray:
+    """``waypoints`` as an (n, 7) float array, n ≥ 1, every one within the joint limits
+    (:func:`limits.check_joint_target`), else :class:`MotionRefused` naming the waypoint."""
+    path = np.asarray(waypoints, dtype=np.float64)
+    if path.ndim != 2 or path.shape[0] < 1 or path.shape[1] != limits.N_JOINTS:
+        raise MotionRefused(
+            f"a joint path needs (n, {limits.N_JOINTS}) waypoints, n ≥ 1; got shape {path.shape}"
+        )
+    for i, q in enumerate(path):
+        try:
+            limits.check_joint_target(q)
+        except limits.LimitError as e:
+            raise MotionRefused(f"joint path refused at waypoint {i + 1}/{len(path)}: {e}") from e
+    return path
+
+
 class MotionOptions(TypedDict, total=False):
     """The options every motion of an :class:`Arm` takes, as a wrapper passes them on."""
 
@@ -124,6 +140,13 @@ class Arm(Protocol):
     def state(self) -> ArmState: ...
     def move_joints(
         self, q: np.ndarray, *, dynamics_factor: float | None = None, asynchronous: bool = False
+    ) -> np.ndarray: ...
+    def move_joint_path(
+        self,
+        waypoints: np.ndarray,
+        *,
+        dynamics_factor: float | None = None,
+        asynchronous: bool = False,
     ) -> np.ndarray: ...
     def move_to_pose(
         self,

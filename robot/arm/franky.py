@@ -31,10 +31,11 @@ from robot.arm.base import (
     MotionRefused,
     MotionStopped,
     MotionTimeout,
+    checked_waypoints,
     wait_for_rest,
 )
-from robot.arm.franky_errors import arm_errors, checked_factor
-from robot.franky_link import CONNECT_TIMEOUT_S, connect_franky, franky_errors
+from robot.arm.franky_errors import arm_errors, checked_factor, hold_still
+from robot.franky_link import CONNECT_TIMEOUT_S, connect_franky
 from robot.safety import limits
 from robot.safety.estop import StopLatch
 from robot.safety.motion_checks import check_linear_path, check_tcp_target
@@ -45,7 +46,6 @@ if TYPE_CHECKING:
 
 log = logging.getLogger(__name__)
 
-STOP_HOLD_MS = 50  # ms of zero joint velocity commanded after robot.stop()
 MOTION_TIMEOUT_S = 60.0  # s of wall time a blocking motion may take before it is stopped
 
 
@@ -177,6 +177,23 @@ class FrankyArm:
         )
         return target
 
+    def move_joint_path(
+        self,
+        waypoints: np.ndarray,
+        *,
+        dynamics_factor: float | None = None,
+        asynchronous: bool = False,
+    ) -> np.ndarray:
+        """One joint motion through ``waypoints`` (n, 7), rad, stopping at each (franky's
+        ``JointWaypointMotion``, timed by franky), so each segment is the joint motion
+        :meth:`move_joints` makes; each waypoint checked, latched and preempted as there."""
+        robot, f, path = self._require(), self._franky, checked_waypoints(waypoints)
+        points, factor = [f.JointWaypoint(q) for q in path], self._factor(dynamics_factor)
+        motion = f.JointWaypointMotion(points, relative_dynamics_factor=factor)
+        action = f"joint path of {len(path)} waypoints to {np.round(path[-1], 4).tolist()} rad"
+        self._start(robot, motion, action, asynchronous)
+        return path
+
     def move_to_pose(
         self,
         T_base_tcp: np.ndarray,
@@ -284,20 +301,7 @@ class FrankyArm:
             robot.stop()
         if on_preempted is not None:
             on_preempted()
-        deadline = time.monotonic() + STOP_HOLD_MS / 1e3
-        while robot.is_in_control and time.monotonic() < deadline:
-            time.sleep(0.0005)
-        for attempt in range(2):  # the first move() may deliver the preempted motion's error
-            hold = f.JointVelocityMotion(
-                np.zeros(limits.N_JOINTS), duration=f.Duration(STOP_HOLD_MS)
-            )
-            try:
-                robot.move(hold, asynchronous=True)
-                robot.join_motion(1.0)
-                break
-            except franky_errors(f) as e:
-                if attempt:
-                    log.warning("the zero-velocity hold after stop() failed: %s", e)
+        hold_still(f, robot)
         log.info("arm stopped")
 
     def recover(self) -> bool:

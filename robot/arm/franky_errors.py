@@ -4,20 +4,26 @@ A lost link is :class:`ArmConnectionError`; a ``ControlException`` is :class:`Mo
 when a stop preempted the motion, else a reflex (a collision, a limit violation, …): then
 ``recover_from_errors()`` is called once, so the arm takes the next command, and
 :class:`ReflexError` says whether that worked; any other franky error is :class:`ArmError`.
+And the hold after a stop (:func:`hold_still`).
 """
 
 from __future__ import annotations
 
 import logging
+import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from typing import Any
+
+import numpy as np
 
 from robot.arm.base import ArmConnectionError, ArmError, MotionRefused, MotionStopped, ReflexError
 from robot.franky_link import franky_errors, is_network_error
 from robot.safety import limits
 
 log = logging.getLogger(__name__)
+
+STOP_HOLD_MS = 50  # ms of zero joint velocity commanded after robot.stop()
 
 
 @contextmanager
@@ -67,3 +73,20 @@ def checked_factor(factor: float) -> float:
         return limits.check_dynamics_factor(factor)
     except limits.LimitError as e:
         raise MotionRefused(str(e)) from e
+
+
+def hold_still(f: Any, robot: Any) -> None:
+    """After ``robot.stop()``: wait (at most :data:`STOP_HOLD_MS`) for the preempted motion to
+    end, then command zero joint velocity for :data:`STOP_HOLD_MS` so the arm holds there."""
+    deadline = time.monotonic() + STOP_HOLD_MS / 1e3
+    while robot.is_in_control and time.monotonic() < deadline:
+        time.sleep(0.0005)
+    for attempt in range(2):  # the first move() may deliver the preempted motion's error
+        hold = f.JointVelocityMotion(np.zeros(limits.N_JOINTS), duration=f.Duration(STOP_HOLD_MS))
+        try:
+            robot.move(hold, asynchronous=True)
+            robot.join_motion(1.0)
+            break
+        except franky_errors(f) as e:
+            if attempt:
+                log.warning("the zero-velocity hold after stop() failed: %s", e)

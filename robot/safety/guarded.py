@@ -16,7 +16,7 @@ from typing import Any, Unpack
 
 import numpy as np
 
-from robot.arm.base import Arm, MotionOptions, MotionRefused, MotionStopped
+from robot.arm.base import Arm, MotionOptions, MotionRefused, MotionStopped, checked_waypoints
 from robot.safety import limits
 from robot.safety.keepout import KeepOut, KeepOutError
 from robot.safety.motion_checks import LINEAR_PATH_SAMPLES, check_tcp_target, interpolate
@@ -83,5 +83,26 @@ class GuardedArm:
             self._refuse(e)
         try:
             return self.arm.move_linear(T_base_tcp, **kw)
+        except MotionRefused as e:
+            self._refuse(e)
+
+    def move_joint_path(self, waypoints: np.ndarray, **kw: Unpack[MotionOptions]) -> np.ndarray:
+        """Through ``waypoints`` (n, 7), rad: each within the limits and every segment, from
+        where the arm is, through the keep-out check (as :meth:`move_joints` checks its one)
+        before the arm is asked."""
+        self._not_stopped()
+        try:
+            path = checked_waypoints(waypoints)
+        except MotionRefused as e:
+            self._refuse(e)
+        q = self.arm.state().q
+        for i, q1 in enumerate(path):
+            try:
+                self.keepout.check_joint_path(q, q1)
+            except KeepOutError as e:
+                self._refuse(KeepOutError(f"joint path segment {i + 1}/{len(path)}: {e}"))
+            q = q1
+        try:
+            return self.arm.move_joint_path(path, **kw)
         except MotionRefused as e:
             self._refuse(e)
