@@ -18,6 +18,8 @@ import numpy as np
 from app.commands.bench.detector import bench_detector
 from app.commands.bench.machine import machine
 from app.commands.bench.perception import bench_perception
+from app.commands.bench.planning import add_arguments as add_planning_arguments
+from app.commands.bench.planning import bench_planning
 from app.commands.bench.service import add_arguments as add_service_arguments
 from app.commands.bench.service import bench_service
 from app.commands.bench.stop import add_arguments as add_stop_arguments
@@ -33,6 +35,7 @@ log = logging.getLogger(__name__)
 BENCHMARKS: dict[str, Benchmark] = {
     "detector": bench_detector,
     "perception": bench_perception,
+    "planning": bench_planning,
     "service": bench_service,
     "stop": bench_stop,
 }
@@ -287,6 +290,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--model", metavar="PATH", help="ONNX detector (default: the shipped one)")
     p.add_argument("--json", metavar="OUT", help="also write the figures to this file")
     add_stop_arguments(p)
+    add_planning_arguments(p)
     add_service_arguments(p)
     p.set_defaults(func=_run)
 
