@@ -15,10 +15,12 @@ and the whole call a hard total (:attr:`PlannerSettings.total_budget_s`): a sear
 nothing of the total is a ``timeout``, the shortcutting gets at most half of what is left, and
 the final check follows. OMPL checks its termination condition between iterations, so a
 search ends at most one iteration (a handful of segment checks) after its budget.
-The returned path is checked again, segment by segment,
-through ``segment_free`` and the joint limits (never trusting the simplifier); a path that
-fails that check is never returned. Every failure raises :class:`PlanningError` with a reason
-(:data:`REASONS`) and a message that says why.
+
+The returned path is checked again, segment by segment, through ``segment_free`` and the joint
+limits (never trusting the simplifier): when OMPL's shortcut path fails that check (seen now
+and then), the search's own path is shortcut greedily through ``segment_free`` instead and
+checked again; a path that fails the check is never returned. Every failure raises
+:class:`PlanningError` with a reason (:data:`REASONS`) and a message that says why.
 
 Franky executes the waypoints as one ``JointWaypointMotion`` that stops at each of them, so
 each straight segment is the joint motion that was checked; fewer waypoints is a faster motion,
@@ -27,6 +29,7 @@ which is why the shortcut path is not B-spline-smoothed into many small ones.
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import logging
 import time
@@ -39,7 +42,7 @@ from ompl import base as ob
 from ompl import geometric as og
 from ompl import util as ou
 
-from robot.planning.ompl_glue import SegmentValidator, q_of, state_of, waypoints_of
+from robot.planning.ompl_glue import Counted, SegmentValidator, q_of, state_of, waypoints_of
 from robot.safety import limits
 
 log = logging.getLogger(__name__)
@@ -123,6 +126,7 @@ class JointPath:
         raw_waypoints: the search's path's length before shortcutting.
         config_checks, segment_checks: calls of the validity checker's two methods.
         check_s: seconds spent inside those calls.
+        planner: which OMPL planner searched.
     """
 
     waypoints: np.ndarray
@@ -135,48 +139,12 @@ class JointPath:
     segment_checks: int
     check_s: float
     planner: str = field(default="RRTConnect")
+    shortcut_rejected: bool = False  # OMPL's shortcut failed the final check; ours was used
 
     @property
     def length_rad(self) -> float:
         """The path's length in joint space (sum of the segments' Euclidean norms), rad."""
         return float(np.linalg.norm(np.diff(self.waypoints, axis=0), axis=1).sum())
-
-
-class _Counted:
-    """The validity checker, counted and timed; an exception inside OMPL's callbacks is kept
-    (and the state treated as not free) and raised again once OMPL returns."""
-
-    def __init__(self, validity: StateValidity):
-        self.validity = validity
-        self.configs = self.segments = 0
-        self.seconds = 0.0
-        self.error: BaseException | None = None
-
-    def config_free(self, q: np.ndarray) -> bool:
-        self.configs += 1
-        t0 = time.perf_counter()
-        try:
-            return bool(self.validity.config_free(q))
-        except Exception as e:
-            self.error = self.error or e
-            return False
-        finally:
-            self.seconds += time.perf_counter() - t0
-
-    def segment_free(self, q0: np.ndarray, q1: np.ndarray) -> bool:
-        self.segments += 1
-        t0 = time.perf_counter()
-        try:
-            return bool(self.validity.segment_free(q0, q1))
-        except Exception as e:
-            self.error = self.error or e
-            return False
-        finally:
-            self.seconds += time.perf_counter() - t0
-
-    def raise_kept(self) -> None:
-        if self.error is not None:
-            raise self.error
 
 
 class JointPlanner:
@@ -194,7 +162,7 @@ class JointPlanner:
         t0 = time.perf_counter()
         s = self.settings
         start, goal = self._in_limits(q_start, "start"), self._in_limits(q_goal, "goal")
-        counted = _Counted(self.validity)
+        counted = Counted(self.validity.config_free, self.validity.segment_free)
         for q, name in ((start, "start"), (goal, "goal")):
             free = counted.config_free(q)
             counted.raise_kept()
@@ -216,15 +184,30 @@ class JointPlanner:
         path = self._shortcut(raw, si, counted, min(s.simplify_budget_s, 0.5 * left))
         simplify_s = time.perf_counter() - t1
         waypoints = waypoints_of(path)
-        if not self._valid(waypoints, counted):
-            log.warning("the shortcut path failed its final check; trying the search's path")
-            waypoints = waypoints_of(raw)
+        rejected = not self._valid(waypoints, counted)
+        if rejected:  # seen on RRT-Connect's paths now and then (OMPL's partial shortcuts)
+            log.info("the shortcut path failed its final check; shortcutting the search's own")
+            waypoints = self._greedy(waypoints_of(raw), counted)
             if not self._valid(waypoints, counted):
                 raise PlanningError(
-                    "the planned path failed its final segment-by-segment check",
-                    reason="path",
+                    "the planned path failed its final segment-by-segment check", reason="path"
                 )
-        return self._result(waypoints, False, solve_s, simplify_s, t0, raw.getStateCount(), counted)
+        result = self._result(
+            waypoints, False, solve_s, simplify_s, t0, raw.getStateCount(), counted
+        )
+        return dataclasses.replace(result, shortcut_rejected=rejected)
+
+    def _greedy(self, waypoints: np.ndarray, counted: Counted) -> np.ndarray:
+        """From each vertex kept, on to the farthest later one a free segment reaches."""
+        out, i = [waypoints[0]], 0
+        while i < len(waypoints) - 1:
+            j = len(waypoints) - 1
+            while j > i + 1 and not counted.segment_free(waypoints[i], waypoints[j]):
+                j -= 1
+            out.append(waypoints[j])
+            i = j
+        counted.raise_kept()
+        return np.stack(out)
 
     def _in_limits(self, q: np.ndarray, name: str) -> np.ndarray:
         try:
@@ -234,7 +217,7 @@ class JointPlanner:
         return q
 
     def _search(
-        self, start: np.ndarray, goal: np.ndarray, counted: _Counted, t0: float
+        self, start: np.ndarray, goal: np.ndarray, counted: Counted, t0: float
     ) -> tuple[Any, Any, float]:
         s = self.settings
         space = ob.RealVectorStateSpace(limits.N_JOINTS)
@@ -267,7 +250,7 @@ class JointPlanner:
             )
         return og.PathGeometric(setup.getSolutionPath()), si, solve_s
 
-    def _shortcut(self, raw: Any, si: Any, counted: _Counted, budget_s: float) -> Any:
+    def _shortcut(self, raw: Any, si: Any, counted: Counted, budget_s: float) -> Any:
         """Shortcut ``raw`` with OMPL's PathSimplifier until :data:`QUIET_ROUNDS` rounds change
         nothing or ``budget_s`` is spent. A round drops vertices, tries partial shortcuts and
         drops the vertices left on a free line (beside rope shortcutting on the benchmark's
@@ -298,7 +281,7 @@ class JointPlanner:
             quiet = 0 if changed else quiet + 1
         return path
 
-    def _valid(self, waypoints: np.ndarray, counted: _Counted) -> bool:
+    def _valid(self, waypoints: np.ndarray, counted: Counted) -> bool:
         """Every waypoint within the limits and every segment free (the final check)."""
         inside = np.all((waypoints >= self.lower - 1e-9) & (waypoints <= self.upper + 1e-9))
         ok = bool(inside) and all(
@@ -315,7 +298,7 @@ class JointPlanner:
         simplify_s: float,
         t0: float,
         raw: int,
-        counted: _Counted,
+        counted: Counted,
     ) -> JointPath:
         total = time.perf_counter() - t0
         if total > self.settings.total_budget_s:

@@ -62,6 +62,7 @@ class SphereValidity:
         self.obstacle_radius = np.broadcast_to(
             np.asarray(obstacle_radius, np.float64), (len(self.obstacles),)
         ).copy()
+        self._obstacle_sq = np.einsum("ij,ij->i", self.obstacles, self.obstacles)
         self.margin = margin
         self.max_step_rad = max_step_rad
         self.configs_checked = 0  # configurations evaluated (a segment's samples included)
@@ -99,12 +100,21 @@ class SphereValidity:
         """``centres`` (K, S, 3): every sphere clear of the zones and the obstacles."""
         flat, radii = centres.reshape(-1, 3), np.tile(self.radii, len(centres))
         for zone in self.zones:
+            # outside the cylinder's radius by the margin: clear whatever the height (the
+            # clearance is at least the radial distance there); else the zone's own check
+            radial = np.hypot(flat[:, 0] - zone.x, flat[:, 1] - zone.y) - zone.radius
+            if np.all(radial - radii >= self.zone_margin):
+                continue
             if np.any(zone.clearance(flat) - radii < self.zone_margin):
                 return False
         if len(self.obstacles):
-            d = np.linalg.norm(flat[:, None, :] - self.obstacles[None, :, :], axis=2)
-            gap = d - radii[:, None] - self.obstacle_radius[None, :]
-            if np.any(gap < self.margin):
+            d2 = (
+                np.einsum("ij,ij->i", flat, flat)[:, None]
+                + self._obstacle_sq[None, :]
+                - 2.0 * flat @ self.obstacles.T
+            )
+            reach = radii[:, None] + self.obstacle_radius[None, :] + self.margin
+            if np.any(d2 < reach * reach):
                 return False
         return True
 
@@ -146,15 +156,15 @@ class BatchFK:
             raise ValueError("the batched FK disagrees with pinocchio's")
 
     def __call__(self, qs: np.ndarray) -> dict[str, np.ndarray]:
-        k = len(qs)
         c, s = np.cos(qs), np.sin(qs)
-        T = np.broadcast_to(np.eye(4), (k, 4, 4)).copy()
+        T = np.broadcast_to(np.eye(4), (len(qs), 4, 4))
         per_joint = []
         for j, M in enumerate(self._joints):
-            Rz = np.zeros((k, 4, 4))
-            Rz[:, 0, 0], Rz[:, 0, 1], Rz[:, 1, 0], Rz[:, 1, 1] = c[:, j], -s[:, j], s[:, j], c[:, j]
-            Rz[:, 2, 2] = Rz[:, 3, 3] = 1.0
-            T = T @ M @ Rz
+            A = T @ M  # then turned about its z: only the first two columns change
+            T = A.copy()
+            cj, sj = c[:, j, None], s[:, j, None]
+            T[:, :, 0] = cj * A[:, :, 0] + sj * A[:, :, 1]
+            T[:, :, 1] = cj * A[:, :, 1] - sj * A[:, :, 0]
             per_joint.append(T)
         return {n: per_joint[j - 1] @ P for n, (j, P) in self._frames.items()}
 
