@@ -65,9 +65,9 @@ class SegmentValidator(ob.MotionValidator):
 
 
 def seed_planner(seed: int) -> None:
-    """Seed OMPL's random numbers (once per process, before the first plan, for repeatable
-    benchmarks)."""
-    ou.RNG.setSeed(int(seed))
+    """Seed OMPL's random numbers with ``seed`` ≥ 0 (OMPL's seeds start at 1: it gets
+    ``seed + 1``); once per process, before the first plan, for repeatable benchmarks."""
+    ou.RNG.setSeed(int(seed) + 1)
 
 
 def q_of(state: Any) -> np.ndarray:

@@ -9,10 +9,11 @@ step per configuration or per segment. A segment is checked at samples (not cont
 at least :data:`robot.safety.keepout.JOINT_PATH_SAMPLES` of them, at the same fractions of the
 segment as :meth:`KeepOut.check_joint_path`, so a segment free here passes that check too, and
 more where a joint moves further than ``max_step_rad`` between samples. Between two samples a
-point of the arm moves at most ``max_step_rad`` × its distance from each joint axis summed over
-the joints (about 2 m·rad for the FR3 at most, 80 mm at the default 0.04 rad; the keep-out check
-samples 24 per segment, 0.08 rad apart on a 2 rad move): this checker is sampled,
-the bound is stated, not proven away; the whole-robot checker is the continuous one.
+point of the arm moves at most ``max_step_rad`` × Σᵢ rᵢ, rᵢ the farthest the arm reaches from
+joint i's axis (Σ ≈ 4 m for the FR3: up to 160 mm at the default 0.04 rad when every joint
+moves a full step, far less in practice; the keep-out check's 24 samples of a 2 rad move are
+twice as far apart). So this checker is sampled and its bound loose, stated, not proven away;
+the whole-robot checker is to be the continuous one.
 """
 
 from __future__ import annotations
