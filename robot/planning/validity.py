@@ -146,7 +146,13 @@ class BatchFK:
         for j in range(1, model.njoints):
             if model.joints[j].shortname() != "JointModelRZ":
                 raise ValueError(f"joint {model.names[j]} does not turn about z")
-        self._joints = [model.jointPlacements[j].homogeneous for j in range(1, model.njoints)]
+        # M · Rz(q) = cos q · (M P) + sin q · (M Q) + M R, with M the joint's placement
+        P, Q, R = np.diag([1.0, 1.0, 0, 0]), np.zeros((4, 4)), np.diag([0, 0, 1.0, 1.0])
+        Q[0, 1], Q[1, 0] = -1.0, 1.0
+        self._joints = []
+        for j in range(1, model.njoints):
+            M = model.jointPlacements[j].homogeneous
+            self._joints.append((M @ P, M @ Q, M @ R))
         self._frames = {}
         for name in frames:
             f = model.frames[model.getFrameId(name)]
@@ -157,15 +163,12 @@ class BatchFK:
             raise ValueError("the batched FK disagrees with pinocchio's")
 
     def __call__(self, qs: np.ndarray) -> dict[str, np.ndarray]:
-        c, s = np.cos(qs), np.sin(qs)
-        T = np.broadcast_to(np.eye(4), (len(qs), 4, 4))
+        c, s = np.cos(qs)[:, :, None, None], np.sin(qs)[:, :, None, None]
+        T = None
         per_joint = []
-        for j, M in enumerate(self._joints):
-            A = T @ M  # then turned about its z: only the first two columns change
-            T = A.copy()
-            cj, sj = c[:, j, None], s[:, j, None]
-            T[:, :, 0] = cj * A[:, :, 0] + sj * A[:, :, 1]
-            T[:, :, 1] = cj * A[:, :, 1] - sj * A[:, :, 0]
+        for j, (MP, MQ, MR) in enumerate(self._joints):
+            local = c[:, j] * MP + s[:, j] * MQ + MR
+            T = local if T is None else T @ local
             per_joint.append(T)
         return {n: per_joint[j - 1] @ P for n, (j, P) in self._frames.items()}
 
