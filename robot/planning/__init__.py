@@ -1,1 +1,2 @@
-"""Where the arm goes: grasp poses and the views it takes of a fruit."""
+"""Where the arm goes: grasp poses, the views it takes of a fruit, and joint paths where a
+straight joint move is not free (:mod:`robot.planning.joint_planner`)."""
