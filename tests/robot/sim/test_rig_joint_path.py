@@ -25,7 +25,11 @@ WAYPOINTS = np.stack(
         Q_PARK + [0.5, 0.0, 0.0, 0.3, 0.0, 0.0, 0.0],
     ]
 )
-PASSED_WITHIN = 0.01  # rad: franky stops at each waypoint, so the arm comes this close
+# rad: franky's trajectory stops at each waypoint, and franky-sim's arm tracks it within
+# ~0.02 rad (robot.arm.base: a motion ends with up to 0.02 rad still to settle; seen 0.0104
+# here). Skipping a waypoint (straight from the one before to the one after) misses it by
+# 0.6 rad.
+PASSED_WITHIN = 0.03
 
 
 @pytest.fixture(scope="module")
