@@ -7,6 +7,7 @@
 #   offscreen on the CPU (MUJOCO_GL=egl).
 # - Chromium and its WebDriver, headless: the dashboard's browser test
 #   (tests/app/service/test_dashboard_live.py) drives the real page with selenium.
+# - Mosquitto: the MQTT tests (tests/app/service/test_mqtt*.py) run a real broker.
 # real:
 # - libusb-1.0: pyrealsense2 (the realsense extra) loads it to reach the cameras.
 set -euo pipefail
@@ -21,6 +22,7 @@ dev)
     ldconfig -p | grep -q 'libOpenGL.so.0' || missing+=(libopengl0)
     command -v chromium >/dev/null || missing+=(chromium)
     command -v chromedriver >/dev/null || missing+=(chromium-driver)
+    [ -x /usr/sbin/mosquitto ] || missing+=(mosquitto)
     ;;
 real)
     ldconfig -p | grep -q 'libusb-1.0.so.0' || missing+=(libusb-1.0-0)
