@@ -2,8 +2,7 @@
 
 Routers get it as a dependency (``app.service.api.deps.RuntimeDep``) and never reach into globals.
 :meth:`Runtime.start` opens everything in order on one :class:`contextlib.ExitStack` and
-:meth:`Runtime.stop` closes it in reverse (loops, cell, the rig process this service started,
-the store).
+:meth:`Runtime.stop` closes it in reverse (loops, cell, own rig process, MQTT link, store).
 
 Harvest jobs (:class:`~app.service.harvest_jobs.JobManager`, on a cell with a bin) hold
 :attr:`motion_lock` while they move the arm, so ``POST /home`` refuses meanwhile;
@@ -29,6 +28,7 @@ import numpy as np
 
 from app import __version__
 from app.service.events import EventBus
+from app.service.mqtt import MqttLink, start_link
 from app.service.open_cell import CalibrationInfo, CellSite, open_cell
 from app.service.perception import PerceptionLoop
 from app.service.settings import Settings
@@ -76,6 +76,7 @@ class Runtime:
         )
         self.calibration_id: int | None = None
         self.events = EventBus()
+        self.mqtt: MqttLink | None = None  # the farm's broker, when settings.mqtt_url is set
         self.methods = MethodRegistry(settings.models_dir, settings.methods)
         self.perception: PerceptionLoop | None = None
         self.telemetry: TelemetryLoop | None = None
@@ -135,6 +136,7 @@ class Runtime:
             settings=s.describe(),
         )
         self._stack.callback(self.store.end_session, self.session_id)
+        self.mqtt = start_link(self, self._stack)  # before close_interrupted: it stores outcomes
         self.store.close_interrupted(self.session_id)
         for name in self.methods.untrained_enabled():
             log.warning("method %s is enabled but not trained: its estimates say so", name)
@@ -235,7 +237,7 @@ class Runtime:
 
     def problems(self) -> list[str]:
         """What is wrong now (empty when all is well); ``/health`` is degraded when not empty."""
-        out = []
+        out = self.mqtt.problems() if self.mqtt is not None else []
         if self.cell is None:
             return out if self.settings.rig == "none" else ["the cell is not open"]
         proc = self.site.process if self.site is not None else None

@@ -9,10 +9,12 @@ non-loopback host without an operator token (see :meth:`Settings.check_exposure`
 from __future__ import annotations
 
 import ipaddress
+import socket
 from pathlib import Path
 from typing import Annotated, Literal
+from urllib.parse import urlsplit
 
-from pydantic import Field, field_validator, model_validator
+from pydantic import Field, SecretStr, field_validator, model_validator
 from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 
 from localisation.detection.onnx import DEFAULT_MODEL
@@ -140,6 +142,26 @@ class Settings(BaseSettings):
         ge=0,
         description="free space a recording leaves on its disk: below it, recording stops",
     )
+    # The farm's MQTT link (app/service/mqtt, docs/mqtt.md): off while mqtt_url is None.
+    # cell_id: the farm's cell identity (issue 22's store part owns it; here only as the topics
+    # need it, the same field).
+    cell_id: str = Field(
+        default_factory=socket.gethostname, description="this cell's name in the farm"
+    )
+    mqtt_url: str | None = Field(
+        None, description="the broker: mqtt://host[:1883] or mqtts://host[:8883] (TLS); None: off"
+    )
+    mqtt_username: str | None = Field(None, description="the broker's user for this cell")
+    mqtt_password: SecretStr | None = Field(None, repr=False)
+    mqtt_tls_ca: Path | None = Field(None, description="mqtts: the CA file (default: system's)")
+    mqtt_telemetry_hz: float = Field(1.0, gt=0.0, le=2.0, description="telemetry messages, Hz")
+    mqtt_keepalive_s: int = Field(15, ge=5, le=600, description="the last will fires after 1.5×")
+    mqtt_outbox: Path = Field(
+        Path("data/mqtt-outbox.db"), description="attempts not yet acknowledged by the broker"
+    )
+    mqtt_outbox_max: int = Field(
+        100_000, ge=10, le=10_000_000, description="attempts the outbox holds (full: /health)"
+    )
 
     @field_validator(
         "viewer_tokens",
@@ -211,6 +233,28 @@ class Settings(BaseSettings):
             )
         return host
 
+    @field_validator("cell_id")
+    @classmethod
+    def _topic_safe(cls, cell: str) -> str:
+        if not cell or any(c in cell for c in "/+#\0") or len(cell) > 64:
+            raise ValueError(f"cell_id {cell!r}: 1-64 characters, none of / + # (MQTT topics)")
+        return cell
+
+    @field_validator("mqtt_url")
+    @classmethod
+    def _broker_url(cls, url: str | None) -> str | None:
+        if url is not None:
+            parts = urlsplit(url)
+            if parts.scheme not in ("mqtt", "mqtts") or not parts.hostname:
+                raise ValueError(f"mqtt_url {url!r}: mqtt://host[:port] or mqtts://host[:port]")
+            parts.port  # noqa: B018 (raises ValueError on a bad port)
+            if parts.username or parts.password:
+                raise ValueError(
+                    "mqtt_url holds credentials: give them as PICKPOINT_MQTT_USERNAME and "
+                    "PICKPOINT_MQTT_PASSWORD (the URL is stored with the session's settings)"
+                )
+        return url
+
     @model_validator(mode="after")
     def _real_needs_hardware(self) -> Settings:
         if self.rig == "real":
@@ -239,7 +283,9 @@ class Settings(BaseSettings):
 
     def describe(self) -> dict:
         """The settings a person may see (no tokens)."""
-        return self.model_dump(mode="json", exclude={"viewer_tokens", "operator_tokens"})
+        return self.model_dump(
+            mode="json", exclude={"viewer_tokens", "operator_tokens", "mqtt_password"}
+        )
 
 
 def is_loopback(host: str) -> bool:

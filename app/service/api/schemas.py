@@ -55,6 +55,10 @@ class Health(BaseModel):
     uptime_s: float
     session_id: int | None
     problems: list[str] = Field(description="why the status is degraded (empty when ok)")
+    mqtt: dict[str, Any] | None = Field(
+        None,
+        description="the farm's MQTT link (docs/mqtt.md); None when PICKPOINT_MQTT_URL is unset",
+    )
 
 
 class Robot(BaseModel):

@@ -39,6 +39,7 @@ async def health(runtime: RuntimeDep) -> Health:
         uptime_s=round(time.time() - (runtime.started_at or time.time()), 1),
         session_id=runtime.session_id,
         problems=problems,
+        mqtt=runtime.mqtt.health() if runtime.mqtt is not None else None,
     )
 
 
