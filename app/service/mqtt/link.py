@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import sqlite3
 import threading
 import time
 from typing import Any, Protocol
@@ -32,7 +33,7 @@ from urllib.parse import urlsplit
 
 import paho.mqtt.client as paho
 
-from app.service.events import EventBus, to_json
+from app.service.events import EventBus
 from app.service.mqtt import topics
 from app.service.mqtt.capture import StoredAttempts
 from app.service.mqtt.outbox import Outbox
@@ -206,8 +207,12 @@ class MqttLink:
 
     def _on_event(self, kind: str, data: Any) -> None:
         if self.connected.is_set():
-            body = to_json({"cell": self.cell, "time": time.time(), "type": kind, "data": data})
-            self.client.publish(self.topics.events, body.encode(), qos=0)
+            try:
+                body = topics.event_message(self.cell, kind, data)
+            except (TypeError, ValueError) as e:  # e.g. a NaN: JSON has none
+                log.warning("mqtt: event %s not published: %s", kind, e)
+                return
+            self.client.publish(self.topics.events, body, qos=0)
 
     # ------------------------------------------------------------------ the sender
 
@@ -254,12 +259,19 @@ def _acked(info: paho.MQTTMessageInfo) -> bool:
         return False
 
 
+class OutboxError(RuntimeError):
+    """The outbox file cannot be opened (the service does not start without it)."""
+
+
 def start_link(service: Service, stack: contextlib.ExitStack) -> MqttLink | None:
     """The link when ``settings.mqtt_url`` is set (closed by ``stack``), else None."""
     s = service.settings
     if s.mqtt_url is None:
         return None
-    outbox = Outbox(s.mqtt_outbox, s.mqtt_outbox_max)
+    try:
+        outbox = Outbox(s.mqtt_outbox, s.mqtt_outbox_max)
+    except (OSError, sqlite3.Error) as e:
+        raise OutboxError(f"PICKPOINT_MQTT_OUTBOX {s.mqtt_outbox}: cannot open it: {e}") from e
     stack.callback(outbox.close)  # if the link cannot be built; closing twice is harmless
     link = MqttLink(s, service, outbox)
     link.start()

@@ -98,6 +98,13 @@ def status_message(cell: str, state: str, **extra: Any) -> bytes:
     ).encode()
 
 
+def event_message(cell: str, kind: str, data: Any) -> bytes:
+    """One of the service's events (``harvest.*``, ``arm.*``, ``model.*``), as on the bus."""
+    return to_json(
+        {"schema": SCHEMA, "cell": cell, "time": time.time(), "type": kind, "data": data}
+    ).encode()
+
+
 def telemetry_message(cell: str, service: Telemetry, queued: int) -> bytes:
     """The harvest state, the robot's TCP (m, base frame), joints (rad) and hand (m), the
     perception rate (Hz), the fruits seen, the health and the attempts waiting to be sent."""
