@@ -86,7 +86,7 @@ def attempt_body(cell: str, row: dict[str, Any]) -> bytes:
 
 def attempt_message(seq: int, body: bytes) -> bytes:
     """The published attempt: the outbox's body with its sequence number, ``seq``, which grows
-    by one or more with each attempt this cell queues (it survives restarts with the outbox)."""
+    by one with each attempt this cell queues (it survives restarts with the outbox)."""
     return to_json({"seq": seq, **json.loads(body)}).encode()
 
 
