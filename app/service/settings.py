@@ -162,6 +162,11 @@ class Settings(BaseSettings):
     mqtt_outbox_max: int = Field(
         100_000, ge=10, le=10_000_000, description="attempts the outbox holds (full: /health)"
     )
+    mqtt_commands: bool = Field(
+        False,
+        description="obey pickpoint/<cell>/commands/stop (as POST /stop); needs the broker's "
+        "credentials, and its ACL must limit who may publish there",
+    )
 
     @field_validator(
         "viewer_tokens",
@@ -265,6 +270,15 @@ class Settings(BaseSettings):
             ]
             if missing:
                 raise ValueError(f"rig 'real' needs {', '.join(missing)}")
+        return self
+
+    @model_validator(mode="after")
+    def _commands_need_login(self) -> Settings:
+        if self.mqtt_commands and not (self.mqtt_url and self.mqtt_username and self.mqtt_password):
+            raise ValueError(
+                "mqtt_commands needs PICKPOINT_MQTT_URL, PICKPOINT_MQTT_USERNAME and "
+                "PICKPOINT_MQTT_PASSWORD: commands come only through a broker that authenticates"
+            )
         return self
 
     @property

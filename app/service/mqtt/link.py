@@ -17,8 +17,8 @@ A message whose PUBACK is lost with its connection is sent again by paho on reco
 (flagged DUP); one not acknowledged within ``RESEND_AFTER_S`` while connected is published
 again. Either way a consumer may see an attempt twice, with the same id, and must drop the
 second (the broker's QoS 1 is at least once). :meth:`MqttLink.close` publishes the retained
-``offline`` (a clean shutdown) and disconnects. No topic is subscribed: the cell takes no
-command over MQTT.
+``offline`` (a clean shutdown) and disconnects. No topic is subscribed unless
+``settings.mqtt_commands`` is on: then the stop command (:mod:`app.service.mqtt.commands`).
 """
 
 from __future__ import annotations
@@ -36,6 +36,7 @@ import paho.mqtt.client as paho
 from app.service.events import EventBus
 from app.service.mqtt import topics
 from app.service.mqtt.capture import StoredAttempts
+from app.service.mqtt.commands import Commands, Stoppable
 from app.service.mqtt.outbox import Outbox
 from app.service.settings import Settings
 from app.service.store import Store
@@ -48,7 +49,7 @@ RESEND_AFTER_S = 30.0
 IDLE_WAIT_S = 0.2
 
 
-class Service(topics.Telemetry, Protocol):
+class Service(topics.Telemetry, Stoppable, Protocol):
     """What the link needs of the service (the runtime)."""
 
     settings: Settings
@@ -76,6 +77,9 @@ class MqttLink:
         self._period = 1.0 / settings.mqtt_telemetry_hz
         self.thread = Supervised("mqtt", self._send)
         self.stored = StoredAttempts(service.store.engine, self._queue)
+        self.commands = (
+            Commands(self.cell, service, service.events.publish) if settings.mqtt_commands else None
+        )
 
     def _client(self) -> paho.Client:
         s = self.settings
@@ -161,6 +165,7 @@ class MqttLink:
             "resent": self.resent,
             "refused": self.outbox.refused_total,
             "last_error": self.last_error,
+            "commands": "stop" if self.commands is not None else None,
         }
 
     # ------------------------------------------------------------------ the store's side
@@ -185,6 +190,8 @@ class MqttLink:
             return
         online = topics.status_message(self.cell, "online", harvest=self.service.harvest_state())
         client.publish(self.topics.status, online, qos=1, retain=True)
+        if self.commands is not None:
+            self.commands.subscribe(client)
         self.connected_since, self.last_error = time.time(), None
         self.connected.set()
         self._wake.set()

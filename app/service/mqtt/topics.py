@@ -9,7 +9,8 @@ built). The topics of a cell ``<cell>`` (``settings.cell_id``):
   shutdown, and ``offline`` as the broker's last will when the cell vanishes
   (:func:`status_message`);
 - ``pickpoint/<cell>/telemetry``: QoS 0, at most ``mqtt_telemetry_hz`` (:func:`telemetry_message`);
-- ``pickpoint/<cell>/events``: QoS 0, the service's events but telemetry, best effort.
+- ``pickpoint/<cell>/events``: QoS 0, the service's events but telemetry, best effort;
+- ``pickpoint/<cell>/commands/stop``: subscribed only with ``mqtt_commands`` (:mod:`.commands`).
 """
 
 from __future__ import annotations
@@ -48,6 +49,10 @@ class Topics:
     @property
     def events(self) -> str:
         return f"{PREFIX}/{self.cell}/events"
+
+    @property
+    def stop(self) -> str:
+        return f"{PREFIX}/{self.cell}/commands/stop"
 
 
 class Telemetry(Protocol):
