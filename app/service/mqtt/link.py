@@ -10,7 +10,8 @@ connects and starts the sender. The link's parts:
   broker holds the retained ``offline`` last will for when the cell vanishes;
 - the sender (:class:`~app.service.supervisor.Supervised` thread ``mqtt``, restarted when it
   fails) publishes the outbox's oldest message with QoS 1, one at a time so that the order
-  holds, deletes it on PUBACK, and publishes telemetry (QoS 0) at ``mqtt_telemetry_hz``;
+  holds, deletes it on PUBACK, and publishes telemetry (QoS 0) at ``mqtt_telemetry_hz``; every
+  ``WATCH_S`` it starts paho's network thread again if that has ended;
 - the event bus's events but telemetry go to ``events`` (QoS 0) while connected.
 
 A message whose PUBACK is lost with its connection is sent again by paho on reconnecting
@@ -46,6 +47,7 @@ log = logging.getLogger(__name__)
 
 RECONNECT_MAX_S = 8
 RESEND_AFTER_S = 30.0
+WATCH_S = 1.0
 IDLE_WAIT_S = 0.2
 
 
@@ -72,6 +74,7 @@ class MqttLink:
         self.resent = 0  # attempts published again (no PUBACK in time)
         self.unqueued = 0  # attempts the outbox could not take (its disk failed): see problems
         self.last_error: str | None = None
+        self.network_restarts = 0  # paho's network thread found ended and started again
         self.connected_since: float | None = None
         self._wake = threading.Event()
         self._period = 1.0 / settings.mqtt_telemetry_hz
@@ -163,6 +166,7 @@ class MqttLink:
             "outbox_max": self.outbox.max_messages,
             "sent": self.sent,
             "resent": self.resent,
+            "network_restarts": self.network_restarts,
             "refused": self.outbox.refused_total,
             "last_error": self.last_error,
             "commands": "stop" if self.commands is not None else None,
@@ -225,9 +229,14 @@ class MqttLink:
 
     def _send(self, stop: threading.Event) -> None:
         inflight: tuple[int, paho.MQTTMessageInfo, float] | None = None
-        next_telemetry = time.monotonic()
+        next_telemetry = next_watch = time.monotonic()
         while not stop.is_set():
             now = time.monotonic()
+            if now >= next_watch:  # paho's network thread is not supervised: watch it here
+                next_watch = now + WATCH_S
+                if self.client.loop_start() == paho.MQTT_ERR_SUCCESS:  # it had ended: again
+                    self.network_restarts += 1
+                    log.error("mqtt: paho's network thread had ended; started again")
             up = self.connected.is_set()
             if up and now >= next_telemetry:
                 body = topics.telemetry_message(self.cell, self.service, len(self.outbox))

@@ -106,6 +106,24 @@ def test_every_stored_attempt_arrives_exactly_once_with_its_id_and_sequence(tmp_
         heard.close()
 
 
+def test_the_network_thread_ended_is_started_again_and_sends(tmp_path, mosquitto):
+    heard = Listener(mosquitto, f"pickpoint/{CELL}/attempts")
+    try:
+        with service(tmp_path, mosquitto.url) as client:
+            link = client.app.state.runtime.mqtt
+            heard.wait("connected", lambda: link.connected.is_set())
+            link.client.loop_stop()  # as if paho's thread had died
+            (kept,) = store_attempts(client.app.state.runtime, 1)
+            heard.wait("the attempt", lambda: heard.on("attempts"), 10)
+            assert heard.on("attempts")[0]["id"] == f"{CELL}:{kept}"
+            done = heard.wait(  # its PUBACK needs the network thread: the sender restarts it
+                "the PUBACK", lambda: health(client)["mqtt"]["queued"] == 0 or None, 10
+            )
+            assert done and health(client)["mqtt"]["network_restarts"] == 1
+    finally:
+        heard.close()
+
+
 def test_a_rolled_back_attempt_is_not_published(tmp_path, mosquitto):
     heard = Listener(mosquitto, f"pickpoint/{CELL}/attempts")
     try:
