@@ -48,6 +48,23 @@ NO_CELL = {503: problem("no cell, or it has not produced a result yet")}
 # ---------------------------------------------------------------------------- health, state
 
 
+class MqttLink(BaseModel):
+    """The farm's MQTT link as ``/health`` shows it (app/service/mqtt/link.py)."""
+
+    connected: bool
+    broker: str = Field(description="host:port")
+    cell: str
+    queued: int = Field(description="attempts in the outbox, waiting for the broker's PUBACK")
+    oldest_queued_s: float | None = Field(description="how long the oldest has waited, s")
+    outbox_max: int
+    sent: int = Field(description="attempts acknowledged by the broker since the start")
+    resent: int = Field(description="attempts published again for want of a PUBACK")
+    network_restarts: int
+    refused: int = Field(description="attempts a full outbox refused, ever (kept in the file)")
+    last_error: str | None
+    commands: Literal["stop"] | None = Field(description="the commands obeyed; null: none")
+
+
 class Health(BaseModel):
     status: Literal["ok", "degraded"]
     rig: Literal["sim", "real", "none"]
@@ -55,9 +72,8 @@ class Health(BaseModel):
     uptime_s: float
     session_id: int | None
     problems: list[str] = Field(description="why the status is degraded (empty when ok)")
-    mqtt: dict[str, Any] | None = Field(
-        None,
-        description="the farm's MQTT link (docs/mqtt.md); None when PICKPOINT_MQTT_URL is unset",
+    mqtt: MqttLink | None = Field(
+        None, description="the farm's MQTT link (docs/mqtt.md); null without PICKPOINT_MQTT_URL"
     )
 
 
