@@ -15,7 +15,7 @@ import logging
 from collections.abc import Callable
 from typing import Any
 
-from sqlalchemy import Engine, event, inspect
+from sqlalchemy import Engine, event, inspect, select
 from sqlalchemy.orm import Session, UOWTransaction
 
 from app.service.store.models import Attempt
@@ -56,8 +56,7 @@ class StoredAttempts:
             state = inspect(obj)
             if obj in session.dirty and not state.attrs.outcome.history.has_changes():
                 continue  # its outcome was final already: published then
-            row = {a.key: getattr(obj, a.key) for a in state.mapper.column_attrs}
-            session.info.setdefault(self._key, {})[obj.id] = row
+            session.info.setdefault(self._key, {})[obj.id] = columns(obj)
 
     def _committed(self, session: Session) -> None:
         rows = session.info.pop(self._key, None) if self._ours(session) else None
@@ -66,3 +65,15 @@ class StoredAttempts:
 
     def _rolled_back(self, session: Session) -> None:
         session.info.pop(self._key, None)
+
+
+def columns(attempt: Attempt) -> dict[str, Any]:
+    """An attempt's columns, by name."""
+    return {a.key: getattr(attempt, a.key) for a in inspect(attempt).mapper.column_attrs}
+
+
+def final_attempts(engine: Engine, session_id: int) -> list[dict[str, Any]]:
+    """The attempts of the store's session ``session_id`` with a final outcome, by id."""
+    q = select(Attempt).where(Attempt.session_id == session_id, Attempt.outcome.not_in(NOT_FINAL))
+    with Session(engine) as s:
+        return [columns(a) for a in s.scalars(q.order_by(Attempt.id))]

@@ -3,7 +3,8 @@
 :func:`start_link` (from the runtime, when ``settings.mqtt_url`` is set) opens the outbox,
 starts watching the store (:class:`~app.service.mqtt.capture.StoredAttempts`: every attempt
 whose final outcome is committed is put in the outbox, fsynced, before anything is sent),
-connects and starts the sender. The link's parts:
+queues what the last run stored but did not queue (:meth:`MqttLink.recover`), connects and
+starts the sender. The link's parts:
 
 - paho's network thread connects, reconnects with a backoff (1 s doubling to
   ``RECONNECT_MAX_S``), and on each connection publishes the retained ``online`` status; the
@@ -36,7 +37,7 @@ import paho.mqtt.client as paho
 
 from app.service.events import EventBus
 from app.service.mqtt import topics
-from app.service.mqtt.capture import StoredAttempts
+from app.service.mqtt.capture import StoredAttempts, final_attempts
 from app.service.mqtt.commands import Commands, Stoppable
 from app.service.mqtt.outbox import Outbox
 from app.service.settings import Settings
@@ -57,6 +58,7 @@ class Service(topics.Telemetry, Stoppable, Protocol):
     settings: Settings
     store: Store | None
     events: EventBus
+    session_id: int | None
 
 
 class MqttLink:
@@ -108,12 +110,35 @@ class MqttLink:
     # ------------------------------------------------------------------ lifecycle
 
     def start(self) -> None:
+        self.recover()
         port = self.port
         self.client.connect_async(self.url.hostname, port, self.settings.mqtt_keepalive_s)
         self.client.loop_start()
         self.thread.start()
         self.service.events.listen(self._on_event)
         log.info("mqtt: cell %s publishing to %s:%d", self.cell, self.url.hostname, port)
+
+    def recover(self) -> int:
+        """Queue what the outbox's last store session stored with a final outcome but did not
+        queue (the service died between the two commits; the outbox was full), after what is
+        queued already; then serve this session. Returns how many were queued."""
+        last, now = self.outbox.session, self.service.session_id
+        missing = []
+        if last is not None and last != now:
+            queued = self.outbox.queued_attempts(last)
+            missing = [
+                a for a in final_attempts(self.service.store.engine, last) if a["id"] not in queued
+            ]
+        if missing:
+            log.warning(
+                "mqtt: %d attempt(s) of session %d were stored but not queued: queued now",
+                len(missing),
+                last,
+            )
+            self._queue(missing)
+        if now is not None:
+            self.outbox.serve(now)
+        return len(missing)
 
     def close(self, timeout: float = 5.0) -> None:
         """A clean shutdown: stop queueing and sending, publish ``offline``, disconnect."""
@@ -179,7 +204,9 @@ class MqttLink:
         for row in rows:
             key = topics.message_id(self.cell, row["id"])
             try:
-                self.outbox.put(key, self.topics.attempts, topics.attempt_body(self.cell, row))
+                body = topics.attempt_body(self.cell, row)
+                session = row.get("session_id")
+                self.outbox.put(key, self.topics.attempts, body, session=session, attempt=row["id"])
             except Exception as e:
                 self.unqueued += 1
                 self.last_error = f"the outbox failed: {type(e).__name__}: {e}"

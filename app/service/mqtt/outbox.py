@@ -12,6 +12,12 @@ order the attempts were queued and never reused, also across restarts (until the
 deleted). The outbox holds at most ``max_messages``; a :meth:`Outbox.put` beyond it refuses
 the message (returns None), logs an error and counts it (``refused``, also kept in the file),
 and ``/health`` says so: nothing is dropped silently (the attempt itself is in the store).
+
+The file also keeps which attempts of the service's store session were queued (``queued``,
+written in the same transaction as the message) and that session (:attr:`Outbox.session`),
+so that the next start can queue what the last one stored but did not queue (a crash between
+the store's commit and the outbox's, an outbox refused for being full):
+:meth:`app.service.mqtt.link.MqttLink.recover`.
 """
 
 from __future__ import annotations
@@ -34,6 +40,11 @@ CREATE TABLE IF NOT EXISTS messages (
     queued_at REAL NOT NULL
 );
 CREATE TABLE IF NOT EXISTS counters (name TEXT PRIMARY KEY, value INTEGER NOT NULL);
+CREATE TABLE IF NOT EXISTS queued (
+    session INTEGER NOT NULL,
+    attempt INTEGER NOT NULL,
+    PRIMARY KEY (session, attempt)
+);
 """
 
 
@@ -61,9 +72,9 @@ class Outbox:
             self._db.execute("PRAGMA synchronous=FULL")  # fsync at every commit
             self._db.executescript(SCHEMA)
             self._count = self._db.execute("SELECT count(*) FROM messages").fetchone()[0]
-            row = self._db.execute("SELECT value FROM counters WHERE name='refused'").fetchone()
             self.oldest_at = self._oldest()  # unix s, None when empty (read without the file)
-        self.refused_total = row[0] if row else 0  # ever, in this file
+        self.refused_total = self._counter("refused") or 0  # ever, in this file
+        self.session = self._counter("session")  # the store session it last served
         self.refused = 0  # since this process opened it
         if self._count:
             log.info("mqtt outbox %s: %d message(s) from before wait to be sent", path, self._count)
@@ -75,8 +86,46 @@ class Outbox:
     def full(self) -> bool:
         return self._count >= self.max_messages
 
-    def put(self, key: str, topic: str, body: bytes) -> int | None:
-        """Queue a message durably; its ``seq``, or None when the outbox is full (refused)."""
+    def _counter(self, name: str) -> int | None:
+        row = self._db.execute("SELECT value FROM counters WHERE name = ?", (name,)).fetchone()
+        return row[0] if row else None
+
+    def serve(self, session: int) -> None:
+        """From now on the outbox serves the store's ``session``; the ledger of what was queued
+        is cleared (the last session's recovery is done)."""
+        with self._lock:
+            self._db.execute("BEGIN IMMEDIATE")
+            try:
+                self._db.execute("DELETE FROM queued")
+                self._db.execute(
+                    "INSERT INTO counters VALUES ('session', ?) "
+                    "ON CONFLICT(name) DO UPDATE SET value = excluded.value",
+                    (session,),
+                )
+                self._db.execute("COMMIT")
+            except BaseException:
+                self._db.execute("ROLLBACK")
+                raise
+            self.session = session
+
+    def queued_attempts(self, session: int) -> set[int]:
+        """The attempts of the store's ``session`` that were queued (sent or not)."""
+        with self._lock:
+            rows = self._db.execute("SELECT attempt FROM queued WHERE session = ?", (session,))
+            return {r[0] for r in rows}
+
+    def put(
+        self,
+        key: str,
+        topic: str,
+        body: bytes,
+        *,
+        session: int | None = None,
+        attempt: int | None = None,
+    ) -> int | None:
+        """Queue a message durably; its ``seq``, or None when the outbox is full (refused).
+        With ``session`` and ``attempt`` (the attempt's store session and id), the ledger notes
+        it in the same transaction."""
         with self._lock:
             if self._count >= self.max_messages:
                 self.refused += 1
@@ -93,10 +142,20 @@ class Outbox:
                     self.refused,
                 )
                 return None
-            cur = self._db.execute(
-                "INSERT INTO messages (key, topic, body, queued_at) VALUES (?, ?, ?, ?)",
-                (key, topic, body, now := time.time()),
-            )
+            self._db.execute("BEGIN IMMEDIATE")
+            try:
+                cur = self._db.execute(
+                    "INSERT INTO messages (key, topic, body, queued_at) VALUES (?, ?, ?, ?)",
+                    (key, topic, body, now := time.time()),
+                )
+                if session is not None and attempt is not None:
+                    self._db.execute(
+                        "INSERT OR IGNORE INTO queued VALUES (?, ?)", (session, attempt)
+                    )
+                self._db.execute("COMMIT")
+            except BaseException:
+                self._db.execute("ROLLBACK")
+                raise
             self._count += 1
             if self.oldest_at is None:
                 self.oldest_at = now

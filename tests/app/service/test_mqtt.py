@@ -227,6 +227,41 @@ def test_a_full_outbox_degrades_health_and_refuses_no_attempt_silently(tmp_path,
     assert Outbox(tmp_path / "outbox.db", 10).refused_total == 2  # kept with the outbox
 
 
+def test_the_next_start_queues_what_was_stored_but_not_queued(tmp_path, mosquitto, monkeypatch):
+    """What the outbox refused (full), and what it failed to take (as a crash between the
+    store's commit and the outbox's would leave it), is queued when the service starts again."""
+    mosquitto.stop()
+    with service(tmp_path, mosquitto.url, mqtt_outbox_max=10) as client:
+        runtime = client.app.state.runtime
+        first = store_attempts(runtime, 5)
+        put = Outbox.put
+
+        def fails(self, *a, **kw):
+            raise OSError("disk I/O error")
+
+        monkeypatch.setattr(Outbox, "put", fails)
+        lost = store_attempts(runtime, 1)
+        monkeypatch.setattr(Outbox, "put", put)
+        rest = store_attempts(runtime, 7)  # 5 fit, 2 are refused
+        h = health(client)
+        assert h["mqtt"]["queued"] == 10 and h["mqtt"]["refused"] == 2, h
+        assert any("could not be queued" in p for p in h["problems"]), h
+    mosquitto.start()
+    heard = Listener(mosquitto, f"pickpoint/{CELL}/attempts")
+    try:
+        time.sleep(0.3)
+        with service(tmp_path, mosquitto.url) as client:
+            everything = [f"{CELL}:{i}" for i in first + lost + rest]
+            heard.wait("all 13", lambda: len(heard.on("attempts")) >= 13 or None)
+            time.sleep(0.5)
+            got = [m["id"] for m in heard.on("attempts")]
+            assert sorted(got) == sorted(everything)  # each once
+            assert got[:10] == [i for i in everything if i not in (everything[5], *everything[-2:])]
+            assert health(client)["mqtt"]["queued"] == 0
+    finally:
+        heard.close()
+
+
 def test_the_broker_refuses_a_cell_without_its_password(tmp_path, mosquitto):
     mosquitto.stop()
     mosquitto.require_password("cell-t", "a-long-broker-password")

@@ -54,6 +54,7 @@ def harvesting(tmp_path, broker):
         perception=None,
         harvest_state=lambda: "idle",
         problems=list,
+        session_id=store.start_session(version="test", rig="none"),
     )
     link = MqttLink(settings, service, Outbox(tmp_path / "outbox.db", 1000))
     link.start()
@@ -64,7 +65,7 @@ def harvesting(tmp_path, broker):
         store=store,
         events=service.events,
         motion_lock=threading.Lock(),
-        session_id=store.start_session(version="test", rig="none"),
+        session_id=service.session_id,
         layout=scripted_controller(cell, None).layout,
         detector=None,
         radius=0.035,

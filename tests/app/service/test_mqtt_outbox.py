@@ -82,3 +82,19 @@ def test_a_put_that_returned_survives_the_process_being_killed(tmp_path):
         box.remove(head.seq)
     assert set(printed) <= held
     box.close()
+
+
+def test_the_ledger_knows_what_a_session_queued_until_the_next_one(tmp_path):
+    box = Outbox(tmp_path / "o.db", 100)
+    assert box.session is None
+    box.serve(7)
+    box.put("c:1", "t", b"x", session=7, attempt=1)
+    box.put("c:2", "t", b"x", session=7, attempt=2)
+    box.put("c:3", "t", b"x")  # no attempt: not in the ledger
+    box.remove(box.head().seq)  # sent: still known as queued
+    box.close()
+    box = Outbox(tmp_path / "o.db", 100)
+    assert box.session == 7 and box.queued_attempts(7) == {1, 2} and box.queued_attempts(8) == set()
+    box.serve(8)
+    assert box.session == 8 and box.queued_attempts(7) == set() and len(box) == 2
+    box.close()
