@@ -173,9 +173,15 @@ class MqttLink:
                 "queued for the broker (they are in the store)"
             )
         if box.refused:
-            out.append(f"mqtt: {box.refused} attempt(s) refused by the full outbox, unpublished")
+            out.append(
+                f"mqtt: {box.refused} attempt(s) refused by the full outbox: not published until "
+                "the service starts again"
+            )
         if self.unqueued:
-            out.append(f"mqtt: {self.unqueued} attempt(s) could not be queued: {self.last_error}")
+            out.append(
+                f"mqtt: {self.unqueued} attempt(s) could not be queued ({self.last_error}): not "
+                "published until the service starts again"
+            )
         problem = self.thread.problem()
         return [*out, problem] if problem else out
 
@@ -210,7 +216,7 @@ class MqttLink:
             except Exception as e:
                 self.unqueued += 1
                 self.last_error = f"the outbox failed: {type(e).__name__}: {e}"
-                log.exception("mqtt: attempt %s could not be queued", key)
+                log.exception("mqtt: attempt %s could not be queued (until the next start)", key)
         self._wake.set()
 
     # ------------------------------------------------------------------ paho's thread
