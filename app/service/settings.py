@@ -146,7 +146,8 @@ class Settings(BaseSettings):
     # cell_id: the farm's cell identity (issue 22's store part owns it; here only as the topics
     # need it, the same field).
     cell_id: str = Field(
-        default_factory=socket.gethostname, description="this cell's name in the farm"
+        default_factory=lambda: host_cell_id(socket.gethostname()),
+        description="this cell's name in the farm (default: the host's name)",
     )
     mqtt_url: str | None = Field(
         None, description="the broker: mqtt://host[:1883] or mqtts://host[:8883] (TLS); None: off"
@@ -300,6 +301,12 @@ class Settings(BaseSettings):
         return self.model_dump(
             mode="json", exclude={"viewer_tokens", "operator_tokens", "mqtt_password"}
         )
+
+
+def host_cell_id(host: str) -> str:
+    """A host name as a cell id: what MQTT topics cannot hold replaced, at most 64 characters
+    (so that any host starts with the default)."""
+    return "".join("-" if c in "/+#\0" else c for c in host)[:64] or "cell"
 
 
 def is_loopback(host: str) -> bool:

@@ -17,7 +17,7 @@ import pytest
 from sqlalchemy.orm import Session
 
 from app.service.mqtt.outbox import Outbox
-from app.service.settings import Settings
+from app.service.settings import Settings, host_cell_id
 from app.service.store.models import Attempt
 from tests.fixtures.mosquitto import Listener, running_broker
 from tests.fixtures.service import offline_client
@@ -297,6 +297,13 @@ def test_bad_mqtt_settings_are_refused_naming_the_field(field, value, message):
     with pytest.raises(ValueError, match=field) as e:
         Settings(_env_file=None, **{field: value})
     assert message in str(e.value)
+
+
+def test_any_host_name_gives_a_usable_default_cell_id():
+    assert host_cell_id("orchard-3.farm.example") == "orchard-3.farm.example"
+    assert host_cell_id("a/b+c#d") == "a-b-c-d" and host_cell_id("") == "cell"
+    assert len(host_cell_id("x" * 300)) == 64
+    Settings(_env_file=None, cell_id=host_cell_id("x" * 300 + "/#"))  # accepted
 
 
 def test_the_password_is_not_among_the_settings_a_person_sees():
