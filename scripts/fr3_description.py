@@ -3,8 +3,10 @@
 What a cell needs without the simulator:
 
 - ``fr3_clean.urdf``: franky-sim's kinematic URDF, copied byte for byte (robot.kinematics).
-- ``fr3.urdf``: franky-sim's full URDF for drawing the arm (robot.visual), each visual mesh
-  replaced by a decimated binary PLY under ``meshes/`` and the collision geometry left out.
+- ``fr3.urdf``: franky-sim's full URDF, for drawing the arm (robot.visual) and for its collision
+  model (robot.safety.collision): each visual mesh replaced by a decimated binary PLY under
+  ``meshes/``, the collision elements kept as they are (franky-sim's ``*_coll.stl``, 10–20 kB
+  each, copied beside the PLYs; the fingers' boxes).
 - ``LICENSE`` and ``NOTICE``: franky-sim's (Apache-2.0; the meshes come from Franka Robotics'
   franka_description and Google DeepMind's mujoco_menagerie).
 
@@ -87,13 +89,15 @@ def write_ply(path: Path, vertices: np.ndarray, faces: np.ndarray) -> None:
 
 
 def visual_urdf(src: Path, out: Path) -> None:
-    """franky-sim's ``fr3.urdf`` with PLY visuals under ``out/meshes`` and no collisions."""
+    """franky-sim's ``fr3.urdf`` with PLY visuals and its collision meshes under ``out/meshes``."""
     tree = ET.parse(src)
     root = tree.getroot()
     written: dict[str, str] = {}
     for link in root.iter("link"):
-        for collision in link.findall("collision"):
-            link.remove(collision)
+        for mesh in link.iterfind("collision/geometry/mesh"):
+            stl = src.parent / mesh.get("filename", "")
+            shutil.copyfile(stl, out / "meshes" / stl.name)
+            mesh.set("filename", f"meshes/{stl.name}")
         for mesh in link.iterfind("visual/geometry/mesh"):
             dae = src.parent / mesh.get("filename", "")
             name = f"meshes/{dae.stem.removesuffix('_vis')}.ply"
@@ -107,8 +111,8 @@ def visual_urdf(src: Path, out: Path) -> None:
         0,
         ET.Comment(
             " Written by scripts/fr3_description.py from franky-sim's fr3.urdf (franka_description"
-            " by Franka Robotics, see NOTICE): visual meshes decimated to PLY, collision geometry"
-            " left out. For drawing; the kinematics load fr3_clean.urdf. "
+            " by Franka Robotics, see NOTICE): visual meshes decimated to PLY, collision meshes"
+            " copied. For drawing and collision checks; the kinematics load fr3_clean.urdf. "
         ),
     )
     ET.indent(tree)
@@ -132,7 +136,7 @@ def main(argv: list[str] | None = None) -> int:
     out: Path = args.out
     if (out / "meshes").is_dir():
         shutil.rmtree(out / "meshes")
-    out.mkdir(parents=True, exist_ok=True)
+    (out / "meshes").mkdir(parents=True)
     shutil.copyfile(assets / "fr3_clean.urdf", out / "fr3_clean.urdf")
     shutil.copyfile(assets / "NOTICE", out / "NOTICE")
     for f in licence_files():

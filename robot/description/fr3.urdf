@@ -1,6 +1,6 @@
 <?xml version='1.0' encoding='utf-8'?>
 <robot name="fr3">
-  <!-- Written by scripts/fr3_description.py from franky-sim's fr3.urdf (franka_description by Franka Robotics, see NOTICE): visual meshes decimated to PLY, collision geometry left out. For drawing; the kinematics load fr3_clean.urdf. -->
+  <!-- Written by scripts/fr3_description.py from franky-sim's fr3.urdf (franka_description by Franka Robotics, see NOTICE): visual meshes decimated to PLY, collision meshes copied. For drawing and collision checks; the kinematics load fr3_clean.urdf. -->
   <link name="base">
       </link>
   <joint name="fr3_base_joint" type="fixed">
@@ -14,6 +14,11 @@
         <mesh filename="meshes/link0.ply" />
       </geometry>
     </visual>
+    <collision name="fr3_link0_collision">
+      <geometry>
+        <mesh filename="meshes/link0_coll.stl" />
+      </geometry>
+    </collision>
     <inertial>
       <origin rpy="0 0 0" xyz="-0.0172 0.0004 0.0745" />
       <mass value="2.3966" />
@@ -40,6 +45,11 @@
         <mesh filename="meshes/link1.ply" />
       </geometry>
     </visual>
+    <collision name="fr3_link1_collision">
+      <geometry>
+        <mesh filename="meshes/link1_coll.stl" />
+      </geometry>
+    </collision>
     <inertial>
       <origin rpy="0 0 0" xyz="0.0000004128 -0.0181251324 -0.0386035970" />
       <mass value="2.9274653454" />
@@ -76,6 +86,11 @@
         <mesh filename="meshes/link2.ply" />
       </geometry>
     </visual>
+    <collision name="fr3_link2_collision">
+      <geometry>
+        <mesh filename="meshes/link2_coll.stl" />
+      </geometry>
+    </collision>
     <inertial>
       <origin rpy="0 0 0" xyz="0.0031828864 -0.0743221644 0.0088146084" />
       <mass value="2.9355370338" />
@@ -112,6 +127,11 @@
         <mesh filename="meshes/link3.ply" />
       </geometry>
     </visual>
+    <collision name="fr3_link3_collision">
+      <geometry>
+        <mesh filename="meshes/link3_coll.stl" />
+      </geometry>
+    </collision>
     <inertial>
       <origin rpy="0 0 0" xyz="0.0407015686 -0.0048200565 -0.0289730823" />
       <mass value="2.2449013699" />
@@ -148,6 +168,11 @@
         <mesh filename="meshes/link4.ply" />
       </geometry>
     </visual>
+    <collision name="fr3_link4_collision">
+      <geometry>
+        <mesh filename="meshes/link4_coll.stl" />
+      </geometry>
+    </collision>
     <inertial>
       <origin rpy="0 0 0" xyz="-0.0459100965 0.0630492960 -0.0085187868" />
       <mass value="2.6155955791" />
@@ -184,6 +209,11 @@
         <mesh filename="meshes/link5.ply" />
       </geometry>
     </visual>
+    <collision name="fr3_link5_collision">
+      <geometry>
+        <mesh filename="meshes/link5_coll.stl" />
+      </geometry>
+    </collision>
     <inertial>
       <origin rpy="0 0 0" xyz="-0.0016039605 0.0292536262 -0.0972965990" />
       <mass value="2.3271207594" />
@@ -220,6 +250,11 @@
         <mesh filename="meshes/link6.ply" />
       </geometry>
     </visual>
+    <collision name="fr3_link6_collision">
+      <geometry>
+        <mesh filename="meshes/link6_coll.stl" />
+      </geometry>
+    </collision>
     <inertial>
       <origin rpy="0 0 0" xyz="0.0597131221 -0.0410294666 -0.0101692726" />
       <mass value="1.8170376524" />
@@ -242,6 +277,11 @@
         <mesh filename="meshes/link7.ply" />
       </geometry>
     </visual>
+    <collision name="fr3_link7_collision">
+      <geometry>
+        <mesh filename="meshes/link7_coll.stl" />
+      </geometry>
+    </collision>
     <inertial>
       <origin rpy="0 0 0" xyz="0.0045225817 0.0086261921 -0.0161633251" />
       <mass value="0.6271432862" />
@@ -275,6 +315,11 @@
         <mesh filename="meshes/hand.ply" />
       </geometry>
     </visual>
+    <collision name="fr3_hand_collision">
+      <geometry>
+        <mesh filename="meshes/hand_coll.stl" />
+      </geometry>
+    </collision>
     <inertial>
       <origin rpy="0 0 0" xyz="-0.0000376 0.0119128 0.0207260" />
       <mass value="0.6544" />
@@ -293,6 +338,30 @@
         <mesh filename="meshes/finger.ply" />
       </geometry>
     </visual>
+    <collision>
+      <origin rpy="0 0 0" xyz="0 18.5e-3 11e-3" />
+      <geometry>
+        <box size="22e-3 15e-3 20e-3" />
+      </geometry>
+    </collision>
+    <collision>
+      <origin rpy="0 0 0" xyz="0 6.8e-3 2.2e-3" />
+      <geometry>
+        <box size="22e-3 8.8e-3 3.8e-3" />
+      </geometry>
+    </collision>
+    <collision>
+      <origin rpy="0.5235987755982988 0 0" xyz="0 15.9e-3 28.35e-3" />
+      <geometry>
+        <box size="17.5e-3 7e-3 23.5e-3" />
+      </geometry>
+    </collision>
+    <collision>
+      <origin rpy="0 0 0" xyz="0 7.58e-3 45.25e-3" />
+      <geometry>
+        <box size="17.5e-3 15.2e-3 18.5e-3" />
+      </geometry>
+    </collision>
     <inertial>
       <origin rpy="0 0 0" xyz="0 0.0152850 0.0219675" />
       <mass value="0.0291" />
@@ -306,6 +375,30 @@
         <mesh filename="meshes/finger.ply" />
       </geometry>
     </visual>
+    <collision>
+      <origin rpy="0 0 0" xyz="0 18.5e-3 11e-3" />
+      <geometry>
+        <box size="22e-3 15e-3 20e-3" />
+      </geometry>
+    </collision>
+    <collision>
+      <origin rpy="0 0 0" xyz="0 6.8e-3 2.2e-3" />
+      <geometry>
+        <box size="22e-3 8.8e-3 3.8e-3" />
+      </geometry>
+    </collision>
+    <collision>
+      <origin rpy="-0.5235987755982988 0 3.141592653589793" xyz="0 15.9e-3 28.35e-3" />
+      <geometry>
+        <box size="17.5e-3 7e-3 23.5e-3" />
+      </geometry>
+    </collision>
+    <collision>
+      <origin rpy="0 0 0" xyz="0 7.58e-3 45.25e-3" />
+      <geometry>
+        <box size="17.5e-3 15.2e-3 18.5e-3" />
+      </geometry>
+    </collision>
     <inertial>
       <origin rpy="0 0 0" xyz="0 0.0152850 0.0219675" />
       <mass value="0.0291" />
