@@ -1,0 +1,133 @@
+"""What the arm must not run into during one attempt: an occupancy octree of what the cameras
+saw, and the cell's keep-out zones as primitives.
+
+The octree holds the obstacle points of :func:`localisation.obstacles.obstacle_points` (both
+cameras, leaf-green dropped, the target fruit left out, the arm's own links filtered with
+:func:`robot.safety.clearance.without_arm`), one coal ``OcTree`` per kind so that the planner
+can count them apart: ``rigid`` (bark, branches: they stop the hand) and ``fruit`` (other
+fruit: they are knocked off). Its cells are :data:`RESOLUTION` (1 cm) cubes: the obstacle
+points are voxelised at 1 cm already (:meth:`localisation.obstacles.Obstacles.merge`), the
+D415's depth noise at half a metre is about as large, and a 1 cm branch still fills a cell.
+
+A cell with no occupied neighbour among its 26 is dropped (:func:`denoise`): a flying pixel at
+a leaf's edge is a lone cell, a branch or a fruit seen in depth is a connected run of them (this
+stands where the hand check's "three points" threshold stood).
+
+The keep-out zones (:class:`robot.safety.keepout.Cylinder`: the trunk, posts) are coal
+cylinders grown by the keep-out margin; they come from the cell's layout (the scenario on the
+simulated cell, settings on a real one), never from the simulator's truth.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+import coal
+import numpy as np
+import pinocchio as pin
+
+from localisation.obstacles import Obstacles
+from robot.safety.keepout import Cylinder
+
+RESOLUTION = 0.01  # m, the octree's cells
+ZONE_MARGIN = 0.02  # m added to every keep-out zone (robot.safety.keepout.KeepOut's margin)
+KINDS = ("rigid", "fruit")  # of octree; a keep-out zone's kind is "zone"
+
+
+@dataclass(frozen=True)
+class Obstacle:
+    """One object of the world: ``kind`` is ``"rigid"``, ``"fruit"`` or ``"zone"``; ``name``
+    what a person calls it (``"tree trunk"``, ``"branches"``); ``placement`` in the base
+    frame."""
+
+    name: str
+    kind: str
+    geometry: coal.CollisionGeometry
+    placement: pin.SE3
+    cells: int = 0  # occupied octree cells (0 for a primitive)
+
+
+def denoise(points: np.ndarray, resolution: float = RESOLUTION) -> np.ndarray:
+    """The cells' centres (``(M, 3)``, base frame) of the ``resolution`` cubes that ``points``
+    occupy, less those with no occupied neighbour (a lone flying pixel)."""
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    if len(points) == 0:
+        return points
+    cells = np.unique(np.floor(points / resolution).astype(np.int64), axis=0)
+    lo = cells.min(axis=0) - 1
+    span = cells.max(axis=0) - lo + 2  # (every neighbour's index stays within)
+    key = _keys(cells - lo, span)  # (sorted: np.unique sorts the cells lexicographically)
+    keep = np.zeros(len(cells), dtype=bool)
+    for offset in np.array(np.meshgrid(*[(-1, 0, 1)] * 3)).reshape(3, -1).T:
+        if offset.any():
+            near = _keys(cells - lo + offset, span)
+            at = np.minimum(np.searchsorted(key, near), len(key) - 1)
+            keep |= key[at] == near
+    return (cells[keep] + 0.5) * resolution
+
+
+def _keys(cells: np.ndarray, span: np.ndarray) -> np.ndarray:
+    return (cells[:, 0] * span[1] + cells[:, 1]) * span[2] + cells[:, 2]
+
+
+class WorldModel:
+    """The world of one attempt (see the module docstring).
+
+    Args:
+        rigid, fruit: ``(N, 3)`` obstacle points, base frame, metres (None: none seen).
+        zones: the keep-out zones.
+        resolution: the octree's cell size, metres.
+        zone_margin: metres every zone is grown by.
+    """
+
+    def __init__(
+        self,
+        *,
+        rigid: np.ndarray | None = None,
+        fruit: np.ndarray | None = None,
+        zones: Iterable[Cylinder] = (),
+        resolution: float = RESOLUTION,
+        zone_margin: float = ZONE_MARGIN,
+    ):
+        self.resolution, self.zone_margin = resolution, zone_margin
+        self.zones = tuple(zones)
+        self.objects: list[Obstacle] = []
+        for kind, points in (("rigid", rigid), ("fruit", fruit)):
+            centres = denoise(np.empty((0, 3)) if points is None else points, resolution)
+            if len(centres):
+                tree = coal.makeOctree(centres, resolution)
+                name = "branches" if kind == "rigid" else "other fruit"
+                self.objects.append(Obstacle(name, kind, tree, pin.SE3.Identity(), len(centres)))
+        for zone in self.zones:
+            self.objects.append(_cylinder(zone, zone_margin))
+
+    @classmethod
+    def from_obstacles(
+        cls, obstacles: Obstacles | None, zones: Iterable[Cylinder] = (), **kw: float
+    ) -> WorldModel:
+        """The world of what the cameras saw (``obstacles``; None: nothing) and the zones."""
+        if obstacles is None:
+            return cls(zones=zones, **kw)
+        return cls(rigid=obstacles.rigid, fruit=obstacles.fruit, zones=zones, **kw)
+
+    def cells(self, kind: str) -> int:
+        """Occupied octree cells of ``kind`` (``"rigid"`` or ``"fruit"``)."""
+        return sum(o.cells for o in self.objects if o.kind == kind)
+
+    def __repr__(self) -> str:
+        zones = ", ".join(z.name for z in self.zones) or "-"
+        return (
+            f"WorldModel({self.cells('rigid')} rigid and {self.cells('fruit')} fruit cells of "
+            f"{self.resolution * 1e3:.0f} mm, zones: {zones})"
+        )
+
+
+def _cylinder(zone: Cylinder, margin: float) -> Obstacle:
+    """A vertical keep-out cylinder as a coal ``Cylinder`` (its axis is the local z) grown by
+    ``margin`` all round."""
+    height = zone.z_max - zone.z_min + 2 * margin
+    centre = np.array([zone.x, zone.y, 0.5 * (zone.z_min + zone.z_max)])
+    return Obstacle(
+        zone.name, "zone", coal.Cylinder(zone.radius + margin, height), pin.SE3(np.eye(3), centre)
+    )
