@@ -25,7 +25,7 @@ TCP. Its kinematics are the 7-joint model's (the same joint placements; a test h
   within MARGIN of the nearer one and is caught.
 - ``tcp_path_free(poses, q_start)``: a Cartesian path along its IK (from ``q_start``, each
   pose's solution seeding the next), each step between solutions checked as a joint segment.
-- ``config_hits``, ``segment_hits``, ``path_hits``, ``pose_hits``: how much of each kind a
+- ``config_hits``, ``segment_hits``, ``path_hits``: how much of each kind a
   motion touches, for the planner's ranking. ``checks`` counts what was checked (the bench).
 """
 
@@ -48,22 +48,20 @@ STEP = MARGIN  # m any point of the robot may move between two checked samples
 FINGER_OPENING = 0.08  # m between the open hand's fingertips
 MAX_FRUIT_RADIUS = 0.06  # m: the largest held fruit the lever arms allow for
 HAND_LINKS = ("fr3_hand", "fr3_leftfinger", "fr3_rightfinger", "held fruit")
-MAX_CONTACTS = 1000  # per robot part and object, when counting
-N_ARM = 7
+IK_TOLERANCE = {"position_tolerance": 1e-4, "rotation_tolerance": 1e-3}  # 0.1 mm, 0.06°
+MAX_CONTACTS, COUNTED, N_ARM = 100, 16, 7  # counting: contacts a pair, samples; arm joints
 
 
 def collision_urdf_path() -> Path:
     """The FR3 description with its collision elements (``robot/description/fr3.urdf``)."""
-    path = Path(__file__).parents[1] / "description" / "fr3.urdf"
-    if not path.is_file():
+    if not (path := Path(__file__).parents[1] / "description/fr3.urdf").is_file():
         raise FileNotFoundError(f"the FR3 collision description is missing at {path}")
     return path
 
 
 @dataclass(frozen=True)
 class Collision:
-    """What touched what: the robot ``part`` (a URDF link, or ``"held fruit"``), the world
-    object's ``name`` and ``kind``."""
+    """What touched what: the robot ``part`` (a link, the held fruit), the object's ``name``."""
 
     part: str
     name: str
@@ -96,6 +94,7 @@ class RobotCollision:
         self.parts = [self.model.frames[go.parentFrame].name for go in self.geom.geometryObjects]
         self.parts[self.fruit_id] = "held fruit"
         self.lever = self._lever_arms()
+        self.kin = FR3Kinematics()  # (the same joints: the IK of the Cartesian paths)
 
     def _lever_arms(self) -> np.ndarray:
         """r_i (7,), metres: no collision geometry is farther than r_i from joint i's origin."""
@@ -116,8 +115,8 @@ class RobotCollision:
         return lever
 
     def full_q(self, q: np.ndarray, opening: float) -> np.ndarray:
-        """The 9-joint configuration: the arm's ``q`` (7,) and each finger at ``opening / 2``."""
-        return np.concatenate([np.asarray(q, dtype=np.float64), [opening / 2, opening / 2]])
+        """The 9-joint configuration: the arm's ``q`` (7,), each finger at ``opening / 2``."""
+        return np.concatenate([np.asarray(q, dtype=np.float64), [opening / 2] * 2])
 
 
 class CollisionChecker:
@@ -146,7 +145,7 @@ class CollisionChecker:
         self.blocking, self.margin = tuple(blocking), margin
         self.opening = opening
         self.checks = 0
-        self.kin = FR3Kinematics()
+        self.kin = self.robot.kin
         self._build(carrying)
 
     # ------------------------------------------------------------------ set-up
@@ -158,18 +157,18 @@ class CollisionChecker:
                 raise ValueError(f"a held fruit's radius must be in (0, {MAX_FRUIT_RADIUS}] m")
             geom.geometryObjects[self.robot.fruit_id].geometry = coal.Sphere(carrying)
         n_robot = geom.ngeoms
-        self._objects = []
+        self.objects = []
         for o in self.world.objects:
-            self._objects.append(o)
+            self.objects.append(o)
             geom.addGeometryObject(pin.GeometryObject(o.name, 0, o.placement, o.geometry))
-        self._pairs: list[tuple[int, int]] = []
+        self.pairs: list[tuple[int, int]] = []
         for i in range(n_robot):
             if i == self.robot.fruit_id and carrying is None:
                 continue
-            for k in range(len(self._objects)):
+            for k in range(len(self.objects)):
                 geom.addCollisionPair(pin.CollisionPair(i, n_robot + k))
-                self._pairs.append((i, k))
-        self._geom, self.carrying = geom, carrying
+                self.pairs.append((i, k))
+        self.geometry, self.carrying = geom, carrying
         self._data = self.robot.model.createData()
         self._free, self._count = pin.GeometryData(geom), pin.GeometryData(geom)
         for r in self._free.collisionRequests:
@@ -179,8 +178,8 @@ class CollisionChecker:
         self._free_all = pin.GeometryData(geom)  # (every kind active: is there anything?)
         for r in self._free_all.collisionRequests:
             r.security_margin = self.margin
-        for p, (_, k) in enumerate(self._pairs):
-            if self._objects[k].kind not in self.blocking:
+        for p, (_, k) in enumerate(self.pairs):
+            if self.objects[k].kind not in self.blocking:
                 self._free.deactivateCollisionPair(p)
 
     def set_world(self, world: WorldModel) -> None:
@@ -188,8 +187,9 @@ class CollisionChecker:
         self.world = world
         self._build(self.carrying)
 
-    def hold(self, radius: float | None) -> None:
-        """The hand holds a fruit of ``radius`` (metres) at the TCP from now on (None: empty)."""
+    def hold(self, radius: float | None, opening: float = FINGER_OPENING) -> None:
+        """From now on the hand holds a fruit of ``radius`` (m; None: none), ``opening`` wide."""
+        self.opening = opening
         if radius != self.carrying:
             self._build(radius)
 
@@ -197,10 +197,10 @@ class CollisionChecker:
 
     def _collide(self, q: np.ndarray, data: pin.GeometryData, *, first: bool) -> bool:
         self.checks += 1
-        if not self._pairs:
+        if not self.pairs:
             return False
         full = self.robot.full_q(q, self.opening)
-        return pin.computeCollisions(self.robot.model, self._data, self._geom, data, full, first)
+        return pin.computeCollisions(self.robot.model, self._data, self.geometry, data, full, first)
 
     def config_free(self, q: np.ndarray) -> bool:
         """No part of the robot at ``q`` (7,) within the margin of a blocking object."""
@@ -208,57 +208,35 @@ class CollisionChecker:
 
     def collision(self, q: np.ndarray) -> Collision | None:
         """The first blocking contact at ``q``, or None."""
-        if not self._collide(q, self._free, first=False):
-            return None
-        for p, (i, k) in enumerate(self._pairs):
-            if self._free.activeCollisionPairs[p] and self._free.collisionResults[p].isCollision():
-                o = self._objects[k]
-                return Collision(self.robot.parts[i], o.name, o.kind)
+        if self._collide(q, self._free, first=False):  # (every pair: the first to name)
+            for p, (i, k) in enumerate(self.pairs):
+                res = self._free.collisionResults[p]
+                if self._free.activeCollisionPairs[p] and res.isCollision():
+                    o = self.objects[k]
+                    return Collision(self.robot.parts[i], o.name, o.kind)
         return None
 
     def config_hits(self, q: np.ndarray) -> dict[str, int]:
         """Octree cells (per robot part) and zones within the margin at ``q``, by kind."""
         out = dict.fromkeys((*KINDS, "zone"), 0)
         if self._collide(q, self._count, first=False):
-            for p, (_, k) in enumerate(self._pairs):
+            for p, (_, k) in enumerate(self.pairs):
                 res = self._count.collisionResults[p]
                 if res.isCollision():
-                    out[self._objects[k].kind] += res.numContacts()
+                    out[self.objects[k].kind] += res.numContacts()
         return out
 
-    def pose_hits(self, poses: Sequence[np.ndarray]) -> dict[str, int]:
-        """The hand alone (and the held fruit), placed by TCP ``poses`` (4×4, base frame) with
-        no IK: by kind, the most contacts at any pose. The planner's first, cheap look at a
-        straight way in or out; the arm's own links come with :meth:`path_hits`."""
+    def hand_placements(self) -> dict[int, pin.SE3]:
+        """The hand's parts (and the held fruit) that are checked, by geometry index, each
+        placed in the TCP frame (the fingers at ``opening``): for the planner's look at a
+        straight path with the hand alone (:func:`robot.safety.clearance.hand_hits`)."""
+        model, data = self.robot.model, self._data
         full = self.robot.full_q(np.zeros(N_ARM), self.opening)
-        pin.updateGeometryPlacements(self.robot.model, self._data, self._geom, self._count, full)
-        tcp = self.robot.model.getFrameId("fr3_hand_tcp")
-        pin.updateFramePlacement(self.robot.model, self._data, tcp)
-        T_tcp_base = self._data.oMf[tcp].inverse()
-        parts = {i for i, _ in self._pairs if self.robot.parts[i] in HAND_LINKS}
-        local = {i: T_tcp_base * self._count.oMg[i] for i in parts}
-        request = coal.CollisionRequest()
-        request.security_margin, request.num_max_contacts = self.margin, MAX_CONTACTS
-        out = dict.fromkeys((*KINDS, "zone"), 0)
-        for T in poses:
-            self.checks += 1
-            base = pin.SE3(np.asarray(T, dtype=np.float64))
-            at = dict.fromkeys(out, 0)
-            for i, k in self._pairs:
-                if i not in parts:
-                    continue
-                o, M = self._objects[k], base * local[i]
-                result = coal.CollisionResult()
-                at[o.kind] += coal.collide(
-                    self._geom.geometryObjects[i].geometry,
-                    coal.Transform3s(M.rotation, M.translation),
-                    o.geometry,
-                    coal.Transform3s(o.placement.rotation, o.placement.translation),
-                    request,
-                    result,
-                )
-            out = {kind: max(v, at[kind]) for kind, v in out.items()}
-        return out
+        pin.updateGeometryPlacements(model, data, self.geometry, self._count, full)
+        tcp = model.getFrameId("fr3_hand_tcp")
+        T_tcp_base = pin.updateFramePlacement(model, data, tcp).inverse()
+        parts = {i for i, _ in self.pairs if self.robot.parts[i] in HAND_LINKS}
+        return {i: T_tcp_base * self._count.oMg[i] for i in parts}
 
     # ------------------------------------------------------------------ motions
 
@@ -282,24 +260,31 @@ class CollisionChecker:
                     return k / n, c
         return None
 
-    def _all_free(self, q0: np.ndarray, q1: np.ndarray, n: int) -> bool:
-        """Every sample clear of every kind (the fast check before counting)."""
-        return not any(
-            self._collide(q0 + (k / n) * (q1 - q0), self._free_all, first=True)
-            for k in _coarse_to_fine(n)
-        )
+    def _blocked_at(self, q0: np.ndarray, q1: np.ndarray, n: int) -> int | None:
+        """The first sample (coarse to fine) at which anything of any kind is touched."""
+        for k in _coarse_to_fine(n):
+            if self._collide(q0 + (k / n) * (q1 - q0), self._free_all, first=True):
+                return k
+        return None
 
     def segment_free(self, q0: np.ndarray, q1: np.ndarray) -> bool:
         """The joint motion ``q0`` → ``q1`` keeps clear (the bound of the module docstring)."""
         return self.segment_collision(q0, q1) is None
 
-    def segment_hits(self, q0: np.ndarray, q1: np.ndarray) -> dict[str, int]:
-        """By kind, the most contacts at any sample of the joint motion (0: it is clear)."""
+    def segment_hits(
+        self, q0: np.ndarray, q1: np.ndarray, *, coarse: bool = False
+    ) -> dict[str, int]:
+        """By kind, the most contacts at the first sample that touches anything and at
+        :data:`COUNTED` + 1 samples spread along the motion (all 0: it is clear at every one of
+        its samples). Counts rank; :meth:`segment_free` decides. ``coarse``: at most COUNTED
+        steps, whatever the bound asks (the planner's ranking; the guarded arm checks the
+        motion it commands at the bound's resolution)."""
         q0, q1 = np.asarray(q0, dtype=np.float64), np.asarray(q1, dtype=np.float64)
         n, out = self.samples(q0, q1), dict.fromkeys((*KINDS, "zone"), 0)
-        if self._all_free(q0, q1, n):
+        n = min(n, COUNTED) if coarse else n
+        if (first := self._blocked_at(q0, q1, n)) is None:
             return out
-        for k in range(n + 1):
+        for k in {first, *np.linspace(0, n, min(n, COUNTED) + 1).round().astype(int).tolist()}:
             hits = self.config_hits(q0 + (k / n) * (q1 - q0))
             out = {kind: max(v, hits[kind]) for kind, v in out.items()}
         return out
@@ -309,7 +294,7 @@ class CollisionChecker:
         by the previous one; ``q_start`` first). Raises ValueError where IK fails."""
         path = [np.asarray(q_start, dtype=np.float64)]
         for i, T in enumerate(poses):
-            ik = self.kin.ik(T, path[-1], max_restarts=0)
+            ik = self.kin.ik(T, path[-1], max_restarts=0, **IK_TOLERANCE)
             if not ik.success:
                 raise ValueError(f"the path's pose {i + 1} has no IK solution: {ik.message}")
             path.append(ik.q)
@@ -329,11 +314,11 @@ class CollisionChecker:
         except ValueError:
             return False
 
-    def path_hits(self, path: Sequence[np.ndarray]) -> dict[str, int]:
+    def path_hits(self, path: Sequence[np.ndarray], *, coarse: bool = False) -> dict[str, int]:
         """:meth:`segment_hits` over a path of configurations, the most of each kind."""
         out = dict.fromkeys((*KINDS, "zone"), 0)
         for a, b in itertools.pairwise(path):
-            hits = self.segment_hits(a, b)
+            hits = self.segment_hits(a, b, coarse=coarse)
             out = {kind: max(v, hits[kind]) for kind, v in out.items()}
         return out
 

@@ -1,9 +1,18 @@
-"""Motions that pass the keep-out check before the arm's own limit and workspace checks.
+"""Motions that pass the keep-out and collision checks before the arm's own limit and
+workspace checks.
 
 :class:`GuardedArm` wraps an :class:`robot.arm.base.Arm`: a joint motion is checked along its
-(sampled) joint path, a Cartesian goal through its IK solution, a linear motion along the line;
-only then is the arm asked, and the arm checks the joint limits and the workspace again. A
-refusal raises :class:`robot.safety.keepout.KeepOutError` and counts it in ``refusals``.
+joint path, a Cartesian goal through its IK solution, a linear motion along the line (and its
+IK); only then is the arm asked, and the arm checks the joint limits and the workspace again.
+Each is checked twice: against the keep-out zones (:mod:`robot.safety.keepout`, the arm as
+spheres) and with the whole robot (every link, the hand at its width, the held fruit) against
+``checker``'s world (:mod:`robot.safety.collision`): the keep-out zones as primitives always,
+and what the cameras saw of the tree once an attempt sets it (``checker.set_world``). The arm
+refuses to touch what stops it (``rigid``: bark, branches; the zones); other fruit are the
+planner's to rank (a slowed hand brushes past them). A motion that starts in contact (a hand
+a branch stopped) may leave it: it is held to the check from its first clear sample on. A
+refusal raises :class:`robot.safety.keepout.KeepOutError` (:class:`CollisionRefused` for the
+world) and counts it in ``refusals``.
 
 A stopped cell (the arm's :class:`robot.safety.estop.StopLatch`) is refused first, so no time goes
 into checking a motion that cannot run; the arm checks the latch again, atomically with the
@@ -12,23 +21,62 @@ command (a stop that comes during the checks still refuses it).
 
 from __future__ import annotations
 
+import itertools
+from collections.abc import Sequence
 from typing import Any, Unpack
 
 import numpy as np
 
 from robot.arm.base import Arm, MotionOptions, MotionRefused, MotionStopped, checked_waypoints
 from robot.safety import limits
+from robot.safety.collision import MARGIN, CollisionChecker, RobotCollision
 from robot.safety.keepout import KeepOut, KeepOutError
 from robot.safety.motion_checks import LINEAR_PATH_SAMPLES, check_tcp_target, interpolate
+from robot.safety.world_model import WorldModel
+
+GUARD_BLOCKS = ("rigid", "zone")  # what a guarded motion must not touch
+
+
+class CollisionRefused(KeepOutError):
+    """A motion would bring the robot within the margin of an obstacle or a keep-out zone."""
+
+
+def path_collision(checker: CollisionChecker, path: Sequence[np.ndarray]) -> str | None:
+    """What the motion through the configurations ``path`` touches first, or None. From a
+    configuration in contact, the samples until the first clear one are not held against it."""
+    path = [np.asarray(q, dtype=np.float64) for q in path]
+    if not checker.config_free(path[0]):
+        end, path = path[-1], _from_first_clear(checker, path)
+        if not path:
+            return f"from contact: it never comes clear ({checker.collision(end)})"
+    for i, (a, b) in enumerate(itertools.pairwise(path)):
+        found = checker.segment_collision(a, b)
+        if found is not None:
+            at = f"{found[0]:.0%} of step {i + 1}" if len(path) > 2 else f"{found[0]:.0%}"
+            return f"at {at}: {found[1]} (margin {checker.margin * 1e3:.0f} mm)"
+    return None
+
+
+def _from_first_clear(checker: CollisionChecker, path: list[np.ndarray]) -> list[np.ndarray]:
+    """``path`` from its first clear sample on (empty: none is)."""
+    for i, (a, b) in enumerate(itertools.pairwise(path)):
+        n = checker.samples(a, b)
+        for k in range(1, n + 1):
+            q = a + (k / n) * (b - a)
+            if checker.config_free(q):
+                return [q, *path[i + 1 :]] if k < n else path[i + 1 :]
+    return []
 
 
 class GuardedArm:
     """An arm whose motions pass the keep-out check first (see the module docstring)."""
 
-    def __init__(self, arm: Arm, keepout: KeepOut):
+    def __init__(self, arm: Arm, keepout: KeepOut, *, robot: RobotCollision | None = None):
         self.arm, self.keepout = arm, keepout
         self.kinematics = arm.kinematics
         self.refusals: list[str] = []
+        world = WorldModel(zones=keepout.zones, zone_margin=keepout.margin)
+        self.checker = CollisionChecker(world, robot, blocking=GUARD_BLOCKS, margin=MARGIN)
 
     def _not_stopped(self) -> None:
         if self.arm.latch.tripped:
@@ -46,8 +94,12 @@ class GuardedArm:
 
     def move_joints(self, q: np.ndarray, **kw: Unpack[MotionOptions]) -> np.ndarray:
         self._not_stopped()
+        q_now = self.arm.state().q
         try:
-            self.keepout.check_joint_path(self.arm.state().q, q)
+            self.keepout.check_joint_path(q_now, q)
+            touches = path_collision(self.checker, [q_now, q])
+            if touches is not None:
+                raise CollisionRefused(f"joint motion refused {touches}")
         except KeepOutError as e:
             self._refuse(e)
         try:
@@ -74,13 +126,18 @@ class GuardedArm:
 
     def move_linear(self, T_base_tcp: np.ndarray, **kw: Unpack[MotionOptions]) -> np.ndarray:
         self._not_stopped()
-        T0 = self.arm.state().T_base_tcp
+        state = self.arm.state()
+        poses = [T for _, T in interpolate(state.T_base_tcp, T_base_tcp, LINEAR_PATH_SAMPLES)]
         try:
-            self.keepout.check_tcp_path(
-                [T for _, T in interpolate(T0, T_base_tcp, LINEAR_PATH_SAMPLES)]
-            )
+            self.keepout.check_tcp_path(poses)
+            path = self.checker.tcp_path(poses, state.q)
         except KeepOutError as e:
             self._refuse(e)
+        except ValueError as e:  # (no IK along it: it cannot be checked)
+            self._refuse(MotionRefused(f"linear path refused: {e}"))
+        touches = path_collision(self.checker, path)
+        if touches is not None:
+            self._refuse(CollisionRefused(f"linear path refused {touches}"))
         try:
             return self.arm.move_linear(T_base_tcp, **kw)
         except MotionRefused as e:

@@ -45,7 +45,7 @@ class Obstacle:
     kind: str
     geometry: coal.CollisionGeometry
     placement: pin.SE3
-    cells: int = 0  # occupied octree cells (0 for a primitive)
+    centres: np.ndarray | None = None  # (M, 3) of the occupied octree cells (None: a primitive)
 
 
 def denoise(points: np.ndarray, resolution: float = RESOLUTION) -> np.ndarray:
@@ -98,7 +98,7 @@ class WorldModel:
             if len(centres):
                 tree = coal.makeOctree(centres, resolution)
                 name = "branches" if kind == "rigid" else "other fruit"
-                self.objects.append(Obstacle(name, kind, tree, pin.SE3.Identity(), len(centres)))
+                self.objects.append(Obstacle(name, kind, tree, pin.SE3.Identity(), centres))
         for zone in self.zones:
             self.objects.append(_cylinder(zone, zone_margin))
 
@@ -113,7 +113,7 @@ class WorldModel:
 
     def cells(self, kind: str) -> int:
         """Occupied octree cells of ``kind`` (``"rigid"`` or ``"fruit"``)."""
-        return sum(o.cells for o in self.objects if o.kind == kind)
+        return sum(len(o.centres) for o in self.objects if o.kind == kind and o.centres is not None)
 
     def __repr__(self) -> str:
         zones = ", ".join(z.name for z in self.zones) or "-"
