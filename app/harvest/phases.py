@@ -21,12 +21,13 @@ import numpy as np
 from app.harvest.layout import CellLayout
 from app.harvest.planning import PlanError, observation_views, plan_pick, straight_in
 from app.harvest.states import Abort, NotSeen, Outcome, State
+from app.harvest.world import Sightings, attempt_world
 from localisation import geometry as g
 from localisation.association import rough_centre
 from localisation.detection.base import Detector
 from localisation.localisers import Localiser
 from localisation.observation import DEFAULT_RADIUS
-from localisation.obstacles import Obstacles, obstacle_points
+from localisation.obstacles import Obstacles
 from localisation.pipeline import FruitEstimate, perceive
 from robot.arm.base import ArmError
 from robot.cell import Cell
@@ -34,9 +35,9 @@ from robot.gripper.base import HOLDING_MIN_WIDTH, Gripper, GripperError
 from robot.kinematics import FR3Kinematics
 from robot.planning.grasp import GraspPlan, approach_rotation
 from robot.planning.viewpoints import NoViewpoint
-from robot.safety.clearance import without_arm
 from robot.safety.guarded import GuardedArm
 from robot.safety.limits import LimitError
+from robot.safety.world_model import WorldModel
 
 log = logging.getLogger(__name__)
 
@@ -88,9 +89,7 @@ class AttemptPhases:
         self.layout, self.config, self.on_event = layout, config, on_event
         self.step, self.state = step, state
         self.scan_frame = None  # the fixed camera's view at the last scan
-        self.tree_frame = None  # the fixed camera's view at the attempt's start (for the plan)
-        self.tree_q: np.ndarray | None = None  # and where the arm was then
-        self.view_frame = None  # the arm camera's at the view the target was last seen from
+        self.seen = Sightings()  # the frames this attempt saw the tree in
         self.view_approach: tuple[float, float] | None = None  # the grasp axis it is on
         self.obstacles: Obstacles | None = None  # what the last plan kept the hand clear of
         self.last_plan: GraspPlan | None = None
@@ -125,10 +124,10 @@ class AttemptPhases:
             side_view=side_view,
             first=self.config.observe,
         )[: self.config.max_views]
-        # the tree as it is now, for the plan (an earlier pick may have changed it since the
-        # scan), from where the arm is: at the bin or parked, out of the fixed camera's way
-        self.tree_frame = self.cell.capture(cameras=("fix",))["fix"]
-        self.tree_q = self.arm.state().q
+        # the tree as it is now, from where the arm is: at the bin or parked, out of the way
+        fix = self.cell.capture(cameras=("fix",))["fix"]
+        self.seen = Sightings(fix, self.arm.state().q)
+        self.set_world(target, target)  # the views are checked against the tree as seen so far
         unseen: Abort | None = None
         for n, plan_view in enumerate(views):
             if self.state() is not State.OBSERVING:  # (a view that cannot be planned stays)
@@ -136,6 +135,8 @@ class AttemptPhases:
             try:
                 vp = plan_view(self.arm.state().q)
                 self.arm.keepout.check_configuration(vp.q, "observation pose refused")
+                if not self.arm.checker.config_free(vp.q):
+                    raise NoViewpoint(f"the view would touch {self.arm.checker.collision(vp.q)}")
             except (NoViewpoint, LimitError) as e:
                 log.info("view %d of %s: %s", n + 1, np.round(target, 3).tolist(), e)
                 continue
@@ -162,7 +163,7 @@ class AttemptPhases:
         frames = {"fix": self.scan_frame, **self.cell.capture(cameras=("eih",))}
         r, gate = self.config.radius, self.config.target_gate
         seen = perceive(frames, self.detector, radius=r, gate=gate)
-        self.view_frame = frames["eih"]  # what the plan avoids is seen in it
+        self.seen.view = frames["eih"]  # what the plan avoids is seen in it
 
         def dist(f: FruitEstimate, cam: str) -> float:
             s = getattr(f, cam)
@@ -194,7 +195,7 @@ class AttemptPhases:
     def plan(self, G: np.ndarray, seen: np.ndarray) -> GraspPlan:
         """The plan to pick the fruit at ``G``; ``seen`` is its rough centre from the arm
         camera's surface point (what lies near it is the fruit too, however far off G is)."""
-        self.obstacles = self.obstacles_near(G, seen)
+        world = self.set_world(G, seen)
         try:
             plan = plan_pick(
                 self.kin,
@@ -206,6 +207,8 @@ class AttemptPhases:
                 obstacles=self.obstacles,
                 radius=self.config.radius,
                 prefer=self.view_approach,
+                world=world,
+                robot=self.arm.checker.robot,
             )
         except PlanError as e:
             raise Abort(Outcome.UNREACHABLE if e.unreachable else Outcome.REFUSED, str(e)) from e
@@ -219,24 +222,19 @@ class AttemptPhases:
             )
         return plan
 
-    def obstacles_near(self, G: np.ndarray, seen: np.ndarray) -> Obstacles | None:
-        """What the cameras saw of the tree around G: from the arm camera's view (near, but
-        blind nearer than the D415's 0.28 m, where a branch between camera and fruit can be)
-        and from the fixed camera at the attempt's start (less the arm, where it was in view)."""
-        r, parts = self.config.radius, []
-        if self.view_frame is not None:
-            parts.append(obstacle_points(self.view_frame, G, r, also_fruit=[seen]))
-        if self.tree_frame is not None:
-            tree = obstacle_points(self.tree_frame, G, r, also_fruit=[seen])
-            rigid, fruit = (without_arm(p, self.kin, self.tree_q) for p in (tree.rigid, tree.fruit))
-            parts.append(Obstacles(rigid, fruit))
-        return Obstacles.merge(parts) if parts else None
+    def set_world(self, G: np.ndarray, seen: np.ndarray) -> WorldModel:
+        """What the cameras saw around G becomes ``obstacles`` and, with the zones, the world
+        every guarded motion is checked against."""
+        self.obstacles = self.seen.obstacles_near(self.kin, G, seen, self.config.radius)
+        world = attempt_world(self.obstacles, self.arm.keepout)
+        self.arm.checker.set_world(world)
+        return world
 
     def approach(self, plan: GraspPlan) -> None:
         self.open_hand()
         state = self.arm.state()
         ws = self.cell.arm.workspace
-        if not straight_in(self.kin, ws, plan, state.q, state.T_base_tcp, self.obstacles):
+        if not straight_in(self.kin, ws, plan, state.q, state.T_base_tcp, self.arm.checker):
             self.arm.move_joints(plan.q_pregrasp, dynamics_factor=self.config.transit_factor)
         self.arm.move_linear(plan.T_grasp, dynamics_factor=self._near_tree_factor(plan))
         # the closing hand tolerates a tremor and the last millimetres
@@ -268,6 +266,7 @@ class AttemptPhases:
                 f"the hand closed to {g.width_m * 1e3:.0f} mm, wider than a "
                 f"{2e3 * self.config.radius:.0f} mm fruit: something else is between the fingers",
             )
+        self.arm.checker.hold(self.config.radius, opening=g.width_m)  # checked from now on
         return g.width_m
 
     def detach(self, plan: GraspPlan) -> None:
@@ -303,10 +302,12 @@ class AttemptPhases:
         if held < HOLDING_MIN_WIDTH:
             raise Abort(Outcome.DROPPED, "the hand was empty over the bin")
         self.gripper.open(until_width=held + RELEASED)  # the fruit falls; the hand opens on
+        self.arm.checker.hold(None)
 
     def open_hand(self) -> None:
         if self.gripper.width() < OPEN_WIDTH:
             self.gripper.open()
+        self.arm.checker.hold(None)
 
     # ------------------------------------------------------------------ recovery
 

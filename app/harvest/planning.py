@@ -6,8 +6,9 @@ leaves that hid the fruit); :func:`observation_views` orders the views to look f
 arm camera sees the fruit. :func:`plan_pick` chooses the grasp — horizontal first, tilted down
 for low fruit — and a pre-grasp configuration from which the straight approach and the straight
 pull are continuous (IK branches differ: from some, the line in crosses a wrist singularity)
-and clear of the keep-out zones. :func:`straight_in` says whether the arm can go straight in
-from where it is.
+and clear of the keep-out zones, ranked by what the whole robot (:mod:`robot.safety.collision`:
+every link, the hand, the held fruit on the pull) touches of the attempt's world.
+:func:`straight_in` says whether the arm can go straight in from where it is.
 """
 
 from __future__ import annotations
@@ -30,10 +31,12 @@ from robot.planning.viewpoints import (
     line_of_sight_viewpoint,
     plan_viewpoint,
 )
-from robot.safety.clearance import blocked, joint_move_hits
+from robot.safety.clearance import Clearance, Paths, hand_hits, line, sweep
+from robot.safety.collision import CollisionChecker, RobotCollision
 from robot.safety.keepout import KeepOut, KeepOutError
 from robot.safety.limits import LimitError, Workspace
 from robot.safety.motion_checks import check_linear_path
+from robot.safety.world_model import WorldModel
 
 ELEVATIONS = (40.0, 30.0, 50.0, 20.0, 60.0)  # as in data collection: the learners' views
 RETRY_ELEVATIONS = (25.0, 10.0, 40.0)
@@ -46,7 +49,6 @@ FROM_BELOW_PITCHES_DEG = (-20.0, -35.0)  # tilted up: from under a branch over t
 AVOID_WITHIN_DEG = 12.0  # an approach this close to a blocked one is not tried again
 IK_TOLERANCE = {"position_tolerance": 1e-4, "rotation_tolerance": 1e-3}  # 0.1 mm, 0.06°
 ON_AXIS = 0.02  # m: from this close to the approach line, go straight in
-KINDS = ("rigid", "fruit")  # of obstacle points
 PULLS_UP = (PULL_UP, 0.0, -0.05)  # m the pull rises over its length, in order of preference
 SEEDS = (
     Q_PARK,
@@ -125,6 +127,8 @@ def plan_pick(
     obstacles: Obstacles | None = None,
     radius: float = DEFAULT_RADIUS,
     prefer: tuple[float, float] | None = None,
+    world: WorldModel | None = None,
+    robot: RobotCollision | None = None,
 ) -> GraspPlan:
     """The grasp of the fruit at ``G`` with a checked pre-grasp configuration, or PlanError.
 
@@ -134,18 +138,23 @@ def plan_pick(
     the ``(yaw°, pitch°)`` of the approach the arm already looks along (its view), goes first:
     when it is clear, the hand goes straight in from where it is.
 
-    ``obstacles`` (what the cameras saw of the tree: :func:`localisation.obstacles.
-    obstacle_points`) rank the ways in: the first approach whose straight way in, and one of
-    whose pulls out (rising, level, falling; the fruit of ``radius`` in the hand), the swept
-    hand keeps clear of is chosen; when none is, more are tried (turned further, from below);
-    when none of those is clear either, the reachable one that touches the fewest points, the
-    joint motion to its pre-grasp from ``q_now`` included (its ``clearance_hits`` of the
-    tree's rigid parts and ``fruit_hits`` of other fruit; fewer rigid ones break a tie)."""
-    solver = _Solver(kin, keepout, workspace, q_now, obstacles)
+    ``world`` (the attempt's :class:`~robot.safety.world_model.WorldModel`; else made from
+    ``obstacles``, what the cameras saw of the tree, and the keep-out zones) ranks the ways in:
+    the first approach whose straight way in, one of whose pulls out (rising, level, falling;
+    the fruit of ``radius`` in the hand) and the joint motion to whose pre-grasp from
+    ``q_now`` the whole robot keeps clear of is chosen; when none is, more are tried (turned
+    further, from below); when none of those is clear either, the reachable one that touches
+    the least (its ``clearance_hits`` of the tree's rigid parts and the zones, ``fruit_hits``
+    of other fruit; fewer rigid ones break a tie). The hand alone, placed along the straight
+    paths with no IK, sorts the candidates first (it touches no more than the whole robot)."""
+    if world is None and obstacles is not None:
+        world = WorldModel.from_obstacles(obstacles, keepout.zones, zone_margin=keepout.margin)
+    checks = None if world is None else Clearance.of(world, radius, robot)
+    solver = _Solver(kin, keepout, workspace, q_now, checks)
     cos_avoid = np.cos(np.radians(AVOID_WITHIN_DEG))
     candidates: list[GraspPlan] = []
     for more in (False, True):
-        if more and (obstacles is None or any(_clear(p) for p in candidates)):
+        if more and (checks is None or any(_clear(p) for p in candidates)):
             break
         for yaw, pitch in _approaches(more, first=prefer):
             try:
@@ -155,7 +164,7 @@ def plan_pick(
             if any(float(plans[0].axis @ a) > cos_avoid for a in avoid):
                 solver.why, solver.unreachable = "every way in left was blocked before", False
                 continue
-            candidates.append(_clearest(plans, obstacles, radius))
+            candidates.append(_clearest(plans, checks))
             if _clear(candidates[-1]):  # (sorted below, the clear ones stay in this order)
                 found = solver.solve(len(candidates) - 1, candidates[-1])
                 if found is not None and _clear(found):  # and its joint motion is clear too
@@ -205,10 +214,10 @@ class _Solver:
         keepout: KeepOut,
         workspace: Workspace,
         q_now: np.ndarray,
-        obstacles: Obstacles | None,
+        checks: Clearance | None,
     ):
         self.kin, self.keepout, self.workspace = kin, keepout, workspace
-        self.q_now, self.obstacles = q_now, obstacles
+        self.q_now, self.checks = q_now, checks
         self.why, self.unreachable, self.kept_out = "no IK solution", True, None
         self._done: dict[int, GraspPlan | None] = {}
 
@@ -224,6 +233,10 @@ class _Solver:
             if not ik.success:
                 self.why = f"pre-grasp pose out of reach: {ik.message}"
                 continue
+            paths = None if self.checks is None else self.checks.straight_paths(plan, ik.q)
+            if paths is None and self.checks is not None:  # (fails fast where IK breaks)
+                self.why, self.unreachable = "no IK along the straight path in or out", False
+                continue
             try:
                 q_grasp = check_linear_path(kin, self.workspace, ik.q, plan.T_grasp)
                 check_linear_path(kin, self.workspace, q_grasp, plan.T_detach)
@@ -234,7 +247,7 @@ class _Solver:
                 if isinstance(e, KeepOutError):
                     self.kept_out = self.kept_out or self.why
                 continue
-            return _with_joint_move(plan, ik.q, kin, self.q_now, self.obstacles)
+            return _with_moves(plan, ik.q, self.q_now, self.checks, paths or ([], []))
         return None
 
 
@@ -246,43 +259,34 @@ def _score(plan: GraspPlan) -> tuple[int, int]:
     return plan.clearance_hits + plan.fruit_hits, plan.clearance_hits
 
 
-def _with_joint_move(
-    plan: GraspPlan,
-    q_pregrasp: np.ndarray,
-    kin: FR3Kinematics,
-    q_now: np.ndarray,
-    obstacles: Obstacles | None,
+def _counted(plan: GraspPlan, *hits: dict[str, int]) -> GraspPlan:
+    """``plan`` with the sum of ``hits``: the tree's rigid parts and the zones, other fruit."""
+    rigid = sum(h["rigid"] + h["zone"] for h in hits)
+    return dataclasses.replace(plan, clearance_hits=rigid, fruit_hits=sum(h["fruit"] for h in hits))
+
+
+def _with_moves(
+    plan: GraspPlan, q: np.ndarray, q_now: np.ndarray, checks: Clearance | None, paths: Paths
 ) -> GraspPlan:
-    """``plan`` with its pre-grasp configuration, and the points the hand touches on the
-    joint motion there from ``q_now`` added to its hits."""
-    plan = dataclasses.replace(plan, q_pregrasp=q_pregrasp)
-    if obstacles is None:
-        return plan
-    return dataclasses.replace(
-        plan,
-        clearance_hits=plan.clearance_hits
-        + joint_move_hits(obstacles.rigid, kin, q_now, q_pregrasp),
-        fruit_hits=plan.fruit_hits + joint_move_hits(obstacles.fruit, kin, q_now, q_pregrasp),
-    )
+    """``plan`` with its pre-grasp configuration ``q`` and what the whole robot touches on the
+    joint motion there from ``q_now``, the straight way in and the pull (``paths``)."""
+    plan = dataclasses.replace(plan, q_pregrasp=q)
+    return plan if checks is None else _counted(plan, *checks.motion_hits(q_now, q, paths))
 
 
-def _clearest(plans: list[GraspPlan], obstacles: Obstacles | None, radius: float) -> GraspPlan:
-    """Of one approach's plans (its pulls), the first whose way in and out is clear, else the
-    one touching the fewest obstacle points, with its hits."""
-    if obstacles is None:
+def _clearest(plans: list[GraspPlan], checks: Clearance | None) -> GraspPlan:
+    """Of one approach's plans (its pulls), the first whose way in and out the hand alone
+    keeps clear of, else the one touching the least, with its hits (where the way in is not
+    clear, whatever the pull: the first pull's)."""
+    if checks is None:
         return plans[0]
-
     first = plans[0]  # (the pulls share the way in)
-    way_in = {k: blocked(getattr(obstacles, k), first.T_pregrasp, first.T_grasp) for k in KINDS}
-
-    def hits(kind: str, plan: GraspPlan) -> int:
-        out = blocked(getattr(obstacles, kind), plan.T_grasp, plan.T_detach, carrying=radius)
-        return way_in[kind] + out
-
-    scored = [
-        dataclasses.replace(p, clearance_hits=hits("rigid", p), fruit_hits=hits("fruit", p))
-        for p in plans
-    ]
+    way_in = hand_hits(checks.empty, sweep(first.T_pregrasp, first.T_grasp))
+    scored = []
+    for p in plans if not any(way_in.values()) else plans[:1]:
+        scored.append(_counted(p, way_in, hand_hits(checks.holding, sweep(p.T_grasp, p.T_detach))))
+        if _clear(scored[-1]):
+            break
     return min(scored, key=_score)  # (the first of equals)
 
 
@@ -307,22 +311,21 @@ def straight_in(
     plan: GraspPlan,
     q: np.ndarray,
     T_base_tcp: np.ndarray,
-    obstacles: Obstacles | None = None,
+    checker: CollisionChecker | None = None,
 ) -> bool:
     """Is the hand already behind the fruit on the approach axis, pointing along it, with a
-    continuous straight path in (clear of ``obstacles`` where the path to the pre-grasp's
-    was), and the pull out from where that path ends? (Else it goes to the pre-grasp
-    configuration first, whose paths :func:`plan_pick` checked.)"""
+    continuous straight path in (that the whole robot keeps clear of what ``checker``
+    blocks, as the guarded arm will check it), and the pull out from where that path ends?
+    (Else it goes to the pre-grasp configuration first, whose paths :func:`plan_pick`
+    checked.)"""
     d = plan.G - T_base_tcp[:3, 3]
     along = float(d @ plan.axis)
     off_line = np.linalg.norm(d - along * plan.axis)
     aligned = float(T_base_tcp[:3, 2] @ plan.axis) > np.cos(np.radians(5.0))
     if not (aligned and off_line < ON_AXIS and along >= 0.1):
         return False
-    if obstacles is not None and blocked(obstacles.rigid, T_base_tcp, plan.T_grasp) > (
-        plan.clearance_hits
-    ):
-        return False  # farther out than the pre-grasp, the way in touches more of the tree
+    if checker is not None and not checker.tcp_path_free(line(T_base_tcp, plan.T_grasp), q):
+        return False  # farther out than the pre-grasp, the way in touches the tree
     try:
         q_grasp = check_linear_path(kin, workspace, q, plan.T_grasp)
         check_linear_path(kin, workspace, q_grasp, plan.T_detach)  # and out again from there
