@@ -7,10 +7,12 @@ from app.harvest.planning import PlanError, plan_pick, straight_in
 from localisation.obstacles import Obstacles
 from robot.kinematics import Q_PARK, FR3Kinematics
 from robot.planning.grasp import plan_grasp
-from robot.safety.clearance import path_hits
+from robot.safety.clearance import hand_hits, shared_robot, sweep
+from robot.safety.collision import CollisionChecker
 from robot.safety.keepout import Cylinder, KeepOut
 from robot.safety.limits import Workspace
 from robot.safety.motion_checks import check_linear_path
+from robot.safety.world_model import WorldModel
 
 
 @pytest.fixture(scope="module")
@@ -112,15 +114,27 @@ def rigid(points) -> Obstacles:
     return Obstacles(points, np.empty((0, 3)))
 
 
+def hand_only(points, T0, T1) -> int:
+    """What the hand alone touches of ``points`` (rigid) on the straight path ``T0`` → ``T1``."""
+    checker = CollisionChecker(WorldModel(rigid=points), shared_robot())
+    return hand_hits(checker, sweep(T0, T1))["rigid"]
+
+
+def joint_move_free(points, q0, q1) -> bool:
+    """The whole robot keeps clear of ``points`` on the joint motion ``q0`` → ``q1``."""
+    return CollisionChecker(WorldModel(rigid=points), shared_robot()).segment_free(q0, q1)
+
+
 def _rod(a, b, n=80) -> np.ndarray:
     return np.asarray(a, float) + np.linspace(0, 1, n)[:, None] * np.subtract(b, a)
 
 
 def _across_the_way_in(plan) -> np.ndarray:
-    """A branch 10 cm long across ``plan``'s way in, 8 cm before the fruit."""
+    """A branch 6 cm long across ``plan``'s way in, 8 cm before the fruit (a longer one, the
+    whole arm finds no way past: link 6 and 7 reach past the hand's own width)."""
     before = plan.G - 0.08 * plan.axis
     side = np.cross([0.0, 0.0, 1.0], plan.axis)
-    return _rod(before - 0.05 * side, before + 0.05 * side)
+    return _rod(before - 0.03 * side, before + 0.03 * side)
 
 
 def test_a_branch_across_the_way_in_turns_the_approach(kin):
@@ -130,8 +144,8 @@ def test_a_branch_across_the_way_in_turns_the_approach(kin):
     plan = plan_pick(kin, KeepOut([], kin), Workspace(), G, Q_PARK, obstacles=rigid(branch))
     assert plan.clearance_hits == 0
     assert free.axis @ plan.axis < np.cos(np.radians(10))  # another way in
-    assert path_hits(branch, free.T_pregrasp, free.T_grasp) > 0
-    assert path_hits(branch, plan.T_pregrasp, plan.T_grasp) == 0
+    assert hand_only(branch, free.T_pregrasp, free.T_grasp) > 0
+    assert hand_only(branch, plan.T_pregrasp, plan.T_grasp) == 0
 
 
 def test_a_branch_over_the_front_of_the_fruit_keeps_the_pull_from_rising_into_it(kin):
@@ -169,8 +183,8 @@ def test_another_fruit_in_the_way_is_gone_round_when_a_way_is_clear(kin):
 def test_under_a_branch_over_the_fruit_the_hand_comes_from_below(kin):
     G = np.array([0.55, 0.0, 0.5])
     # a thick bough 4 cm over the fruit, spread out towards the robot: every level or
-    # downward way in brings the palm into it
-    xs, ys = np.meshgrid(np.linspace(-0.30, -0.04, 27), np.linspace(-0.15, 0.15, 31))
+    # downward way in brings the palm into it (farther back than 15 cm, the arm's links too)
+    xs, ys = np.meshgrid(np.linspace(-0.15, -0.04, 27), np.linspace(-0.15, 0.15, 31))
     bough = G + np.column_stack([xs.ravel(), ys.ravel(), np.full(xs.size, 0.04)])
     plan = plan_pick(kin, KeepOut([], kin), Workspace(), G, Q_PARK, obstacles=rigid(bough))
     assert plan.clearance_hits == 0
@@ -182,14 +196,27 @@ def test_a_joint_motion_through_a_branch_counts_against_its_way_in(kin):
     G = np.array([0.55, 0.0, 0.5])
     free = plan_pick(kin, KeepOut([], kin), Workspace(), G, Q_PARK)
     # a branch on the hand's way from the park to that pre-grasp, clear of the straight paths
-    from robot.safety.clearance import joint_move_hits
-
     q_mid = Q_PARK + 0.5 * (free.q_pregrasp - Q_PARK)
     branch = kin.fk(q_mid)[:3, 3] + _rod([0, -0.03, 0], [0, 0.03, 0], 40)
-    assert joint_move_hits(branch, kin, Q_PARK, free.q_pregrasp) > 0
+    assert not joint_move_free(branch, Q_PARK, free.q_pregrasp)
     plan = plan_pick(kin, KeepOut([], kin), Workspace(), G, Q_PARK, obstacles=rigid(branch))
     assert plan.clearance_hits == 0
-    assert joint_move_hits(branch, kin, Q_PARK, plan.q_pregrasp) == 0
+    assert joint_move_free(branch, Q_PARK, plan.q_pregrasp)
+
+
+def test_a_branch_across_the_forearms_way_to_the_pregrasp_is_ranked_against_it(kin):
+    """The hand's sweep never comes near this branch; the forearm's does, and the plan that
+    is chosen keeps the whole arm clear of it."""
+    G = np.array([0.55, 0.0, 0.5])
+    free = plan_pick(kin, KeepOut([], kin), Workspace(), G, Q_PARK)
+    elbow = kin.link_poses(Q_PARK + 0.5 * (free.q_pregrasp - Q_PARK))["link4"][:3, 3]
+    branch = _rod(elbow - [0.0, 0.0, 0.08], elbow + [0.0, 0.0, 0.08], 17)
+    assert not joint_move_free(branch, Q_PARK, free.q_pregrasp)
+    hand = [kin.fk(Q_PARK + s * (free.q_pregrasp - Q_PARK)) for s in np.linspace(0, 1, 100)]
+    assert hand_hits(CollisionChecker(WorldModel(rigid=branch), shared_robot()), hand)["rigid"] == 0
+    plan = plan_pick(kin, KeepOut([], kin), Workspace(), G, Q_PARK, obstacles=rigid(branch))
+    assert plan.clearance_hits == 0
+    assert joint_move_free(branch, Q_PARK, plan.q_pregrasp)
 
 
 def test_a_near_fruit_is_viewed_from_a_turned_axis_and_that_axis_is_planned_first(kin):

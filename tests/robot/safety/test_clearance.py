@@ -1,14 +1,17 @@
-"""The swept Franka Hand against obstacle points: what it runs into on a straight path."""
+"""The hand alone along straight TCP paths (the planner's first look at a way in or out), the
+whole robot along their IK, and the arm's self-filter."""
 
 import numpy as np
 import pytest
 
 from localisation import geometry as g
-from robot.kinematics import Q_PARK, FR3Kinematics
+from robot.kinematics import Q_HOME, Q_PARK, FR3Kinematics
 from robot.planning.grasp import plan_grasp
-from robot.safety.clearance import MIN_HITS, blocked, path_hits, without_arm
+from robot.safety.clearance import Clearance, hand_hits, line, shared_robot, sweep, without_arm
+from robot.safety.world_model import WorldModel
 
 G = np.array([0.55, 0.0, 0.5])
+RADIUS = 0.035
 
 
 def rod(a, b, n=60) -> np.ndarray:
@@ -16,56 +19,78 @@ def rod(a, b, n=60) -> np.ndarray:
     return np.asarray(a, float) + np.linspace(0, 1, n)[:, None] * (np.subtract(b, a))
 
 
+def clearance(rigid=None, fruit=None) -> Clearance:
+    return Clearance.of(WorldModel(rigid=rigid, fruit=fruit), RADIUS, shared_robot())
+
+
 def test_a_branch_across_the_way_in_is_hit_one_beside_it_is_not():
     plan = plan_grasp(G)  # horizontal approach along +x; the fingers close along y
     across = rod(G + [-0.08, -0.15, 0.0], G + [-0.08, 0.15, 0.0])  # 8 cm before the fruit
-    beside = rod(G + [-0.08, 0.0, 0.10], G + [-0.08, 0.0, 0.20])  # above the palm (±32 mm)
-    assert path_hits(across, plan.T_pregrasp, plan.T_grasp) > 20
-    assert path_hits(beside, plan.T_pregrasp, plan.T_grasp) == 0
-    assert path_hits(np.empty((0, 3)), plan.T_pregrasp, plan.T_grasp) == 0
+    beside = rod(G + [-0.08, 0.0, 0.10], G + [-0.08, 0.0, 0.20])  # 10 cm above the palm
+    way_in = sweep(plan.T_pregrasp, plan.T_grasp)
+    assert hand_hits(clearance(across).empty, way_in)["rigid"] > 5
+    assert hand_hits(clearance(beside).empty, way_in)["rigid"] == 0
+    assert hand_hits(clearance().empty, way_in) == {"rigid": 0, "fruit": 0, "zone": 0}
 
 
 def test_the_stem_gap_between_the_fingers_is_free():
     plan = plan_grasp(G)
-    between = rod(G + [0.0, 0.0, 0.036], G + [0.0, 0.0, 0.05])  # the stem, above the fruit
-    assert path_hits(between, plan.T_pregrasp, plan.T_grasp) == 0
+    between = rod(G + [0.0, 0.0, 0.036], G + [0.0, 0.0, 0.06])  # the stem, above the fruit
+    assert hand_hits(clearance(between).empty, sweep(plan.T_pregrasp, plan.T_grasp))["rigid"] == 0
 
 
 def test_a_branch_above_the_fruit_blocks_a_rising_pull_not_a_level_one():
     rising, level = plan_grasp(G, pull_up=0.10), plan_grasp(G, pull_up=0.0)
-    over = rod(G + [-0.15, -0.1, 0.075], G + [-0.15, 0.1, 0.075])  # a branch up and in front
-    assert path_hits(over, rising.T_grasp, rising.T_detach, carrying=0.035) > 0
-    assert path_hits(over, level.T_grasp, level.T_detach, carrying=0.035) == 0
+    over = rod(G + [-0.15, -0.1, 0.085], G + [-0.15, 0.1, 0.085])  # a branch up and in front
+    c = clearance(over)
+    assert hand_hits(c.holding, sweep(rising.T_grasp, rising.T_detach))["rigid"] > 0
+    assert hand_hits(c.holding, sweep(level.T_grasp, level.T_detach))["rigid"] == 0
 
 
 def test_the_held_fruit_counts_only_when_carrying():
     plan = plan_grasp(G, pull_up=0.0)
-    ahead = np.array([G + [-0.2, 0.0, 0.0]])  # on the pull's line: in the palm's way anyway
-    # beyond the fingertips (17 mm with the margin), inside the fruit they hold (35 + 8 mm)
+    # beyond the fingertips, inside the fruit they hold (35 mm + the margin)
     front = rod(G + [0.03, -0.01, 0.0], G + [0.03, 0.01, 0.0], 20)
-    assert path_hits(ahead, plan.T_grasp, plan.T_detach) == 1
-    assert path_hits(front, plan.T_grasp, plan.T_detach) == 0
-    assert path_hits(front, plan.T_grasp, plan.T_detach, carrying=0.035) == 20
+    c = clearance(front)
+    pull = sweep(plan.T_grasp, plan.T_detach)
+    assert hand_hits(c.empty, pull)["rigid"] == 0
+    assert hand_hits(c.holding, pull)["rigid"] > 0
+    q = FR3Kinematics().ik(plan.T_grasp, Q_HOME).q  # and the whole robot at the grasp
+    assert c.empty.config_free(q) and not c.holding.config_free(q)
+    assert str(c.holding.collision(q)) == "the held fruit would touch the branches"
 
 
-def test_a_few_stray_points_do_not_block():
-    plan = plan_grasp(G)
-    few = rod(G + [-0.08, -0.01, 0.0], G + [-0.08, 0.01, 0.0], MIN_HITS - 1)
-    assert blocked(few, plan.T_pregrasp, plan.T_grasp) == 0
-    assert blocked(None, plan.T_pregrasp, plan.T_grasp) == 0
-    many = rod(G + [-0.08, -0.01, 0.0], G + [-0.08, 0.01, 0.0], MIN_HITS)
-    assert blocked(many, plan.T_pregrasp, plan.T_grasp) == MIN_HITS
-
-
-def test_a_turned_path_turns_the_hand_with_it():
+def test_a_turned_hand_turns_with_its_pose():
     T0 = plan_grasp(G).T_grasp
     T1 = T0.copy()
     T1[:3, :3] = T0[:3, :3] @ g.rot_z(np.pi / 2)  # the fingers now close along base z
-    wide = np.array([G + [0.0, 0.09, 0.0]])  # in the palm's span (y, ±103 mm) at the start only
-    assert path_hits(wide, T0, T0) == 0  # the palm is behind the TCP ...
-    palm = np.array([G + [-0.08, 0.09, 0.0]])
-    assert path_hits(palm, T0, T0) == 1
-    assert path_hits(palm, T1, T1) == 0  # ... and turned 90°, 90 mm aside is clear of it
+    palm = rod(G + [-0.08, 0.085, -0.01], G + [-0.08, 0.085, 0.01], 3)  # in the palm's span
+    c = clearance(palm)
+    assert hand_hits(c.empty, [T0])["rigid"] > 0
+    assert hand_hits(c.empty, [T1])["rigid"] == 0  # turned 90°, 85 mm aside is clear of it
+
+
+def test_other_fruit_are_counted_apart_from_the_tree():
+    plan = plan_grasp(G)
+    across = rod(G + [-0.08, -0.15, 0.0], G + [-0.08, 0.15, 0.0])
+    hits = hand_hits(clearance(fruit=across).empty, sweep(plan.T_pregrasp, plan.T_grasp))
+    assert hits["rigid"] == 0 and hits["fruit"] > 5
+
+
+def test_a_straight_path_is_checked_along_its_ik():
+    plan = plan_grasp(G)
+    kin = FR3Kinematics()
+    q = kin.ik(plan.T_pregrasp, Q_HOME).q
+    c = clearance(rod(G + [-0.08, -0.15, 0.0], G + [-0.08, 0.15, 0.0]))
+    path = c.empty.tcp_path(line(plan.T_pregrasp, plan.T_grasp), q)
+    assert len(path) == 11
+    np.testing.assert_allclose(kin.fk(path[-1]), plan.T_grasp, atol=1e-3)  # (IK to 0.1 mm)
+    assert not c.empty.tcp_path_free(line(plan.T_pregrasp, plan.T_grasp), q)
+    assert clearance().empty.tcp_path_free(line(plan.T_pregrasp, plan.T_grasp), q)
+    far = g.make_transform(np.eye(3), [3.0, 0.0, 0.5])  # out of reach: no IK, not free
+    assert not c.empty.tcp_path_free([far], q)
+    with pytest.raises(ValueError, match="no IK solution"):
+        c.empty.tcp_path([far], q)
 
 
 @pytest.fixture(scope="module")
@@ -79,24 +104,6 @@ def test_the_arm_is_not_its_own_obstacle(kin):
     far = np.array([[0.6, 0.3, 0.4], [0.55, -0.25, 0.7]])
     kept = without_arm(np.vstack([on_arm, far]), kin, Q_PARK)
     assert len(kept) == 2 and np.allclose(kept, far)
-
-
-def test_a_straight_path_is_swept_exactly_where_two_centimetre_samples_miss_the_edges():
-    from robot.safety.clearance import _poses, poses_hits
-
-    rng = np.random.default_rng(0)
-    missed_by_samples = 0
-    for _ in range(40):
-        start = g.look_at(G - rng.uniform([0.2, -0.1, -0.1], [0.4, 0.1, 0.1]), G)
-        end = g.make_transform(start[:3, :3], G + rng.normal(0, 0.02, 3))  # a slanted way in
-        points = G + rng.normal(0, 0.08, (600, 3))
-        for carrying in (None, 0.035):
-            exact = path_hits(points, start, end, carrying=carrying)
-            fine = poses_hits(points, _poses(start, end, 0.0005), carrying=carrying)
-            coarse = poses_hits(points, _poses(start, end, 0.02), carrying=carrying)
-            assert abs(exact - fine) <= 1 and exact >= coarse  # (1: a point on a box's face)
-            missed_by_samples += exact > coarse
-    assert missed_by_samples > 10  # points grazing a finger's side between two samples
 
 
 def test_a_turning_path_turns_about_one_axis_at_a_constant_rate():
