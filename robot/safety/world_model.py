@@ -54,10 +54,12 @@ def denoise(points: np.ndarray, resolution: float = RESOLUTION) -> np.ndarray:
     points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     if len(points) == 0:
         return points
-    cells = np.unique(np.floor(points / resolution).astype(np.int64), axis=0)
-    lo = cells.min(axis=0) - 1
-    span = cells.max(axis=0) - lo + 2  # (every neighbour's index stays within)
-    key = _keys(cells - lo, span)  # (sorted: np.unique sorts the cells lexicographically)
+    raw = np.floor(points / resolution).astype(np.int64)
+    lo = raw.min(axis=0) - 1
+    span = raw.max(axis=0) - lo + 2  # (every neighbour's index stays within)
+    key = np.unique(_keys(raw - lo, span))  # (sorted; one key per cell)
+    cells = np.column_stack([key // (span[1] * span[2]), key // span[2] % span[1], key % span[2]])
+    cells += lo
     keep = np.zeros(len(cells), dtype=bool)
     for offset in np.array(np.meshgrid(*[(-1, 0, 1)] * 3)).reshape(3, -1).T:
         if offset.any():
