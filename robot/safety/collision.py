@@ -126,7 +126,7 @@ class CollisionChecker:
         world: what is there this attempt.
         robot: the shared collision model (loaded when None).
         blocking: the kinds that make a configuration not free (``"rigid"``, ``"fruit"``,
-            ``"zone"``); :meth:`hits` counts every kind.
+            ``"zone"``); the ``*_hits`` methods count every kind.
         margin: metres; ``carrying``: the held fruit's radius, or None; ``opening``: metres
             between the fingers.
     """
