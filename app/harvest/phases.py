@@ -135,12 +135,11 @@ class AttemptPhases:
             try:
                 vp = plan_view(self.arm.state().q)
                 self.arm.keepout.check_configuration(vp.q, "observation pose refused")
-                if not self.arm.checker.config_free(vp.q):
-                    raise NoViewpoint(f"the view would touch {self.arm.checker.collision(vp.q)}")
+                # (the guard checks the whole robot on the way: a refused view, the next one)
+                self.arm.move_joints(vp.q, dynamics_factor=self.config.transit_factor)
             except (NoViewpoint, LimitError) as e:
                 log.info("view %d of %s: %s", n + 1, np.round(target, 3).tolist(), e)
                 continue
-            self.arm.move_joints(vp.q, dynamics_factor=self.config.transit_factor)
             self.view_approach = vp.approach
             self.arm.wait_settled(tolerance_rad=self.config.view_settle_rad)
             mark("observe")
