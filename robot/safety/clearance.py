@@ -58,18 +58,26 @@ def hand_hits(checker: CollisionChecker, poses: Sequence[np.ndarray]) -> dict[st
     request.security_margin, request.num_max_contacts = checker.margin, MAX_CONTACTS
     T = np.asarray(poses, dtype=np.float64).reshape(-1, 4, 4)
     hits = {kind: np.zeros(len(T), dtype=int) for kind in (*KINDS, "zone")}
+    slack = checker.margin + 0.87 * RESOLUTION  # (a cell's centre: within half its diagonal)
+    reach = max((float(np.linalg.norm(M.translation)) + e for _, M, e in parts), default=0) + slack
+    lo, hi = T[:, :3, 3].min(axis=0) - reach, T[:, :3, 3].max(axis=0) + reach
     for k, o in enumerate(checker.objects):
         tf_o = coal.Transform3s(o.placement.rotation, o.placement.translation)
+        centres = None
+        if o.centres is not None:  # the cells the hand can reach anywhere on the path
+            centres = o.centres[np.all((o.centres >= lo) & (o.centres <= hi), axis=1)]
+            if len(centres) == 0:
+                continue
         for i, M, extent in parts:
             if (i, k) not in checker.pairs:
                 continue
-            # where the part's origin is at each pose; a cell's centre is within half its
-            # diagonal of the cell: only the poses with a cell in the part's reach go to coal
+            # where the part's origin is at each pose: only the poses with a cell in the
+            # part's reach go to coal
             at = T[:, :3, :3] @ M.translation + T[:, :3, 3]  # (P, 3)
             near = np.ones(len(T), dtype=bool)
-            if o.centres is not None:
-                gap = extent + checker.margin + 0.87 * RESOLUTION
-                near = (((at[:, None] - o.centres[None]) ** 2).sum(axis=2) < gap**2).any(axis=1)
+            if centres is not None:
+                gap = extent + slack
+                near = (((at[:, None] - centres[None]) ** 2).sum(axis=2) < gap**2).any(axis=1)
             for p in np.flatnonzero(near):
                 placed = pin.SE3(T[p]) * M
                 hits[o.kind][p] += coal.collide(

@@ -49,7 +49,7 @@ FINGER_OPENING = 0.08  # m between the open hand's fingertips
 MAX_FRUIT_RADIUS = 0.06  # m: the largest held fruit the lever arms allow for
 HAND_LINKS = ("fr3_hand", "fr3_leftfinger", "fr3_rightfinger", "held fruit")
 IK_TOLERANCE = {"position_tolerance": 1e-4, "rotation_tolerance": 1e-3}  # 0.1 mm, 0.06°
-MAX_CONTACTS, COUNTED, N_ARM = 100, 16, 7  # counting: contacts a pair, samples; arm joints
+MAX_CONTACTS, COUNTED, N_ARM = 20, 16, 7  # counting: contacts a pair, samples; arm joints
 
 
 def collision_urdf_path() -> Path:
@@ -260,13 +260,6 @@ class CollisionChecker:
                     return k / n, c
         return None
 
-    def _blocked_at(self, q0: np.ndarray, q1: np.ndarray, n: int) -> int | None:
-        """The first sample (coarse to fine) at which anything of any kind is touched."""
-        for k in _coarse_to_fine(n):
-            if self._collide(q0 + (k / n) * (q1 - q0), self._free_all, first=True):
-                return k
-        return None
-
     def segment_free(self, q0: np.ndarray, q1: np.ndarray) -> bool:
         """The joint motion ``q0`` → ``q1`` keeps clear (the bound of the module docstring)."""
         return self.segment_collision(q0, q1) is None
@@ -274,19 +267,22 @@ class CollisionChecker:
     def segment_hits(
         self, q0: np.ndarray, q1: np.ndarray, *, coarse: bool = False
     ) -> dict[str, int]:
-        """By kind, the most contacts at the first sample that touches anything and at
-        :data:`COUNTED` + 1 samples spread along the motion (all 0: it is clear at every one of
-        its samples). Counts rank; :meth:`segment_free` decides. ``coarse``: at most COUNTED
-        steps, whatever the bound asks (the planner's ranking; the guarded arm checks the
-        motion it commands at the bound's resolution)."""
+        """By kind, the most contacts at any sample of the joint motion (all 0: every sample
+        is clear). Counts rank; :meth:`segment_free` decides. ``coarse``: :data:`COUNTED`
+        steps at most, whatever the bound asks (the planner's ranking; the guarded arm checks
+        the motion it commands at the bound's resolution)."""
         q0, q1 = np.asarray(q0, dtype=np.float64), np.asarray(q1, dtype=np.float64)
-        n, out = self.samples(q0, q1), dict.fromkeys((*KINDS, "zone"), 0)
-        n = min(n, COUNTED) if coarse else n
-        if (first := self._blocked_at(q0, q1, n)) is None:
-            return out
-        for k in {first, *np.linspace(0, n, min(n, COUNTED) + 1).round().astype(int).tolist()}:
-            hits = self.config_hits(q0 + (k / n) * (q1 - q0))
-            out = {kind: max(v, hits[kind]) for kind, v in out.items()}
+        n = min(self.samples(q0, q1), COUNTED) if coarse else self.samples(q0, q1)
+        return self._most([q0 + (k / n) * (q1 - q0) for k in range(n + 1)])
+
+    def _most(self, configurations: Sequence[np.ndarray]) -> dict[str, int]:
+        """By kind, the most contacts at any of ``configurations`` (counted only where a quick
+        check finds anything at all)."""
+        out = dict.fromkeys((*KINDS, "zone"), 0)
+        for q in configurations:
+            if self._collide(q, self._free_all, first=True):
+                hits = self.config_hits(q)
+                out = {kind: max(v, hits[kind]) for kind, v in out.items()}
         return out
 
     def tcp_path(self, poses: Sequence[np.ndarray], q_start: np.ndarray) -> list[np.ndarray]:
@@ -315,7 +311,11 @@ class CollisionChecker:
             return False
 
     def path_hits(self, path: Sequence[np.ndarray], *, coarse: bool = False) -> dict[str, int]:
-        """:meth:`segment_hits` over a path of configurations, the most of each kind."""
+        """:meth:`segment_hits` over a path of configurations, the most of each kind;
+        ``coarse``: at the path's own configurations (a Cartesian path's IK samples), or
+        COUNTED steps of a single joint motion."""
+        if coarse and len(path) > 2:
+            return self._most(path)
         out = dict.fromkeys((*KINDS, "zone"), 0)
         for a, b in itertools.pairwise(path):
             hits = self.segment_hits(a, b, coarse=coarse)
