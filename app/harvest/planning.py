@@ -31,7 +31,7 @@ from robot.planning.viewpoints import (
     line_of_sight_viewpoint,
     plan_viewpoint,
 )
-from robot.safety.clearance import Clearance, Paths, hand_hits, line, sweep
+from robot.safety.clearance import Clearance, Paths, line, sweep
 from robot.safety.collision import CollisionChecker, RobotCollision
 from robot.safety.keepout import KeepOut, KeepOutError
 from robot.safety.limits import LimitError, Workspace
@@ -49,6 +49,7 @@ FROM_BELOW_PITCHES_DEG = (-20.0, -35.0)  # tilted up: from under a branch over t
 AVOID_WITHIN_DEG = 12.0  # an approach this close to a blocked one is not tried again
 IK_TOLERANCE = {"position_tolerance": 1e-4, "rotation_tolerance": 1e-3}  # 0.1 mm, 0.06°
 ON_AXIS = 0.02  # m: from this close to the approach line, go straight in
+MAX_RANKED = 6  # none clear: the whole robot ranks this many of the least touching hands
 PULLS_UP = (PULL_UP, 0.0, -0.05)  # m the pull rises over its length, in order of preference
 SEEDS = (
     Q_PARK,
@@ -173,9 +174,9 @@ def plan_pick(
     # the hand brushes is knocked off as surely as a branch stops it (seen in the trial)
     order = sorted(range(len(candidates)), key=lambda i: _score(candidates[i]))  # (stable)
     best: GraspPlan | None = None
-    for i in order:
+    for n, i in enumerate(order):
         plan = candidates[i]
-        if best is not None and _score(plan) >= _score(best):
+        if best is not None and (_score(plan) >= _score(best) or n >= MAX_RANKED):
             break  # (sorted: no later one touches less, whatever its joint motion)
         found = solver.solve(i, plan)
         if found is not None and (best is None or _score(found) < _score(best)):
@@ -281,10 +282,10 @@ def _clearest(plans: list[GraspPlan], checks: Clearance | None) -> GraspPlan:
     if checks is None:
         return plans[0]
     first = plans[0]  # (the pulls share the way in)
-    way_in = hand_hits(checks.empty, sweep(first.T_pregrasp, first.T_grasp))
+    way_in = checks.empty_hand.hits(sweep(first.T_pregrasp, first.T_grasp))
     scored = []
     for p in plans if not any(way_in.values()) else plans[:1]:
-        scored.append(_counted(p, way_in, hand_hits(checks.holding, sweep(p.T_grasp, p.T_detach))))
+        scored.append(_counted(p, way_in, checks.holding_hand.hits(sweep(p.T_grasp, p.T_detach))))
         if _clear(scored[-1]):
             break
     return min(scored, key=_score)  # (the first of equals)

@@ -18,13 +18,12 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Protocol
 
-import coal
 import numpy as np
 import pinocchio as pin
 
 from robot.safety.collision import MAX_CONTACTS, STEP, CollisionChecker, RobotCollision
 from robot.safety.motion_checks import LINEAR_PATH_SAMPLES, interpolated
-from robot.safety.world_model import KINDS, RESOLUTION, WorldModel
+from robot.safety.world_model import KINDS, WorldModel
 
 if TYPE_CHECKING:
     from robot.kinematics import FR3Kinematics
@@ -47,56 +46,48 @@ def shared_robot() -> RobotCollision:
     return RobotCollision()
 
 
+class HandSweep:
+    """The hand alone (and the held fruit) of ``checker`` on a free-flying TCP, against the
+    checker's world: the planner's first, cheap look at a straight way in or out, with no IK
+    (the hand touches no more than the whole robot there); pinocchio checks a pose in one
+    call."""
+
+    def __init__(self, checker: CollisionChecker):
+        self.checker = checker
+        self.model = pin.Model()
+        joint = self.model.addJoint(0, pin.JointModelFreeFlyer(), pin.SE3.Identity(), "tcp")
+        self.geom = pin.GeometryModel()
+        for i, M in checker.hand_placements().items():
+            go = checker.geometry.geometryObjects[i]
+            self.geom.addGeometryObject(pin.GeometryObject(go.name, joint, M, go.geometry))
+        n, self.kinds = self.geom.ngeoms, []
+        for o in checker.objects:
+            self.geom.addGeometryObject(pin.GeometryObject(o.name, 0, o.placement, o.geometry))
+        for i in range(n):
+            for k, o in enumerate(checker.objects):
+                self.geom.addCollisionPair(pin.CollisionPair(i, n + k))
+                self.kinds.append(o.kind)
+        self.data, self.gdata = self.model.createData(), pin.GeometryData(self.geom)
+        for r in self.gdata.collisionRequests:
+            r.security_margin, r.num_max_contacts = checker.margin, MAX_CONTACTS
+
+    def hits(self, poses: Sequence[np.ndarray]) -> dict[str, int]:
+        """By kind, the most contacts at any of the TCP ``poses`` (4×4, base frame)."""
+        out = dict.fromkeys((*KINDS, "zone"), 0)
+        for T in poses if self.kinds else ():
+            self.checker.checks += 1
+            q = pin.SE3ToXYZQUAT(pin.SE3(np.asarray(T, dtype=np.float64)))
+            if pin.computeCollisions(self.model, self.data, self.geom, self.gdata, q, False):
+                at = dict.fromkeys(out, 0)
+                for result, kind in zip(self.gdata.collisionResults, self.kinds, strict=True):
+                    at[kind] += result.numContacts()
+                out = {kind: max(v, at[kind]) for kind, v in out.items()}
+        return out
+
+
 def hand_hits(checker: CollisionChecker, poses: Sequence[np.ndarray]) -> dict[str, int]:
-    """The hand alone (and the held fruit) of ``checker``, placed by TCP ``poses`` (4×4, base
-    frame) with no IK: by kind, the most contacts at any pose. The planner's first, cheap look
-    at a straight way in or out (the hand touches no more than the whole robot there); only
-    octree cells within the hand's reach of a pose's TCP are given to coal."""
-    local = checker.hand_placements()
-    parts = [(i, M, _extent(checker.geometry.geometryObjects[i])) for i, M in local.items()]
-    request = coal.CollisionRequest()
-    request.security_margin, request.num_max_contacts = checker.margin, MAX_CONTACTS
-    T = np.asarray(poses, dtype=np.float64).reshape(-1, 4, 4)
-    hits = {kind: np.zeros(len(T), dtype=int) for kind in (*KINDS, "zone")}
-    slack = checker.margin + 0.87 * RESOLUTION  # (a cell's centre: within half its diagonal)
-    reach = max((float(np.linalg.norm(M.translation)) + e for _, M, e in parts), default=0) + slack
-    lo, hi = T[:, :3, 3].min(axis=0) - reach, T[:, :3, 3].max(axis=0) + reach
-    for k, o in enumerate(checker.objects):
-        tf_o = coal.Transform3s(o.placement.rotation, o.placement.translation)
-        centres = None
-        if o.centres is not None:  # the cells the hand can reach anywhere on the path
-            centres = o.centres[np.all((o.centres >= lo) & (o.centres <= hi), axis=1)]
-            if len(centres) == 0:
-                continue
-        for i, M, extent in parts:
-            if (i, k) not in checker.pairs:
-                continue
-            # where the part's origin is at each pose: only the poses with a cell in the
-            # part's reach go to coal
-            at = T[:, :3, :3] @ M.translation + T[:, :3, 3]  # (P, 3)
-            near = np.ones(len(T), dtype=bool)
-            if centres is not None:
-                gap = extent + slack
-                near = (((at[:, None] - centres[None]) ** 2).sum(axis=2) < gap**2).any(axis=1)
-            for p in np.flatnonzero(near):
-                placed = pin.SE3(T[p]) * M
-                hits[o.kind][p] += coal.collide(
-                    checker.geometry.geometryObjects[i].geometry,
-                    coal.Transform3s(placed.rotation, placed.translation),
-                    o.geometry,
-                    tf_o,
-                    request,
-                    coal.CollisionResult(),
-                )
-    checker.checks += len(T)
-    return {kind: int(h.max(initial=0)) for kind, h in hits.items()}
-
-
-def _extent(go: pin.GeometryObject) -> float:
-    """How far the geometry reaches from its own origin (its bounding box's farthest corner)."""
-    go.geometry.computeLocalAABB()
-    box = go.geometry.aabb_local
-    return float(np.linalg.norm(np.maximum(np.abs(box.min_), np.abs(box.max_))))
+    """:meth:`HandSweep.hits` of ``checker``'s hand along ``poses``."""
+    return HandSweep(checker).hits(poses)
 
 
 @dataclass(frozen=True)
@@ -105,11 +96,15 @@ class Clearance:
 
     empty: CollisionChecker
     holding: CollisionChecker
+    empty_hand: HandSweep
+    holding_hand: HandSweep
 
     @classmethod
     def of(cls, world: WorldModel, radius: float, robot: RobotCollision | None = None) -> Clearance:
         robot = robot or shared_robot()
-        return cls(CollisionChecker(world, robot), CollisionChecker(world, robot, carrying=radius))
+        empty = CollisionChecker(world, robot)
+        holding = CollisionChecker(world, robot, carrying=radius)
+        return cls(empty, holding, HandSweep(empty), HandSweep(holding))
 
     def straight_paths(self, plan: StraightPlan, q_pregrasp: np.ndarray) -> Paths | None:
         """The configurations of ``plan``'s straight way in and its pull, from ``q_pregrasp``,
