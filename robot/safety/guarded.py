@@ -14,6 +14,14 @@ a branch stopped) may leave it: it is held to the check from its first clear sam
 refusal raises :class:`robot.safety.keepout.KeepOutError` (:class:`CollisionRefused` for the
 world) and counts it in ``refusals``.
 
+A joint motion whose straight path the whole-robot check refuses is not refused at once: when
+it starts clear, :class:`robot.planning.joint_planner.JointPlanner` looks for a way round
+(time-bounded, in the joint ranges the arm reaches, every segment checked by the same
+checker) and the arm runs it as one waypoint motion, each segment checked again here before
+it is commanded (:meth:`GuardedArm.move_joint_path`). The straight motion stays the first
+choice whenever it is clear; ``detours=None`` refuses instead. Each planned detour is kept in
+``detours`` (newest last).
+
 A stopped cell (the arm's :class:`robot.safety.estop.StopLatch`) is refused first, so no time goes
 into checking a motion that cannot run; the arm checks the latch again, atomically with the
 command (a stop that comes during the checks still refuses it).
@@ -22,12 +30,14 @@ command (a stop that comes during the checks still refuses it).
 from __future__ import annotations
 
 import itertools
+import logging
 from collections.abc import Sequence
 from typing import Any, Unpack
 
 import numpy as np
 
 from robot.arm.base import Arm, MotionOptions, MotionRefused, MotionStopped, checked_waypoints
+from robot.planning.joint_planner import JointPath, JointPlanner, PlannerSettings, PlanningError
 from robot.safety import limits
 from robot.safety.collision import MARGIN, CollisionChecker, RobotCollision
 from robot.safety.keepout import KeepOut, KeepOutError
@@ -35,6 +45,9 @@ from robot.safety.motion_checks import LINEAR_PATH_SAMPLES, check_tcp_target, in
 from robot.safety.world_model import WorldModel
 
 GUARD_BLOCKS = ("rigid", "zone")  # what a guarded motion must not touch
+DETOURS = PlannerSettings(try_straight=False)  # (the straight motion was just refused)
+
+log = logging.getLogger(__name__)
 
 
 class CollisionRefused(KeepOutError):
@@ -71,12 +84,21 @@ def _from_first_clear(checker: CollisionChecker, path: list[np.ndarray]) -> list
 class GuardedArm:
     """An arm whose motions pass the keep-out check first (see the module docstring)."""
 
-    def __init__(self, arm: Arm, keepout: KeepOut, *, robot: RobotCollision | None = None):
+    def __init__(
+        self,
+        arm: Arm,
+        keepout: KeepOut,
+        *,
+        robot: RobotCollision | None = None,
+        detours: PlannerSettings | None = DETOURS,
+    ):
         self.arm, self.keepout = arm, keepout
         self.kinematics = arm.kinematics
         self.refusals: list[str] = []
         world = WorldModel(zones=keepout.zones, zone_margin=keepout.margin)
         self.checker = CollisionChecker(world, robot, blocking=GUARD_BLOCKS, margin=MARGIN)
+        self.planner = JointPlanner(self.checker, detours) if detours is not None else None
+        self.detours: list[JointPath] = []
 
     def _not_stopped(self) -> None:
         if self.arm.latch.tripped:
@@ -98,14 +120,36 @@ class GuardedArm:
         try:
             self.keepout.check_joint_path(q_now, q)
             touches = path_collision(self.checker, [q_now, q])
-            if touches is not None:
-                raise CollisionRefused(f"joint motion refused {touches}")
         except KeepOutError as e:
             self._refuse(e)
+        if touches is not None:
+            return self.move_joint_path(self._detour(q_now, q, touches)[1:], **kw)
         try:
             return self.arm.move_joints(q, **kw)
         except MotionRefused as e:
             self._refuse(e)
+
+    def _detour(self, q_now: np.ndarray, q: np.ndarray, touches: str) -> np.ndarray:
+        """The planner's way round a straight joint motion that ``touches`` something (its
+        waypoints, ``q_now`` first), or the refusal saying why there is none."""
+        why = f"joint motion refused {touches}"
+        if self.planner is None:
+            self._refuse(CollisionRefused(why))
+        if not self.checker.config_free(q_now):  # (from contact: only straight out)
+            self._refuse(CollisionRefused(f"{why}; no way round from a contact"))
+        try:
+            path = self.planner.plan(q_now, np.asarray(q, dtype=np.float64))
+        except PlanningError as e:
+            self._refuse(CollisionRefused(f"{why}; no way round: {e}"))
+        self.detours.append(path)
+        log.info(
+            "the straight joint motion touches %s: going round it through %d waypoints "
+            "(planned in %.0f ms)",
+            touches,
+            len(path.waypoints) - 2,
+            path.total_s * 1e3,
+        )
+        return path.waypoints
 
     def move_to_pose(
         self,
@@ -145,20 +189,23 @@ class GuardedArm:
 
     def move_joint_path(self, waypoints: np.ndarray, **kw: Unpack[MotionOptions]) -> np.ndarray:
         """Through ``waypoints`` (n, 7), rad: each within the limits and every segment, from
-        where the arm is, through the keep-out check (as :meth:`move_joints` checks its one)
-        before the arm is asked."""
+        where the arm is, through the keep-out check and the whole-robot check (as
+        :meth:`move_joints` checks its one) before the arm is asked."""
         self._not_stopped()
         try:
             path = checked_waypoints(waypoints)
         except MotionRefused as e:
             self._refuse(e)
-        q = self.arm.state().q
+        q = q_now = self.arm.state().q
         for i, q1 in enumerate(path):
             try:
                 self.keepout.check_joint_path(q, q1)
             except KeepOutError as e:
                 self._refuse(KeepOutError(f"joint path segment {i + 1}/{len(path)}: {e}"))
             q = q1
+        touches = path_collision(self.checker, [q_now, *path])
+        if touches is not None:
+            self._refuse(CollisionRefused(f"joint path refused {touches}"))
         try:
             return self.arm.move_joint_path(path, **kw)
         except MotionRefused as e:

@@ -3,10 +3,12 @@ joint motion's check, the forearm and the held fruit, and the guarded arm's refu
 
 from __future__ import annotations
 
+import itertools
 import json
 import subprocess
 import sys
 import textwrap
+import time
 from pathlib import Path
 
 import numpy as np
@@ -209,7 +211,7 @@ def _at(cell, q) -> None:
 def test_a_path_through_the_trunk_is_never_commanded(robot, where):
     cell = fake_cell()
     zones = [TRUNK] if where == "keep-out" else []
-    guarded = GuardedArm(cell.arm, KeepOut(zones, cell.kinematics), robot=robot)
+    guarded = GuardedArm(cell.arm, KeepOut(zones, cell.kinematics), robot=robot, detours=None)
     if where == "world":  # only the whole-robot check knows the trunk
         guarded.checker.set_world(WorldModel(zones=[TRUNK]))
     _at(cell, LEFT)
@@ -225,7 +227,7 @@ def test_a_path_through_the_trunk_is_never_commanded(robot, where):
 
 def test_a_guarded_joint_move_refuses_a_branch_across_the_forearm(robot, kin):
     cell = fake_cell()
-    guarded = GuardedArm(cell.arm, KeepOut([], cell.kinematics), robot=robot)
+    guarded = GuardedArm(cell.arm, KeepOut([], cell.kinematics), robot=robot, detours=None)
     q1 = pregrasp(kin)
     elbow = kin.link_poses(Q_PARK + 0.5 * (q1 - Q_PARK))["link4"][:3, 3]
     guarded.checker.set_world(WorldModel(rigid=rod(elbow - [0, 0, 0.08], elbow + [0, 0, 0.08])))
@@ -236,6 +238,45 @@ def test_a_guarded_joint_move_refuses_a_branch_across_the_forearm(robot, kin):
     guarded.checker.set_world(WorldModel())  # the branch gone: the same motion goes
     guarded.move_joints(q1)
     assert len(_commanded(cell)) == 1
+
+
+def test_a_guarded_joint_move_goes_round_a_branch_across_the_forearm(robot, kin):
+    cell = fake_cell()
+    guarded = GuardedArm(cell.arm, KeepOut([], cell.kinematics), robot=robot)
+    q1 = pregrasp(kin)
+    elbow = kin.link_poses(Q_PARK + 0.5 * (q1 - Q_PARK))["link4"][:3, 3]
+    branch = rod(elbow - [0, 0, 0.08], elbow + [0, 0, 0.08])
+    guarded.checker.set_world(WorldModel(rigid=branch))
+    _at(cell, Q_PARK)
+    guarded.move_joints(q1)
+    (move,) = _commanded(cell)  # one waypoint motion, ending where the straight one would
+    waypoints = np.array([w.target for w in move.waypoints])
+    assert len(waypoints) >= 2 and len(guarded.detours) == 1
+    np.testing.assert_allclose(waypoints[-1], q1)
+    # every segment commanded, from where the arm was, is clear of the branch by half the
+    # margin at 200 configurations each (the guard's own check is coarser)
+    fine = CollisionChecker(WorldModel(rigid=branch), robot, margin=MARGIN / 2)
+    path = [Q_PARK, *waypoints]
+    for a, b in itertools.pairwise(path):
+        assert all(fine.config_free(a + s * (b - a)) for s in np.linspace(0, 1, 200))
+    assert not all(fine.config_free(Q_PARK + s * (q1 - Q_PARK)) for s in np.linspace(0, 1, 200))
+    assert guarded.refusals == []
+
+
+def test_a_joint_move_with_no_way_round_is_refused_within_the_planners_bound(robot, kin):
+    cell = fake_cell()
+    guarded = GuardedArm(cell.arm, KeepOut([], cell.kinematics), robot=robot)
+    q1 = pregrasp(kin)
+    hand = kin.fk(q1, "tcp")[:3, 3]  # the goal itself inside a block of wood: unreachable
+    d = np.arange(-0.04, 0.041, 0.01)
+    wall = hand + np.stack(np.meshgrid(d, d, d), axis=-1).reshape(-1, 3)
+    guarded.checker.set_world(WorldModel(rigid=wall))
+    _at(cell, Q_PARK)
+    t0 = time.perf_counter()
+    with pytest.raises(CollisionRefused, match="no way round"):
+        guarded.move_joints(q1)
+    assert time.perf_counter() - t0 < guarded.planner.settings.total_budget_s + 1.0
+    assert _commanded(cell) == []
 
 
 def test_other_fruit_do_not_stop_a_guarded_move_and_a_motion_may_leave_a_contact(robot, kin):
