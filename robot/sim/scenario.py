@@ -12,12 +12,10 @@ name, any other argument is a path.
 from __future__ import annotations
 
 import ipaddress
-import math
 import tomllib
 from pathlib import Path
 from typing import Annotated, Literal
 
-import numpy as np
 from pydantic import (
     BaseModel,
     ConfigDict,
@@ -27,8 +25,8 @@ from pydantic import (
     model_validator,
 )
 
-from robot.kinematics import TCP_OFFSET
 from robot.safety import limits
+from robot.sim.reach import check_region_reachable
 
 SCENARIO_DIR = Path(__file__).resolve().parents[1] / "scenarios"
 
@@ -101,15 +99,33 @@ class TreeConfig(_Strict):
     trunk_height: Positive = 1.1
     trunk_radius: Positive = 0.045
     branch_radius: Positive = 0.008
+    # When set, fruit are drawn again until every stem's branch keeps this far (m) from the
+    # other fruit's surfaces (None: a branch may pass through another fruit, as it always could).
+    branch_clearance: NonNegative | None = None
     extra_branches: Annotated[int, Field(ge=0, le=50)] = 6
+    # Of the extra branches, how many grow towards the robot, through the fruit's side of the
+    # canopy (kept clear of every fruit); the others grow away from the robot.
+    front_branches: Annotated[int, Field(ge=0, le=50)] = 0
     leaves: Annotated[int, Field(ge=0, le=2000)] = 120
     leaf_size: tuple[Positive, Positive] = (0.045, 0.022)
     # Leaves placed between fruit and the cameras; 0 = none, 1 = about one per fruit.
     occluding_leaves_per_fruit: NonNegative = 0.5
+    # Places tried per occluding leaf, each clear of the other fruit; one that fits none is left
+    # out (more tries make the count per fruit exact in a crowded tree).
+    occluder_tries: Annotated[int, Field(ge=1, le=100)] = 1
     canopy_min: Vec3 = (0.45, -0.40, 0.25)
     canopy_max: Vec3 = (0.90, 0.40, 1.05)
     leaf_colour: Colour = (0.16, 0.42, 0.12)
     bark_colour: Colour = (0.36, 0.25, 0.16)
+
+    @model_validator(mode="after")
+    def _front_among_extra(self) -> TreeConfig:
+        if self.front_branches > self.extra_branches:
+            raise ValueError(
+                f"front_branches {self.front_branches} is more than extra_branches "
+                f"{self.extra_branches} (the front ones are among the extra ones)"
+            )
+        return self
 
 
 class FruitConfig(_Strict):
@@ -129,6 +145,10 @@ class FruitConfig(_Strict):
     stem_length: Positive = 0.015
     stem_break_force: Positive = 12.0  # N, a pull beyond this detaches the fruit
     min_gap: NonNegative = 0.03  # m between fruit surfaces
+    # Fruit hung in pairs: this many fruit are placed beside an earlier one with exactly
+    # ``neighbour_gap`` m between their surfaces (a cluster, as on a real tree).
+    neighbours: Annotated[int, Field(ge=0, le=20)] = 0
+    neighbour_gap: NonNegative = 0.015
     colour: Colour = (0.95, 0.45, 0.05)
     colour_jitter: Annotated[float, Field(ge=0, le=0.3)] = 0.05
 
@@ -142,6 +162,16 @@ class FruitConfig(_Strict):
         for i, name in enumerate("xyz"):
             if self.region_min[i] > self.region_max[i]:
                 raise ValueError(f"region_min.{name} is above region_max.{name}")
+        if self.neighbours and self.neighbours > self.count // 2:
+            raise ValueError(
+                f"neighbours {self.neighbours} is more than half of count {self.count} (each "
+                "neighbour hangs beside a fruit placed on its own)"
+            )
+        if self.neighbours and self.neighbour_gap < self.min_gap:
+            raise ValueError(
+                f"neighbour_gap {self.neighbour_gap} m is below min_gap {self.min_gap} m "
+                "(no two fruit surfaces may be closer than min_gap)"
+            )
         return self
 
 
@@ -234,7 +264,7 @@ class Scenario(_Strict):
 
     @model_validator(mode="after")
     def _fruit_reachable(self) -> Scenario:
-        check_fruit_reachable(self.fruit)
+        check_region_reachable(self.fruit.region_min, self.fruit.region_max)
         return self
 
     def with_seed(self, seed: int | None) -> Scenario:
@@ -256,29 +286,6 @@ class Scenario(_Strict):
         """The radius the geometric methods assume, m: the variety's mean (a grower's figure,
         like the paper's 35 mm for its oranges), never one fruit's own."""
         return float(self.fruit.radius_mean)
-
-
-def check_fruit_reachable(fruit: FruitConfig) -> None:
-    """Every corner of the fruit region must be reachable with the TCP at the fruit centre."""
-    reach = limits.MAX_REACH + TCP_OFFSET - 0.05  # keep 5 cm from full stretch
-    ws = limits.Workspace()
-    for corner in _corners(fruit.region_min, fruit.region_max):
-        r = float(np.linalg.norm(np.array(corner) - limits.SHOULDER))
-        if r > reach:
-            raise ValueError(
-                f"fruit.region: corner {_fmt(corner)} m is {r:.3f} m from the shoulder, beyond the "
-                f"FR3's reach to the fruit centre ({reach:.3f} m)"
-            )
-        for i, name in enumerate("xyz"):
-            if not (ws.lower[i] <= corner[i] <= ws.upper[i]):
-                raise ValueError(
-                    f"fruit.region: corner {_fmt(corner)} m has {name} outside the workspace "
-                    f"[{ws.lower[i]}, {ws.upper[i]}] m"
-                )
-        if math.hypot(corner[0], corner[1]) < 0.3:
-            raise ValueError(
-                f"fruit.region: corner {_fmt(corner)} m is within 0.3 m of the robot's base axis"
-            )
 
 
 def load_scenario(name_or_path: str | Path | None = None, *, seed: int | None = None) -> Scenario:
@@ -327,11 +334,3 @@ def _describe(e: ValidationError, prefix: str = "") -> str:
             msg = "unknown key"
         parts.append(f"{loc}: {msg}" if loc else msg)
     return "; ".join(parts)
-
-
-def _corners(lo: Vec3, hi: Vec3) -> list[Vec3]:
-    return [(x, y, z) for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])]
-
-
-def _fmt(p: Vec3) -> str:
-    return "(" + ", ".join(f"{v:.3f}" for v in p) + ")"
