@@ -135,6 +135,11 @@ class Mocap:
         ``held``, ``in_bin``."""
         return self.channel.request("truth")[0]["fruits"]
 
+    def contact_log(self, *, reset: bool = True) -> dict:
+        """The rig's contact log since its last reset (``contact_log`` in
+        robot/sim/protocol.py), and, with ``reset``, a new one started."""
+        return self.channel.request("contact_log", reset=reset)[0]
+
     def true_extrinsics(self) -> tuple[np.ndarray, np.ndarray]:
         """``(T_base_fix, T_flange_eih)`` as the rig really mounts the cameras."""
         h = self.channel.request("true_extrinsics")[0]

@@ -17,7 +17,13 @@ JSON, ``{"ok": true, ...fields, "blobs": [{"name", "dtype", "shape"}, ...]}`` or
                    and with labels ``instances`` (int16 H×W fruit id, −1 = none)
 ``truth``          motion-capture truth: fruit centres (with the scenario's mocap noise),
                    attached / held / in-bin state. For collection and evaluation only.
-``contacts``       contacts between the robot and the world (names, normal force, N)
+``contacts``       contacts between the robot and the world (names, normal force, N), of the
+                   current physics step only
+``contact_log``    every robot–world and held fruit–world contact since the last reset,
+                   accumulated each physics step: per pair what touched (link, hand,
+                   held_fruit) and what was touched (branch, trunk, fruit, leaf, bin,
+                   ground, other), first/last sim time, steps, max normal force (N);
+                   ``reset`` (default true) starts a new log. For evaluation only.
 ``joints``         the arm's joint positions (rad) and the hand's width (m), as the robot
                    itself reports them (for recordings of commands that hold the arm)
 ``true_extrinsics``  the cameras' true mounting. For evaluation only.

@@ -5,14 +5,11 @@ this module adds the orchard from a :class:`World`: the tree (trunk and branches
 leaves only occlude), fruit on breakable stems (a ``connect`` equality per stem, broken by the
 rig when its force passes the scenario's limit), the fixed and eye-in-hand cameras at their
 *true* mounting, a bin, soil and lighting. :class:`SceneIndex` resolves the names to ids once
-after compilation.
-
-Rendering speed (decimated meshes, cheap visuals) and cached files: :mod:`robot.sim.assets`.
+after compilation. Rendering speed and cached files: :mod:`robot.sim.assets`.
 """
 
 from __future__ import annotations
 
-import logging
 import xml.etree.ElementTree as ET
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -26,13 +23,13 @@ from localisation import geometry as g
 from localisation.types import RIG_CAMERA
 from robot.calibration.board import DEFAULT_BOARD, BoardSpec
 from robot.sim.assets import board_texture, decimate_robot, speed_up_rendering
+from robot.sim.contact_log import LEAF_GAP, LEAF_SENSE_BIT
 from robot.sim.scenario import Scenario
 from robot.sim.world import World, true_extrinsics
 
 if TYPE_CHECKING:  # franky-sim is imported where the scene is built (the `sim` extra)
     from franky_sim.mujoco_simulator import MujocoSimulator
 
-log = logging.getLogger(__name__)
 
 ROBOT_PREFIX = "robot0_"
 CAMERAS = tuple(RIG_CAMERA.values())  # the rig's camera names
@@ -231,8 +228,8 @@ def _add_tree(root: ET.Element, wb: ET.Element, world: World) -> None:
             size=f"{b.radius}",
             rgba=bark,
         )
-    # Leaves are a low-polygon lens mesh (a 12-gon blade), scaled per leaf: ellipsoid geoms
-    # cost ~900 triangles each and dominated the fixed camera's render time.
+    # Leaves are a low-polygon lens mesh (a 12-gon blade), scaled per leaf (ellipsoid geoms
+    # cost ~900 triangles each and dominated the fixed camera's render time); see contact_log.
     asset = root.find("asset")
     for i, leaf in enumerate(world.leaves):
         ET.SubElement(asset, "mesh", name=f"leaf{i}", vertex=_v(_leaf_vertices(*leaf.half_size)))
@@ -245,8 +242,10 @@ def _add_tree(root: ET.Element, wb: ET.Element, world: World) -> None:
             pos=_v(leaf.centre),
             quat=_v(g.matrix_to_quat(leaf.R)),
             rgba=_rgba(leaf.colour),
-            contype="0",
-            conaffinity="0",
+            contype="0",  # pushes nothing; listed when the robot passes through it
+            conaffinity=str(LEAF_SENSE_BIT),
+            margin=str(-LEAF_GAP),
+            gap=str(LEAF_GAP),
             mass="0",
         )
 

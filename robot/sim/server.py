@@ -30,6 +30,7 @@ import mujoco
 import numpy as np
 
 from robot.sim.camera_feed import CameraFeed
+from robot.sim.contact_log import ContactLog, sense_leaves
 from robot.sim.franky_fixes import STABLE_KV, patch_gripper_aborts
 from robot.sim.protocol import serve
 from robot.sim.render_worker import camera_intrinsics
@@ -99,6 +100,8 @@ class RigServer:
                 ) from e
             self.model, self.data = self.sim.model, self.sim.data
             self.index = SceneIndex.resolve(self.model, self.world)
+            sense_leaves(self.model)  # robot–leaf pairs listed, never pushed on
+            self.contact_log = ContactLog(self.model, self.index.fruit_geom)
             self._stem_force = np.zeros(len(self.world.fruits))
             self._neq = self.model.neq
             self._break_force = self.scenario.fruit.stem_break_force
@@ -191,6 +194,7 @@ class RigServer:
 
     def _after_step(self, sim: MujocoSimulator) -> None:
         self._steps += 1
+        self.contact_log.step(self.data)  # every step: a brief brush must not be missed
         if self._steps % STEM_EVERY == 0:
             self._break_stems()
         if self._steps % SNAPSHOT_EVERY == 0:
@@ -273,6 +277,10 @@ class RigServer:
             with self.lock:
                 contacts = robot_contacts(self.model, self.data)
             return {"sim_time": float(self.data.time), "contacts": contacts}, {}
+        if cmd == "contact_log":
+            with self.lock:
+                log_ = self.contact_log.read(float(self.data.time), bool(req.get("reset", True)))
+            return log_, {}
         if cmd == "true_extrinsics":
             T_fix, T_eih = true_extrinsics(self.scenario)
             return {"T_base_fix": T_fix.tolist(), "T_flange_eih": T_eih.tolist()}, {}
