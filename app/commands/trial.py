@@ -36,7 +36,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from app.experiments.trial import plot, report_markdown, run_trial
+    from app.experiments.trial import run_trial
+    from app.experiments.trial_report import plot, report_markdown
     from localisation.files import write_atomic
     from localisation.registry import NotTrained, UnknownMethod
     from robot.sim.scenario import ScenarioError

@@ -7,6 +7,11 @@ them. For each world, method and attempt, every fruit is put back on its stem
 fruit after the others, as a harvest job does); an attempt succeeds when the
 motion-capture truth says the fruit is off its stem and in the bin. Truth is read only to
 score (and to report the localisation error), never by the controller.
+
+Each record also has what the robot touched during the attempt (the rig's contact log, every
+physics step, from the fresh scan or the previous record to the end of this one, so a put-off
+try's motions count in the attempt that follows) and the other fruit knocked off their stems;
+the Markdown and the plot are app/experiments/trial_report.py's.
 """
 
 from __future__ import annotations
@@ -20,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from app.experiments.trial_report import attempt_contacts, contact_summary
 from app.harvest.controller import HarvestController
 from app.harvest.layout import CellLayout
 from app.harvest.phases import HarvestConfig
@@ -85,6 +91,7 @@ def run_trial(
                     for k in range(attempts):
                         rig.channel.reset_fruit()
                         ctl.scan()  # a fresh fixed-camera view of the reset tree
+                        mocap.contact_log(reset=True)  # each attempt's contacts from here
                         pending, put_off = list(picks), set()
                         while pending:
                             target, fruit_id = pending.pop(0)
@@ -145,6 +152,7 @@ def _attempt(
     while ctl.arm.state().time_s - t0 < SETTLE_S:
         time.sleep(0.05)
     fruits_after = {f["id"]: f for f in mocap.fruits()}
+    contacts = attempt_contacts(mocap.contact_log(reset=True), fruit_id)
     after = fruits_after[fruit_id]
     knocked = [
         i
@@ -171,6 +179,7 @@ def _attempt(
         "timings_s": final.timings_s,
         "detail": final.detail,
         "knocked_off": knocked,  # other fruit whose stems broke during the attempt
+        "contacts": contacts,  # robot–world pairs that touched, with their class
     }
 
 
@@ -188,6 +197,7 @@ def _failed(fruit_id: int, method: str, k: int, e: Exception) -> dict:
         "timings_s": {},
         "detail": f"{type(e).__name__}: {e}",
         "knocked_off": [],
+        "contacts": [],
     }
 
 
@@ -216,6 +226,7 @@ def summarise(
             "outcomes": {k: v for k, v in outcomes.items() if v},
             "knocked_off": sum(len(r["knocked_off"]) for r in recs),
             "deferred": sum(1 for r in recs if r.get("deferred")),  # picked after the others
+            "contacts": contact_summary(recs),
             "records": recs,
         }
     return {
@@ -224,67 +235,3 @@ def summarise(
         "refusals": refusals,
         "methods": out,
     }
-
-
-def report_markdown(result: dict) -> str:
-    lines = [
-        f"# Harvest trial — {result['positions']} positions × {result['attempts_per_position']} "
-        "attempts",
-        "",
-        "| method | success | paper | cycle (robot s, median) | wall s | loc. error mm (median) "
-        "| outcomes |",
-        "|---|---|---|---|---|---|---|",
-    ]
-    for name, m in result["methods"].items():
-        paper = f"{m['paper_success_rate']:.1%}" if m["paper_success_rate"] else "–"
-        cyc = f"{m['cycle_time_s_median']:.2f}" if m["cycle_time_s_median"] else "–"
-        wall = f"{m['wall_time_s_median']:.2f}" if m["wall_time_s_median"] else "–"
-        err = m["localisation_error_mm_median"]
-        outcomes = ", ".join(f"{k} {v}" for k, v in sorted(m["outcomes"].items()))
-        lines.append(
-            f"| {name} | {m['successes']}/{m['attempts']} ({m['success_rate']:.1%}) | {paper} "
-            f"| {cyc} | {wall} | {err:.1f} | {outcomes} |"
-            if err is not None
-            else f"| {name} | {m['successes']}/{m['attempts']} ({m['success_rate']:.1%}) | "
-            f"{paper} | {cyc} | {wall} | – | {outcomes} |"
-        )
-    lines += ["", f"Refused motions (planner): {result['refusals'] or 'none'}", ""]
-    lines += [
-        f"{name}: {m['knocked_off']} other fruit knocked off; {m.get('deferred', 0)} picked "
-        "after the others (the way in brushed another fruit)"
-        for name, m in result["methods"].items()
-    ]
-    return "\n".join(lines) + "\n"
-
-
-def plot(result: dict, path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    names = list(result["methods"])
-    ours = [result["methods"][n]["success_rate"] * 100 for n in names]
-    paper = [(result["methods"][n]["paper_success_rate"] or np.nan) * 100 for n in names]
-    x = np.arange(len(names))
-    fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4))
-    a1.bar(x - 0.2, ours, 0.4, label="pickpoint (sim)")
-    a1.bar(x + 0.2, paper, 0.4, label="paper")
-    a1.set_xticks(x, names, rotation=20)
-    a1.set_ylabel("success rate (%)")
-    a1.set_ylim(0, 105)
-    a1.axhline(95, color="k", ls="--", lw=0.8)
-    a1.legend()
-    errs = [
-        [e for r in result["methods"][n]["records"] for e in r["localisation_error_mm"]]
-        for n in names
-    ]
-    a2.boxplot([e or [np.nan] for e in errs], tick_labels=names)
-    a2.set_ylabel("localisation error at each attempt (mm)")
-    a2.tick_params(axis="x", rotation=20)
-    fig.suptitle(
-        f"Harvest trial: {result['positions']} positions × "
-        f"{result['attempts_per_position']} attempts"
-    )
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
