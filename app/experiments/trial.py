@@ -16,6 +16,7 @@ the Markdown and the plot are app/experiments/trial_report.py's.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import statistics
 import time
@@ -101,6 +102,9 @@ def run_trial(
                             except Exception as e:  # recorded as a failure; the trial goes on
                                 log.exception("attempt at fruit %d failed unexpectedly", fruit_id)
                                 rec = _failed(fruit_id, method, k, e)
+                                with contextlib.suppress(Exception):  # what it touched
+                                    log_ = mocap.contact_log(reset=True)
+                                    rec["contacts"] = attempt_contacts(log_, fruit_id)
                             if rec is None:  # its way in brushes another fruit: after the others
                                 put_off.add(fruit_id)
                                 pending.append((target, fruit_id))
