@@ -66,6 +66,7 @@ def run_trial(
     detector = default_detector()
     records: dict[str, list[dict]] = {m: [] for m in methods}
     refusals: Counter = Counter()
+    physics: list[dict] = []
     world, found = 0, 0
     from robot.sim.scenario import load_scenario
 
@@ -118,10 +119,14 @@ def run_trial(
                                 done = sum(len(v) for v in records.values())
                                 progress(f"{done}/{total} {method}: {rec['outcome']}")
                 refusals.update(r.split(":")[0] for r in ctl.arm.refusals)
+            status = rig.channel.status()  # the physics loop's rate over this world's attempts
+            physics.append({"world": base_seed + world, "physics_hz": status["physics_hz"]})
+            physics[-1]["overruns"] = status["overruns"]
         world += 1
         if world > positions:
             raise RuntimeError(f"only {found} fruit positions found in {world} worlds")
-    return {**summarise(records, positions, attempts, dict(refusals)), "complete": True}
+    result = summarise(records, positions, attempts, dict(refusals))
+    return {**result, "rig_physics": physics, "complete": True}
 
 
 def _positions(targets: Sequence[np.ndarray], truth: list[dict]) -> list[tuple[np.ndarray, int]]:

@@ -79,6 +79,12 @@ def report_markdown(result: dict) -> str:
         for name, m in result["methods"].items()
     ]
     lines += ["", *_contact_table(result)]
+    if result.get("rig_physics"):
+        rates = ", ".join(
+            f"world {w['world']}: {w['physics_hz']:.0f} Hz, {w['overruns']} overruns"
+            for w in result["rig_physics"]
+        )
+        lines += ["", f"Rig physics loop (1 kHz wanted; contact log on): {rates}"]
     return "\n".join(lines) + "\n"
 
 

@@ -98,3 +98,9 @@ def test_old_records_without_contacts_still_summarise():
     result = summarise({"adaboost": [old]}, 1, 1, Counter())
     assert result["methods"]["adaboost"]["contacts"]["pairs"] == {}
     assert "## Contacts" in report_markdown(result)
+
+
+def test_markdown_states_the_rigs_physics_rate():
+    result = summarise({"sphere_fit": [_record(0, [])]}, 1, 1, Counter())
+    result["rig_physics"] = [{"world": 0, "physics_hz": 999.4, "overruns": 0}]
+    assert "world 0: 999 Hz, 0 overruns" in report_markdown(result)

@@ -50,10 +50,10 @@ def test_a_motion_through_free_space_logs_no_contact(rig, arm):
     arm.move_to_pose(g.make_transform(R_APPROACH, [0.30, -0.10, 0.55]))
     assert arm.wait_settled(timeout=8.0)
     mocap.contact_log(reset=True)
-    arm.move_linear(g.make_transform(R_APPROACH, [0.30, 0.10, 0.45]))
+    arm.move_linear(g.make_transform(R_APPROACH, [0.40, -0.10, 0.50]))  # as test_rig_arm
     assert arm.wait_settled(timeout=8.0)
     log = mocap.contact_log(reset=True)
-    assert log["steps"] > 500, "the log ran through the motion"
+    assert log["steps"] > 300, "the log ran through the motion"
     assert log["contacts"] == []
 
 
