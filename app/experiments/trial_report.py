@@ -167,5 +167,5 @@ def _plot_contacts(ax: object, result: dict, names: list[str]) -> None:
     ax.set_yticks(y + h * (len(names) - 1) / 2, rows)
     ax.invert_yaxis()
     ax.set_xlabel("attempts with the contact (knock-offs: fruit)")
-    ax.set_title("what the robot touched (expected grasp and place left out)")
+    ax.set_title("what the robot touched\n(the grasp and the place left out)", fontsize=10)
     ax.legend(fontsize=8)
