@@ -43,8 +43,12 @@ from robot.planning.joint_planner import PLANNERS, JointPlanner, PlannerSettings
 from robot.planning.joint_planner import StateValidity as Validity
 from robot.planning.ompl_glue import seed_planner
 from robot.planning.validity import SphereValidity
+from robot.safety.clearance import shared_robot
+from robot.safety.collision import CollisionChecker
+from robot.safety.guarded import GUARD_BLOCKS
 from robot.safety.keepout import KeepOut
 from robot.safety.limits import Workspace
+from robot.safety.world_model import RESOLUTION, WorldModel
 from robot.sim.scenario import load_scenario
 from robot.sim.world import generate_world
 
@@ -57,8 +61,28 @@ RING_COUNT = 10
 DEFAULT_REPEATS = 20
 
 CheckerFactory = Callable[[FR3Kinematics, KeepOut, np.ndarray, np.ndarray], Validity]
+
+
+def whole_robot(
+    kin: FR3Kinematics, keepout: KeepOut, centres: np.ndarray, radii: np.ndarray
+) -> CollisionChecker:
+    """The guard's own checker (every link, the hand; the keep-out zones as primitives) with
+    each obstacle sphere filled with points at the world model's resolution, as a camera's
+    obstacle points fill their cells."""
+    del kin  # (the checker's robot has its own kinematics)
+    d = np.arange(-radii.max(initial=0.0), radii.max(initial=0.0) + 1e-9, RESOLUTION)
+    grid = np.stack(np.meshgrid(d, d, d), axis=-1).reshape(-1, 3)
+    points = [
+        c + grid[np.linalg.norm(grid, axis=1) <= r] for c, r in zip(centres, radii, strict=True)
+    ]
+    rigid = np.concatenate(points) if points else None
+    world = WorldModel(rigid=rigid, zones=keepout.zones, zone_margin=keepout.margin)
+    return CollisionChecker(world, shared_robot(), blocking=GUARD_BLOCKS)
+
+
 CHECKERS: dict[str, CheckerFactory] = {
     "spheres": lambda kin, keepout, centres, radii: SphereValidity(kin, keepout, centres, radii),
+    "robot": whole_robot,
 }
 
 

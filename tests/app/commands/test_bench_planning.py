@@ -70,3 +70,13 @@ def test_another_checker_plugs_in(monkeypatch, cell):
     result = planning.bench_planning(args)
     assert result["checker"] == "nothing" and seen
     assert all(r["straight_free"] and r["waypoints_median"] == 2 for r in result["problems"])
+
+
+def test_the_whole_robot_checker_sees_the_problems_obstacles(cell):
+    kin, keepout, problems = cell
+    p = next(p for p in problems if p.name.endswith("blocked"))
+    checker = planning.CHECKERS["robot"](kin, keepout, p.centres, p.radii)
+    assert checker.config_free(Q_HOME) and checker.config_free(p.goal)
+    assert not checker.segment_free(Q_HOME, p.goal)  # the spheres block it for the whole robot too
+    empty = planning.CHECKERS["robot"](kin, keepout, np.empty((0, 3)), np.empty(0))
+    assert empty.segment_free(Q_HOME, p.goal)
