@@ -45,7 +45,10 @@ from robot.safety.motion_checks import LINEAR_PATH_SAMPLES, check_tcp_target, in
 from robot.safety.world_model import WorldModel
 
 GUARD_BLOCKS = ("rigid", "zone")  # what a guarded motion must not touch
-DETOURS = PlannerSettings(try_straight=False)  # (the straight motion was just refused)
+# The straight motion was just refused, so not tried again. The whole-robot checker checks a
+# segment at ~100 samples (8-10 ms on the 2-core VM): the planner's default 100 ms search sees
+# only a dozen segments there, so a detour gets half a second to search and one in all.
+DETOURS = PlannerSettings(try_straight=False, solve_budget_s=0.5, total_budget_s=1.0)
 
 log = logging.getLogger(__name__)
 
