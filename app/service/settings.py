@@ -9,12 +9,13 @@ non-loopback host without an operator token (see :meth:`Settings.check_exposure`
 from __future__ import annotations
 
 import ipaddress
+import re
 import socket
 from pathlib import Path
 from typing import Annotated, Literal
 from urllib.parse import urlsplit
 
-from pydantic import Field, SecretStr, field_validator, model_validator
+from pydantic import AliasChoices, Field, SecretStr, field_validator, model_validator
 from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 
 from localisation.detection.onnx import DEFAULT_MODEL
@@ -25,6 +26,12 @@ MIN_TOKEN_LENGTH = 16
 DEFAULT_METHODS = tuple(GEOMETRIC)  # learned ones need a trained model: add them by name
 
 CommaList = Annotated[list[str], NoDecode]
+CELL_ID_PATTERN = re.compile(r"[A-Za-z0-9_-]{1,64}")
+
+
+def default_cell_id() -> str:
+    """This host's name as a cell id (:func:`host_cell_id`)."""
+    return host_cell_id(socket.gethostname())
 
 
 class SettingsError(ValueError):
@@ -54,6 +61,19 @@ class Settings(BaseSettings):
     realsense_eih_serial: str | None = Field(None, description="real: eye-in-hand camera serial")
     database_url: str = Field(
         "sqlite:///data/pickpoint.db", description="SQLAlchemy URL (SQLite or PostgreSQL)"
+    )
+    # the farm (README "Farm"): who this cell is, where its dashboard is
+    cell_id: str = Field(
+        default_factory=default_cell_id,
+        validation_alias=AliasChoices("PICKPOINT_CELL_ID", "cell_id"),
+        description="this cell's id in the farm's store, metrics and MQTT topics: "
+        "[A-Za-z0-9_-]{1,64}; env CELL_ID or PICKPOINT_CELL_ID; default: the host name",
+    )
+    cell_url: str | None = Field(
+        None,
+        validation_alias=AliasChoices("PICKPOINT_CELL_URL", "cell_url"),
+        description="this cell's dashboard as other machines reach it (the farm page links "
+        "to it), http(s)://...; env CELL_URL or PICKPOINT_CELL_URL",
     )
     viewer_tokens: CommaList = Field(default_factory=list, repr=False)
     operator_tokens: CommaList = Field(default_factory=list, repr=False)
@@ -142,13 +162,8 @@ class Settings(BaseSettings):
         ge=0,
         description="free space a recording leaves on its disk: below it, recording stops",
     )
-    # The farm's MQTT link (app/service/mqtt, docs/mqtt.md): off while mqtt_url is None.
-    # cell_id: the farm's cell identity (issue 22's store part owns it; here only as the topics
-    # need it, the same field).
-    cell_id: str = Field(
-        default_factory=lambda: host_cell_id(socket.gethostname()),
-        description="this cell's name in the farm (default: the host's name)",
-    )
+    # The farm's MQTT link (app/service/mqtt, docs/mqtt.md): off while mqtt_url is None; its
+    # topics name the cell by cell_id (above).
     mqtt_url: str | None = Field(
         None, description="the broker: mqtt://host[:1883] or mqtts://host[:8883] (TLS); None: off"
     )
@@ -207,6 +222,23 @@ class Settings(BaseSettings):
             raise ValueError(f"unknown method(s) {unknown}; methods: {', '.join(METHODS)}")
         return list(dict.fromkeys(methods))
 
+    @field_validator("cell_id")
+    @classmethod
+    def _cell_slug(cls, cell: str) -> str:
+        if not CELL_ID_PATTERN.fullmatch(cell):
+            raise ValueError(
+                f"cell_id {cell!r} is not a short slug: 1 to 64 of A-Z a-z 0-9 _ - "
+                "(it names the cell in MQTT topics and URLs)"
+            )
+        return cell
+
+    @field_validator("cell_url")
+    @classmethod
+    def _cell_url(cls, url: str | None) -> str | None:
+        if url is not None and not re.fullmatch(r"https?://[^\s/]+(/\S*)?", url):
+            raise ValueError(f"cell_url {url!r} is not an http(s):// URL")
+        return url.rstrip("/") if url else url
+
     @field_validator("home_q")
     @classmethod
     def _within_limits(cls, q: list[float] | None) -> list[float] | None:
@@ -238,13 +270,6 @@ class Settings(BaseSettings):
                 "access control and obeys shutdown: keep the simulated rig on 127.0.0.x"
             )
         return host
-
-    @field_validator("cell_id")
-    @classmethod
-    def _topic_safe(cls, cell: str) -> str:
-        if not cell or any(c in cell for c in "/+#\0") or len(cell) > 64:
-            raise ValueError(f"cell_id {cell!r}: 1-64 characters, none of / + # (MQTT topics)")
-        return cell
 
     @field_validator("mqtt_url")
     @classmethod
@@ -304,9 +329,10 @@ class Settings(BaseSettings):
 
 
 def host_cell_id(host: str) -> str:
-    """A host name as a cell id: what MQTT topics cannot hold replaced, at most 64 characters
-    (so that any host starts with the default)."""
-    return "".join("-" if c in "/+#\0" else c for c in host)[:64] or "cell"
+    """A host name as a cell id: every character outside ``A-Z a-z 0-9 _ -`` (dots too: the id
+    names the cell in MQTT topics, URLs and file names) becomes ``-``, at most 64 characters,
+    never empty (so that any host starts with the default)."""
+    return re.sub(r"[^A-Za-z0-9_-]", "-", host)[:64] or "cell"
 
 
 def is_loopback(host: str) -> bool:
