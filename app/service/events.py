@@ -5,7 +5,9 @@ offered to each subscriber's bounded queue on that subscriber's event loop. A fu
 the message for that subscriber only (counted in ``dropped``); a subscriber whose queue stays
 full for ``slow_after_s`` is flagged ``overflowed`` so its connection can be closed.
 
-Message format: ``{"type": str, "time": unix seconds, "data": {...}}``. Types in use:
+Message format: ``{"type": str, "time": unix seconds, "cell": the cell's id, "data": {...}}``
+(``cell`` is in the envelope, so every event carries it; a bus made without one leaves it
+out). Types in use:
 ``telemetry`` (robot, harvest state, fruits, at the telemetry rate), ``arm.stopped``,
 ``arm.homing``, ``arm.homed``, ``arm.error``, ``model.training``, ``model.trained``,
 ``model.training_failed``; the harvest controller adds ``harvest.*``.
@@ -37,9 +39,11 @@ def to_json(obj: Any) -> str:
     return json.dumps(obj, default=_plain, allow_nan=False, separators=(",", ":"))
 
 
-def event_json(type: str, data: Any = None) -> str:
-    """One message: ``{"type", "time" (unix s), "data"}`` as JSON text."""
-    return to_json({"type": type, "time": time.time(), "data": data})
+def event_json(type: str, data: Any = None, *, cell: str | None = None) -> str:
+    """One message: ``{"type", "time" (unix s), "cell", "data"}`` as JSON text."""
+    if cell is None:
+        return to_json({"type": type, "time": time.time(), "data": data})
+    return to_json({"type": type, "time": time.time(), "cell": cell, "data": data})
 
 
 def _plain(o: Any) -> Any:
@@ -88,8 +92,8 @@ class Subscription:
 class EventBus:
     """Publish from any thread; subscribe from an event loop (see the module docstring)."""
 
-    def __init__(self, *, slow_after_s: float = 5.0):
-        self.slow_after_s = slow_after_s
+    def __init__(self, *, slow_after_s: float = 5.0, cell: str | None = None):
+        self.slow_after_s, self.cell = slow_after_s, cell
         self._subs: set[Subscription] = set()
         self._listeners: list[Callable[[str, Any], None]] = []
         self._lock = threading.Lock()
@@ -134,7 +138,7 @@ class EventBus:
                 log.exception("an event listener failed on %s", type)
         if not subs:
             return
-        text = event_json(type, data)
+        text = event_json(type, data, cell=self.cell)
         for sub in subs:
             try:
                 sub.loop.call_soon_threadsafe(sub.offer, text)

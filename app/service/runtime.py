@@ -32,7 +32,7 @@ from app.service.mqtt import MqttLink, start_link
 from app.service.open_cell import CalibrationInfo, CellSite, open_cell
 from app.service.perception import PerceptionLoop
 from app.service.settings import Settings
-from app.service.store import Store
+from app.service.store import Heartbeat, Store
 from app.service.telemetry import TelemetryLoop
 from app.service.training_jobs import Trainer
 from localisation.registry import MethodRegistry
@@ -75,7 +75,7 @@ class Runtime:
             CalibrationInfo(cell.calibration) if cell is not None else None
         )
         self.calibration_id: int | None = None
-        self.events = EventBus()
+        self.events = EventBus(cell=settings.cell_id)
         self.mqtt: MqttLink | None = None  # the farm's broker, when settings.mqtt_url is set
         self.methods = MethodRegistry(settings.models_dir, settings.methods)
         self.perception: PerceptionLoop | None = None
@@ -110,7 +110,7 @@ class Runtime:
 
     def _open(self, s: Settings) -> None:
         if self.store is None:
-            self.store = Store.open(s.database_url)
+            self.store = Store.open(s.database_url, cell=s.cell_id)
             self._stack.callback(self.store.close)
         rig = None
         if self.cell is None:
@@ -118,8 +118,7 @@ class Runtime:
         elif not self.cell.arm.is_connected:
             self._stack.enter_context(self.cell)
         self.site = CellSite.of(s, rig)
-        if self.calibration is not None:
-            c = self.calibration
+        if (c := self.calibration) is not None:
             self.calibration_id = self.store.record_calibration(
                 source=c.calibration.source,
                 T_base_fix=c.calibration.T_base_fix,
@@ -138,6 +137,7 @@ class Runtime:
         self._stack.callback(self.store.end_session, self.session_id)
         self.mqtt = start_link(self, self._stack)  # before close_interrupted: it stores outcomes
         self.store.close_interrupted(self.session_id)
+        self._stack.enter_context(Heartbeat(self.store, self.harvest_state, s, self.session_id))
         for name in self.methods.untrained_enabled():
             log.warning("method %s is enabled but not trained: its estimates say so", name)
         self.trainer = Trainer(s.datasets_dir, s.models_dir, self.store, self.events)

@@ -59,12 +59,15 @@ def alembic_config(url: str | None = None) -> Config:
     return cfg
 
 
-def migrate(engine: Engine) -> None:
-    """Bring the database to the newest revision (a no-op when it is current)."""
+def migrate(engine: Engine, *, cell: str | None = None) -> None:
+    """Bring the database to the newest revision (a no-op when it is current). ``cell`` is the
+    migrating cell's id: rows from before the farm's revision (0002) get it (default: the
+    settings')."""
     from alembic import command
 
     cfg = alembic_config()
     with engine.begin() as connection:
         cfg.attributes["connection"] = connection
+        cfg.attributes["cell"] = cell
         command.upgrade(cfg, "head")
     log.info("database %s at the newest revision", engine.url.render_as_string(hide_password=True))

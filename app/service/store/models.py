@@ -1,5 +1,8 @@
 """The store's tables (SQLAlchemy 2.0): service sessions, calibrations, harvest jobs and their
-attempts, data sets and trained models.
+attempts, data sets and trained models, and the farm's cells.
+
+Every row carries the ``cell`` (``PICKPOINT_CELL_ID``) that wrote it, so that the cells of a
+farm share one database (README "Farm"); ``cells`` holds one heartbeat row per cell.
 
 Times are UTC (:class:`UTCDateTime` gives them back timezone-aware on every backend); positions
 are metres in the base frame, errors millimetres (``error_mm``), durations seconds. A change
@@ -11,7 +14,17 @@ from __future__ import annotations
 import datetime as dt
 from typing import Any, ClassVar
 
-from sqlalchemy import JSON, DateTime, Float, ForeignKey, Integer, String, Text, TypeDecorator
+from sqlalchemy import (
+    JSON,
+    DateTime,
+    Float,
+    ForeignKey,
+    Integer,
+    String,
+    Text,
+    TypeDecorator,
+    UniqueConstraint,
+)
 from sqlalchemy.engine import Dialect
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
 
@@ -21,7 +34,8 @@ def utcnow() -> dt.datetime:
 
 
 class UTCDateTime(TypeDecorator):
-    """Aware UTC datetimes in, aware UTC datetimes out (SQLite keeps no zone)."""
+    """Aware UTC datetimes in, aware UTC datetimes out (SQLite keeps no zone: it gets naive UTC;
+    PostgreSQL's ``timestamptz`` gets the aware time, whatever the server's time zone)."""
 
     impl = DateTime(timezone=True)
     cache_ok = True
@@ -31,7 +45,8 @@ class UTCDateTime(TypeDecorator):
             return None
         if value.tzinfo is None:
             raise ValueError(f"naive datetime {value.isoformat()} given to the store; use UTC")
-        return value.astimezone(dt.UTC).replace(tzinfo=None)
+        utc = value.astimezone(dt.UTC)
+        return utc.replace(tzinfo=None) if dialect.name == "sqlite" else utc
 
     def process_result_value(
         self, value: dt.datetime | None, dialect: Dialect
@@ -49,12 +64,36 @@ class Base(DeclarativeBase):
     }
 
 
+CELL_LENGTH = 64  # settings.CELL_ID_PATTERN
+
+
+def cell_column() -> Mapped[str]:
+    """The cell that wrote the row (indexed: the farm's queries filter on it)."""
+    return mapped_column(String(CELL_LENGTH), index=True)
+
+
+class CellRecord(Base):
+    """A cell of the farm: its heartbeat (``last_seen``), where its dashboard is, its state."""
+
+    __tablename__ = "cells"
+
+    id: Mapped[str] = mapped_column(String(CELL_LENGTH), primary_key=True)
+    url: Mapped[str | None] = mapped_column(Text)
+    version: Mapped[str] = mapped_column(String(40))
+    rig: Mapped[str] = mapped_column(String(10))
+    state: Mapped[str] = mapped_column(String(40))
+    session_id: Mapped[int | None]
+    started_at: Mapped[dt.datetime]
+    last_seen: Mapped[dt.datetime]
+
+
 class ServiceSession(Base):
     """One run of ``pickpoint serve``."""
 
     __tablename__ = "sessions"
 
     id: Mapped[int] = mapped_column(primary_key=True)
+    cell: Mapped[str] = cell_column()
     started_at: Mapped[dt.datetime] = mapped_column(default=utcnow)
     stopped_at: Mapped[dt.datetime | None]
     version: Mapped[str] = mapped_column(String(40))
@@ -71,6 +110,7 @@ class CalibrationRecord(Base):
     __tablename__ = "calibrations"
 
     id: Mapped[int] = mapped_column(primary_key=True)
+    cell: Mapped[str] = cell_column()
     created_at: Mapped[dt.datetime] = mapped_column(default=utcnow)
     source: Mapped[str] = mapped_column(Text)
     calibrated_at: Mapped[dt.datetime | None]
@@ -85,6 +125,7 @@ class Job(Base):
     __tablename__ = "jobs"
 
     id: Mapped[int] = mapped_column(primary_key=True)
+    cell: Mapped[str] = cell_column()
     session_id: Mapped[int | None] = mapped_column(ForeignKey("sessions.id"))
     created_at: Mapped[dt.datetime] = mapped_column(default=utcnow)
     started_at: Mapped[dt.datetime | None]
@@ -101,6 +142,9 @@ class Attempt(Base):
     __tablename__ = "attempts"
 
     id: Mapped[int] = mapped_column(primary_key=True)
+    cell: Mapped[str] = cell_column()
+    # the controller's attempt key (uuid4 hex): a write retried after a lost answer finds it
+    key: Mapped[str | None] = mapped_column(String(32), unique=True, index=True)
     job_id: Mapped[int | None] = mapped_column(ForeignKey("jobs.id"), index=True)
     session_id: Mapped[int | None] = mapped_column(ForeignKey("sessions.id"))
     method: Mapped[str] = mapped_column(String(40), index=True)
@@ -123,9 +167,12 @@ class DatasetRecord(Base):
     """A collected data set (a folder written by ``pickpoint collect``)."""
 
     __tablename__ = "datasets"
+    # a name is the cell's own folder
+    __table_args__ = (UniqueConstraint("cell", "name", name="uq_datasets_cell_name"),)
 
     id: Mapped[int] = mapped_column(primary_key=True)
-    name: Mapped[str] = mapped_column(String(200), unique=True)
+    cell: Mapped[str] = cell_column()
+    name: Mapped[str] = mapped_column(String(200))
     path: Mapped[str] = mapped_column(Text)
     n_samples: Mapped[int] = mapped_column(Integer)
     scenario: Mapped[str | None] = mapped_column(String(200))
@@ -139,6 +186,7 @@ class TrainedModel(Base):
     __tablename__ = "trained_models"
 
     id: Mapped[int] = mapped_column(primary_key=True)
+    cell: Mapped[str] = cell_column()
     method: Mapped[str] = mapped_column(String(40), index=True)
     dataset_id: Mapped[int | None] = mapped_column(ForeignKey("datasets.id"))
     path: Mapped[str] = mapped_column(Text)

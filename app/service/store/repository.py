@@ -2,6 +2,12 @@
 
 Each call is one short transaction; rows come back detached (plain attribute access, no lazy
 loading), so they can cross threads. Thread-safe: every call opens its own session.
+
+A store belongs to one cell (:attr:`Store.cell`): every row it writes carries it, and what it
+cleans up at start (:meth:`Store.close_interrupted`) is its own. Reads see the whole farm unless
+given a ``cell``. Many cells write to one PostgreSQL database at once: ids come from the
+server's sequences, and an attempt's ``key`` makes its write idempotent (a retry after a lost
+answer finds the row instead of adding one).
 """
 
 from __future__ import annotations
@@ -14,32 +20,32 @@ from typing import Any, TypeVar
 
 import numpy as np
 from sqlalchemy import Engine, select
+from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session, sessionmaker
 
+from app.service.settings import default_cell_id
 from app.service.store.db import make_engine, migrate
+from app.service.store.learning import LearningRecords
 from app.service.store.models import (
     Attempt,
     Base,
     CalibrationRecord,
-    DatasetRecord,
     Job,
     ServiceSession,
-    TrainedModel,
     utcnow,
 )
+from app.service.store.values import aware, aware_db, set_points, vec3
 
 log = logging.getLogger(__name__)
 
 RowT = TypeVar("RowT", bound=Base)  # a row of one of the store's tables
 
 JOB_STATUSES = ("queued", "running", "done", "failed", "cancelled")
-# SQLite's INTEGER (and PostgreSQL's BIGINT) hold 64-bit signed integers; a Python int beyond
-# them cannot even be bound (OverflowError), and no row can have such an id.
+# SQLite's INTEGER holds 64-bit signed integers; a Python int beyond them cannot even be bound
+# (OverflowError), and no row can have such an id. PostgreSQL's INTEGER (the ids' type there)
+# holds 32 bits: a larger id is refused by the server, so it is looked up as "no such row".
 INT64_MIN, INT64_MAX = -(2**63), 2**63 - 1
-
-
-def _int64(v: int) -> bool:
-    return INT64_MIN <= v <= INT64_MAX
+INT32_MAX = 2**31 - 1
 
 
 class NotFound(LookupError):
@@ -53,25 +59,38 @@ class AttemptFilter:
     method: str | None = None
     outcome: str | None = None
     job_id: int | None = None
+    cell: str | None = None  # None: every cell's
     since: dt.datetime | None = None  # started at or after (aware)
     until: dt.datetime | None = None  # started before (aware)
     limit: int = 1000
     offset: int = 0
 
 
-class Store:
-    """The service's database (see models.py for the tables)."""
+class Store(LearningRecords):
+    """The service's database (see models.py for the tables), written as cell ``cell``
+    (default: the settings' default, the host name)."""
 
-    def __init__(self, engine: Engine):
+    def __init__(self, engine: Engine, *, cell: str | None = None):
         self.engine = engine
+        self.cell = cell if cell is not None else default_cell_id()
         self._session = sessionmaker(engine, expire_on_commit=False)
+        self._id_max = INT64_MAX if engine.dialect.name == "sqlite" else INT32_MAX
 
     @classmethod
-    def open(cls, url: str) -> Store:
-        """Connect to ``url`` and apply the migrations."""
+    def open(cls, url: str, *, cell: str | None = None) -> Store:
+        """Connect to ``url`` and apply the migrations (as ``cell``: see migrate)."""
         engine = make_engine(url)
-        migrate(engine)
-        return cls(engine)
+        store = cls(engine, cell=cell)
+        migrate(engine, cell=store.cell)
+        return store
+
+    def session(self) -> Session:
+        """A session of its own, for reads the repository does not offer (the farm's)."""
+        return self._session()
+
+    def _id(self, v: int) -> bool:
+        """Whether a row can have id ``v`` on this database."""
+        return INT64_MIN <= v <= self._id_max
 
     def close(self) -> None:
         self.engine.dispose()
@@ -89,6 +108,7 @@ class Store:
         settings: dict | None = None,
     ) -> int:
         row = ServiceSession(
+            cell=self.cell,
             version=version,
             rig=rig,
             scenario=scenario,
@@ -112,6 +132,7 @@ class Store:
         meta: dict | None = None,
     ) -> int:
         row = CalibrationRecord(
+            cell=self.cell,
             source=source,
             T_base_fix=np.asarray(T_base_fix, dtype=float).tolist(),
             T_flange_eih=np.asarray(T_flange_eih, dtype=float).tolist(),
@@ -125,7 +146,8 @@ class Store:
     def create_job(
         self, *, method: str, request: dict | None = None, session_id: int | None = None
     ) -> Job:
-        return self._add(Job(method=method, request=request or {}, session_id=session_id))
+        job = Job(cell=self.cell, method=method, request=request or {}, session_id=session_id)
+        return self._add(job)
 
     def update_job(self, job_id: int, *, status: str, error: str | None = None) -> Job:
         """Set a job's status; ``running`` stamps ``started_at``, an end status ``finished_at``."""
@@ -144,10 +166,15 @@ class Store:
         with self._session() as s:
             return self._get(s, Job, job_id)
 
-    def list_jobs(self, *, status: str | None = None, limit: int = 100) -> list[Job]:
+    def list_jobs(
+        self, *, status: str | None = None, cell: str | None = None, limit: int = 100
+    ) -> list[Job]:
+        """The newest jobs first, of ``cell`` (None: every cell's)."""
         q = select(Job).order_by(Job.id.desc()).limit(limit)
         if status is not None:
             q = q.where(Job.status == status)
+        if cell is not None:
+            q = q.where(Job.cell == cell)
         with self._session() as s:
             return list(s.scalars(q))
 
@@ -168,12 +195,17 @@ class Store:
         """One attempt at one fruit. ``g`` is the picking point used and ``truth`` the
         motion-capture centre (sim), both metres in the base frame; with both, ``error_mm`` is
         their distance. ``outcome`` is the controller's word for what happened (e.g.
-        ``picked``, ``missed``, ``dropped``, ``refused``, ``error``)."""
-        g_v = _vec3(g, "g")
-        t_v = _vec3(truth, "truth")
-        started_at = _aware(started_at, "started_at") or utcnow()
-        finished_at = _aware(finished_at, "finished_at")
+        ``picked``, ``missed``, ``dropped``, ``refused``, ``error``). ``detail["key"]``, the
+        controller's attempt id, is stored as the row's key: recording the same key again
+        returns the row already stored (a retried write adds nothing)."""
+        g_v = vec3(g, "g")
+        t_v = vec3(truth, "truth")
+        started_at = aware(started_at, "started_at") or utcnow()
+        finished_at = aware(finished_at, "finished_at")
+        key = (detail or {}).get("key")
         row = Attempt(
+            cell=self.cell,
+            key=key if isinstance(key, str) else None,
             method=method,
             outcome=outcome,
             job_id=job_id,
@@ -184,8 +216,18 @@ class Store:
             duration_s=(finished_at - started_at).total_seconds() if finished_at else None,
             detail=detail or {},
         )
-        _set_points(row, g_v, t_v)
-        return self._add(row)
+        set_points(row, g_v, t_v)
+        if row.key is None:
+            return self._add(row)
+        try:
+            return self._add(row)
+        except IntegrityError:  # the key is stored: an earlier try went through
+            with self._session() as s:
+                found = s.scalars(select(Attempt).where(Attempt.key == row.key)).first()
+            if found is None:
+                raise
+            log.info("attempt %s was already stored (a retried write)", row.key[:8])
+            return found
 
     def finish_attempt(
         self,
@@ -199,27 +241,28 @@ class Store:
     ) -> Attempt:
         """Complete an attempt recorded when it started (outcome ``started``): its outcome,
         points and end (see :meth:`record_attempt`); ``detail`` is merged into the stored one."""
-        g_v, t_v = _vec3(g, "g"), _vec3(truth, "truth")
-        finished_at = _aware(finished_at, "finished_at")
+        g_v, t_v = vec3(g, "g"), vec3(truth, "truth")
+        finished_at = aware(finished_at, "finished_at")
         with self._session.begin() as s:
             row = self._get(s, Attempt, attempt_id)
             row.outcome, row.finished_at = outcome, finished_at
             if finished_at is not None:
-                row.duration_s = (finished_at - _aware_db(row.started_at)).total_seconds()
+                row.duration_s = (finished_at - aware_db(row.started_at)).total_seconds()
             row.detail = {**(row.detail or {}), **(detail or {})}
-            _set_points(row, g_v, t_v)
+            set_points(row, g_v, t_v)
             return row
 
     def close_interrupted(self, session_id: int | None) -> tuple[int, int]:
-        """Attempts still ``started`` and jobs still ``queued``/``running`` from other
-        sessions (the service died under them) become ``interrupted`` and ``failed``; returns
-        how many of each."""
+        """This cell's attempts still ``started`` and jobs still ``queued``/``running`` from
+        its other sessions (the service died under them) become ``interrupted`` and ``failed``;
+        returns how many of each. Other cells' rows are theirs: they may be running now."""
         reason = "the service stopped while it ran"
         with self._session.begin() as s:
             attempts = list(
                 s.scalars(
                     select(Attempt).where(
                         Attempt.outcome == "started",
+                        Attempt.cell == self.cell,
                         Attempt.session_id.is_distinct_from(session_id),
                     )
                 )
@@ -230,6 +273,7 @@ class Store:
                 s.scalars(
                     select(Job).where(
                         Job.status.in_(("queued", "running")),
+                        Job.cell == self.cell,
                         Job.session_id.is_distinct_from(session_id),
                     )
                 )
@@ -246,16 +290,18 @@ class Store:
         return len(attempts), len(jobs)
 
     def list_attempts(self, filters: AttemptFilter | None = None) -> list[Attempt]:
-        """Attempts in the order they were started, filtered."""
+        """Attempts in the order they were started, filtered (every cell's unless ``cell``)."""
         f = filters or AttemptFilter()
         q = select(Attempt).order_by(Attempt.started_at, Attempt.id)
         if f.method is not None:
             q = q.where(Attempt.method == f.method)
         if f.outcome is not None:
             q = q.where(Attempt.outcome == f.outcome)
+        if f.cell is not None:
+            q = q.where(Attempt.cell == f.cell)
         if f.job_id is not None:
-            if not _int64(f.job_id):
-                return []  # no job has an id beyond 64 bits
+            if not self._id(f.job_id):
+                return []  # no job has an id beyond what the database holds
             q = q.where(Attempt.job_id == f.job_id)
         if f.since is not None:
             q = q.where(Attempt.started_at >= f.since)
@@ -265,39 +311,6 @@ class Store:
             limit, offset = min(f.limit, INT64_MAX), min(f.offset, INT64_MAX)
             return list(s.scalars(q.limit(limit).offset(offset)))
 
-    # ------------------------------------------------------------------ data sets and models
-
-    def upsert_dataset(
-        self, *, name: str, path: str, n_samples: int, scenario: str | None, meta: dict
-    ) -> int:
-        with self._session.begin() as s:
-            row = s.scalars(select(DatasetRecord).where(DatasetRecord.name == name)).first()
-            if row is None:
-                row = DatasetRecord(name=name)
-                s.add(row)
-            row.path, row.n_samples, row.scenario, row.meta = path, n_samples, scenario, meta
-            s.flush()
-            return row.id
-
-    def record_model(
-        self,
-        *,
-        method: str,
-        path: str,
-        n_samples: int,
-        dataset_id: int | None = None,
-        meta: dict | None = None,
-    ) -> TrainedModel:
-        row = TrainedModel(
-            method=method, path=path, n_samples=n_samples, dataset_id=dataset_id, meta=meta or {}
-        )
-        return self._add(row)
-
-    def list_models(self, *, limit: int = 200) -> list[TrainedModel]:
-        with self._session() as s:
-            q = select(TrainedModel).order_by(TrainedModel.id.desc()).limit(limit)
-            return list(s.scalars(q))
-
     # ------------------------------------------------------------------ helpers
 
     def _add(self, row: RowT) -> RowT:
@@ -305,42 +318,8 @@ class Store:
             s.add(row)
         return row
 
-    @staticmethod
-    def _get(s: Session, model: type[RowT], key: int) -> RowT:
-        row = s.get(model, key) if not isinstance(key, int) or _int64(key) else None
+    def _get(self, s: Session, model: type[RowT], key: int) -> RowT:
+        row = s.get(model, key) if not isinstance(key, int) or self._id(key) else None
         if row is None:
             raise NotFound(f"no {model.__tablename__[:-1]} {key}")
         return row
-
-
-def _set_points(
-    row: Attempt,
-    g_v: tuple[float, float, float] | None,
-    t_v: tuple[float, float, float] | None,
-) -> None:
-    if g_v is not None:
-        row.g_x, row.g_y, row.g_z = g_v
-    if t_v is not None:
-        row.truth_x, row.truth_y, row.truth_z = t_v
-    if g_v is not None and t_v is not None:
-        row.error_mm = float(np.linalg.norm(np.subtract(g_v, t_v)) * 1e3)
-
-
-def _aware_db(t: dt.datetime) -> dt.datetime:
-    """A stored time (UTC; SQLite may hand it back naive)."""
-    return t if t.tzinfo is not None else t.replace(tzinfo=dt.UTC)
-
-
-def _aware(t: dt.datetime | None, name: str) -> dt.datetime | None:
-    if t is not None and t.tzinfo is None:
-        raise ValueError(f"{name} is a naive datetime ({t.isoformat()}); give it a time zone")
-    return t
-
-
-def _vec3(v: Sequence[float] | None, name: str) -> tuple[float, float, float] | None:
-    if v is None:
-        return None
-    a = np.asarray(v, dtype=np.float64)
-    if a.shape != (3,) or not np.all(np.isfinite(a)):
-        raise ValueError(f"{name} must be 3 finite coordinates in metres, got {a.tolist()}")
-    return float(a[0]), float(a[1]), float(a[2])

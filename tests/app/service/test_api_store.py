@@ -1,4 +1,5 @@
-"""The store (migrations, WAL, repository) and GET /harvests over it, JSON and CSV."""
+"""The store (migrations, WAL, repository) and GET /harvests over it, JSON and CSV, on both
+engines: SQLite and a real PostgreSQL server (``db_url``, tests/app/service/conftest.py)."""
 
 from __future__ import annotations
 
@@ -18,20 +19,21 @@ from tests.fixtures.service import offline_client
 T0 = dt.datetime(2026, 6, 1, 8, 0, tzinfo=dt.UTC)
 
 
-def test_migrations_build_exactly_the_models_schema_in_wal_mode(tmp_path):
-    path = tmp_path / "s.db"
-    store = Store.open(f"sqlite:///{path}")
+def test_migrations_build_exactly_the_models_schema(db_url, tmp_path):
+    store = Store.open(db_url)
     with store.engine.connect() as conn:
         diff = compare_metadata(MigrationContext.configure(conn), Base.metadata)
     assert diff == [], f"models and migrations differ (add an Alembic revision): {diff}"
-    Store.open(f"sqlite:///{path}").close()  # a second start finds it current
-    assert sqlite3.connect(path).execute("PRAGMA journal_mode").fetchone() == ("wal",)
+    Store.open(db_url).close()  # a second start finds it current
+    if db_url.startswith("sqlite"):
+        path = tmp_path / "pickpoint.db"
+        assert sqlite3.connect(path).execute("PRAGMA journal_mode").fetchone() == ("wal",)
     store.close()
 
 
 @pytest.fixture
-def store(tmp_path):
-    s = Store.open(f"sqlite:///{tmp_path}/s.db")
+def store(db_url):
+    s = Store.open(db_url)
     yield s
     s.close()
 
@@ -78,14 +80,14 @@ def test_store_refuses_what_it_cannot_hold(store):
         store.get_job(99)
 
 
-def test_harvests_endpoint_filters_and_writes_csv(tmp_path):
-    store = Store.open(f"sqlite:///{tmp_path}/pickpoint.db")
+def test_harvests_endpoint_filters_and_writes_csv(tmp_path, db_url):
+    store = Store.open(db_url)
     store.record_attempt(method="analytical", outcome="picked", g=[0.5, 0, 0.5], started_at=T0)
     store.record_attempt(
         method="lr", outcome="missed", started_at=T0 + dt.timedelta(hours=1), detail={"why": "x"}
     )
     store.close()
-    with offline_client(tmp_path) as c:
+    with offline_client(tmp_path, database_url=db_url) as c:
         body = c.get("/api/v1/harvests").json()
         assert body["count"] == 2
         assert body["attempts"][0]["g"] == [0.5, 0.0, 0.5]
