@@ -5,6 +5,7 @@ from fastapi import APIRouter
 from app.service.api import (
     calibration,
     cameras,
+    farm,
     harvests,
     jobs,
     localise,
@@ -26,6 +27,7 @@ for module in (
     localise,
     harvests,
     jobs,
+    farm,
     models,
     calibration,
     recordings,

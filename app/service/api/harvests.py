@@ -1,4 +1,6 @@
-"""``GET /harvests``: the attempt records in the store, filtered, as JSON or CSV."""
+"""``GET /harvests``: the attempt records in the store, filtered, as JSON or CSV, and
+``GET /harvests/counts``: how many by cell, method and outcome. Both farm-wide unless
+``?cell=``; an unknown query parameter is a 422 (see app/service/api/farm.py)."""
 
 from __future__ import annotations
 
@@ -10,18 +12,26 @@ from typing import Annotated, Literal
 
 from fastapi import APIRouter, Query
 from fastapi.responses import Response
+from pydantic import BaseModel
 
 from app.service.api.auth import VIEWER_ERRORS, Viewer
 from app.service.api.deps import RuntimeDep
+from app.service.api.farm import NO_CELL_FOUND, UNKNOWN, CellFilter, KnownQuery
 from app.service.api.schemas import AttemptOut, Attempts
 from app.service.store import AttemptFilter
+from app.service.store.farm import counts
 from app.service.store.models import Attempt
 from app.service.store.repository import INT64_MAX
 
-router = APIRouter(tags=["harvests"], dependencies=[Viewer], responses=VIEWER_ERRORS)
+router = APIRouter(
+    tags=["harvests"],
+    dependencies=[Viewer, KnownQuery],
+    responses={**VIEWER_ERRORS, **UNKNOWN, **NO_CELL_FOUND},
+)
 
 CSV_COLUMNS = [
     "id",
+    "cell",
     "job_id",
     "session_id",
     "method",
@@ -65,6 +75,7 @@ def attempt_out(a: Attempt) -> AttemptOut:
 
     return AttemptOut(
         id=a.id,
+        cell=a.cell,
         job_id=a.job_id,
         session_id=a.session_id,
         method=a.method,
@@ -100,6 +111,7 @@ def to_csv(rows: Iterable[Attempt]) -> str:
 )
 def harvests(
     runtime: RuntimeDep,
+    cell: CellFilter,
     method: str | None = None,
     outcome: str | None = None,
     job_id: Annotated[int | None, Query(ge=1, le=INT64_MAX)] = None,
@@ -112,6 +124,7 @@ def harvests(
     """Attempts in the order they started (metres, mm for ``error_mm``, seconds)."""
     rows = runtime.store.list_attempts(
         AttemptFilter(
+            cell=cell,
             method=method,
             outcome=outcome,
             job_id=job_id,
@@ -125,3 +138,28 @@ def harvests(
         headers = {"Content-Disposition": 'attachment; filename="harvests.csv"'}
         return Response(to_csv(rows), media_type="text/csv", headers=headers)
     return Attempts(count=len(rows), attempts=[attempt_out(a) for a in rows])
+
+
+class Count(BaseModel):
+    cell: str
+    method: str
+    outcome: str
+    count: int
+
+
+class Counts(BaseModel):
+    total: int
+    counts: list[Count]
+
+
+@router.get("/harvests/counts", name="counts", response_model=Counts)
+def harvest_counts(
+    runtime: RuntimeDep,
+    cell: CellFilter,
+    since: Annotated[dt.datetime | None, Query(description="started at or after (UTC)")] = None,
+    until: Annotated[dt.datetime | None, Query(description="started before (UTC)")] = None,
+) -> Counts:
+    """Attempts by cell, method and outcome (every cell's unless ``cell``)."""
+    rows = counts(runtime.store, cell=cell, since=_utc(since), until=_utc(until))
+    out = [Count(cell=c, method=m, outcome=o, count=n) for c, m, o, n in rows]
+    return Counts(total=sum(c.count for c in out), counts=out)

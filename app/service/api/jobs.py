@@ -1,21 +1,31 @@
 """Harvest jobs: ``POST /harvest/jobs`` (operator), ``GET /harvest/jobs[/{id}]``,
-``POST /harvest/jobs/{id}/cancel`` and ``POST /harvest/resume`` (operator)."""
+``POST /harvest/jobs/{id}/cancel`` and ``POST /harvest/resume`` (operator).
+
+Job ids are the farm's (one sequence in a shared store): ``GET /harvest/jobs/{id}`` finds
+another cell's job too, and ``GET /harvest/jobs`` lists every cell's unless ``?cell=``. Only
+the cell that runs a job can cancel or resume it (409 elsewhere)."""
 
 from __future__ import annotations
 
-from fastapi import APIRouter, HTTPException
+from typing import Annotated
+
+from fastapi import APIRouter, HTTPException, Query
+from pydantic import BaseModel
 
 from app.service.api.auth import OPERATOR_ERRORS, VIEWER_ERRORS, Operator, Viewer
 from app.service.api.deps import CellDep, RuntimeDep
+from app.service.api.farm import NO_CELL_FOUND, UNKNOWN, CellFilter, KnownQuery
 from app.service.api.harvests import attempt_out
 from app.service.api.schemas import JobOut, JobRequest, problem
 from app.service.harvest_jobs import JobManager, JobRefused, StoreUnavailable
 from app.service.runtime import Runtime
-from app.service.store import AttemptFilter, NotFound
+from app.service.store import JOB_STATUSES, AttemptFilter, NotFound
+from app.service.store.farm import job_counts
 from app.service.store.models import Job
 from localisation.registry import NotTrained, UnknownMethod
 
-router = APIRouter(prefix="/harvest", tags=["jobs"])
+router = APIRouter(prefix="/harvest", tags=["jobs"], dependencies=[KnownQuery])
+JobStatus = Annotated[str | None, Query(pattern=f"^({'|'.join(JOB_STATUSES)})$")]
 
 NO_JOBS = {
     503: problem("no cell, harvest jobs are disabled on it (no bin position), or the store fails")
@@ -35,6 +45,7 @@ def _job_out(runtime: Runtime, job: Job) -> JobOut:
     current = runtime.jobs is not None and runtime.jobs.current == job.id
     return JobOut(
         id=job.id,
+        cell=job.cell,
         status=job.status,
         method=job.method,
         request=job.request,
@@ -68,6 +79,31 @@ def start_job(body: JobRequest, runtime: RuntimeDep, _cell: CellDep) -> JobOut:
     except StoreUnavailable as e:
         raise HTTPException(503, str(e)) from e
     return _job_out(runtime, runtime.store.get_job(job_id))
+
+
+class JobList(BaseModel):
+    count: int
+    by_status: dict[str, int]  # every job of the cell (or the farm), by status
+    jobs: list[JobOut]
+
+
+@router.get(
+    "/jobs",
+    name="list",
+    response_model=JobList,
+    dependencies=[Viewer],
+    responses={**VIEWER_ERRORS, **UNKNOWN, **NO_CELL_FOUND},
+)
+def list_jobs(
+    runtime: RuntimeDep,
+    cell: CellFilter,
+    status: JobStatus = None,
+    limit: Annotated[int, Query(ge=1, le=1000)] = 100,
+) -> JobList:
+    """The newest jobs first, with their attempts (every cell's unless ``cell``)."""
+    rows = runtime.store.list_jobs(status=status, cell=cell, limit=limit)
+    jobs = [_job_out(runtime, j) for j in rows]
+    return JobList(count=len(jobs), by_status=job_counts(runtime.store, cell=cell), jobs=jobs)
 
 
 @router.get(

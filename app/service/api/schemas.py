@@ -179,6 +179,7 @@ class LocaliseOut(BaseModel):
 
 class AttemptOut(BaseModel):
     id: int
+    cell: str = Field(description="the cell that made it (PICKPOINT_CELL_ID)")
     job_id: int | None
     session_id: int | None
     method: str
@@ -296,6 +297,7 @@ class JobRequest(BaseModel):
 
 class JobOut(BaseModel):
     id: int
+    cell: str = Field(description="the cell that runs it (PICKPOINT_CELL_ID)")
     status: str
     method: str
     request: dict[str, Any]

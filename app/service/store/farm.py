@@ -187,9 +187,11 @@ def job_counts(store: Store, *, cell: str | None = None) -> dict[str, int]:
         return {status: int(n) for status, n in s.execute(q)}
 
 
-def farm_cells(store: Store, *, day_start: dt.datetime, now: dt.datetime | None = None) -> list:
-    """:class:`CellInfo` of every known cell; "today" is from ``day_start`` (aware)."""
-    now = now or utcnow()
+def farm_cells(
+    store: Store, *, day_start: dt.datetime, now: dt.datetime | None = None
+) -> list[CellInfo]:
+    """:class:`CellInfo` of every known cell, by id; "today" is from ``day_start`` (aware)."""
+    now, names = now or utcnow(), known_cells(store)
     with store.session() as s:
         beats = {r.id: r for r in s.scalars(select(CellRecord))}
         today = s.execute(
@@ -197,18 +199,13 @@ def farm_cells(store: Store, *, day_start: dt.datetime, now: dt.datetime | None 
                 Attempt.started_at >= day_start
             )
         ).all()
-        last = s.execute(
-            select(Attempt.cell, Attempt.started_at, Attempt.outcome)
-            .distinct(Attempt.cell)
-            .order_by(Attempt.cell, Attempt.started_at.desc(), Attempt.id.desc())
-            if store.engine.dialect.name == "postgresql"
-            else select(Attempt.cell, func.max(Attempt.started_at), Attempt.outcome).group_by(
-                Attempt.cell
-            )  # SQLite takes the bare column from the row of the max
-        ).all()
-    last_by = {c: (t, o) for c, t, o in last}
+        last_by = {}
+        for cell in names:  # a farm has tens of cells: one short query each
+            q = select(Attempt.started_at, Attempt.outcome).where(Attempt.cell == cell)
+            q = q.order_by(Attempt.started_at.desc(), Attempt.id.desc()).limit(1)
+            last_by[cell] = s.execute(q).first() or (None, None)
     out = []
-    for cell in known_cells(store):
+    for cell in names:
         rows = [r for r in today if r.cell == cell]
         picked = sum(r.outcome == "picked" for r in rows)
         failed = sum(r.outcome not in NOT_FAILED for r in rows)
@@ -231,17 +228,8 @@ def farm_cells(store: Store, *, day_start: dt.datetime, now: dt.datetime | None 
                 failed_today=failed,
                 success_rate=picked / (picked + failed) if picked + failed else None,
                 median_cycle_s=statistics.median(durations) if durations else None,
-                last_attempt_at=_utc(t_last),
+                last_attempt_at=t_last,
                 last_outcome=o_last,
             )
         )
     return out
-
-
-def _utc(t: dt.datetime | None) -> dt.datetime | None:
-    """A time from an aggregate (SQLite's max() comes back as text's naive datetime)."""
-    if t is None:
-        return None
-    if isinstance(t, str):
-        t = dt.datetime.fromisoformat(t)
-    return t if t.tzinfo is not None else t.replace(tzinfo=dt.UTC)
