@@ -17,7 +17,7 @@ from sqlalchemy.exc import SQLAlchemyError
 from starlette.concurrency import run_in_threadpool
 
 from app import __version__
-from app.service.api import PREFIX, api_router
+from app.service.api import PREFIX, api_router, metrics
 from app.service.api.errors import invalid_request, store_unavailable
 from app.service.api.localise_worker import LocaliseWorker
 from app.service.api.protect import install as install_protection
@@ -88,6 +88,7 @@ def create_app(settings: Settings | None = None, runtime: Runtime | None = None)
     app.add_exception_handler(RequestValidationError, invalid_request)
     app.add_exception_handler(SQLAlchemyError, store_unavailable)
     app.include_router(api_router)
+    app.include_router(metrics.router)  # GET /metrics, where Prometheus looks by default
     if (STATIC / "index.html").is_file():
         app.mount("/", StaticFiles(directory=STATIC, html=True), name="dashboard")
     else:

@@ -63,10 +63,18 @@ def blueprint() -> rrb.Blueprint:
     )
 
 
-def session_file(folder: Path, session_id: int | None, started: dt.datetime | None = None) -> Path:
-    """``<folder>/<UTC start>-session<id>.rrd`` (a plain file name, as ``/recordings`` lists)."""
+def session_file(
+    folder: Path,
+    session_id: int | None,
+    started: dt.datetime | None = None,
+    *,
+    cell: str | None = None,
+) -> Path:
+    """``<folder>/<UTC start>[-<cell>]-session<id>.rrd`` (a plain file name, as ``/recordings``
+    lists; the cell, ``PICKPOINT_CELL_ID``, is a slug safe in it)."""
     started = started or dt.datetime.now(dt.UTC)
     tag = f"session{session_id}" if session_id is not None else "session"
+    tag = f"{cell}-{tag}" if cell is not None else tag
     return Path(folder) / f"{started:%Y%m%dT%H%M%SZ}-{tag}.rrd"
 
 

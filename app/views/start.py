@@ -46,13 +46,14 @@ def start_views(
         from app.views.rerun_log import session_file
 
         recording = SessionRecording(
-            session_file(s.recordings_dir, session_id),  # opened if the disk allows
+            session_file(s.recordings_dir, session_id, cell=s.cell_id),  # if the disk allows
             FR3Kinematics(),
             sources,
             hz=s.record_hz,
             image_hz=s.record_images_hz,
             depth_hz=s.record_depth_hz,
             quota=Quota.of(s),
+            name=f"serve {s.cell_id}",  # the viewer's name for it: which cell recorded it
         )
         _run(recording, events, stack)
     return scene, recording
