@@ -12,7 +12,7 @@ import logging
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from sqlalchemy import Engine, create_engine, event
+from sqlalchemy import Engine, create_engine, event, text
 from sqlalchemy.engine import make_url
 from sqlalchemy.engine.interfaces import DBAPIConnection
 
@@ -23,6 +23,9 @@ log = logging.getLogger(__name__)
 
 MIGRATIONS = Path(__file__).resolve().parent / "migrations"
 SQLITE_BUSY_TIMEOUT_MS = 5000
+# PostgreSQL advisory lock held while migrating, so that cells starting together against one
+# database migrate one after the other (the others then find it current)
+MIGRATION_LOCK = 0x70_69_63_6B  # "pick"
 
 
 def make_engine(url: str) -> Engine:
@@ -67,6 +70,8 @@ def migrate(engine: Engine, *, cell: str | None = None) -> None:
 
     cfg = alembic_config()
     with engine.begin() as connection:
+        if connection.dialect.name == "postgresql":  # released when this transaction ends
+            connection.execute(text("SELECT pg_advisory_xact_lock(:k)"), {"k": MIGRATION_LOCK})
         cfg.attributes["connection"] = connection
         cfg.attributes["cell"] = cell
         command.upgrade(cfg, "head")
