@@ -8,6 +8,8 @@
 # - Chromium and its WebDriver, headless: the dashboard's browser test
 #   (tests/app/service/test_dashboard_live.py) drives the real page with selenium.
 # - Mosquitto: the MQTT tests (tests/app/service/test_mqtt*.py) run a real broker.
+# - PostgreSQL's server: the store tests run on a real one too, started by a fixture in a
+#   temporary folder (tests/fixtures/postgres.py); in CI they fail, never skip, without it.
 # real:
 # - libusb-1.0: pyrealsense2 (the realsense extra) loads it to reach the cameras.
 set -euo pipefail
@@ -23,6 +25,7 @@ dev)
     command -v chromium >/dev/null || missing+=(chromium)
     command -v chromedriver >/dev/null || missing+=(chromium-driver)
     [ -x /usr/sbin/mosquitto ] || missing+=(mosquitto)
+    compgen -G '/usr/lib/postgresql/*/bin/initdb' >/dev/null || missing+=(postgresql)
     ;;
 real)
     ldconfig -p | grep -q 'libusb-1.0.so.0' || missing+=(libusb-1.0-0)
