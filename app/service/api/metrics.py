@@ -147,7 +147,7 @@ def registry_of(runtime: Runtime) -> CollectorRegistry:
 
 @router.get(
     "/metrics",
-    name="metrics",
+    name="scrape",
     response_class=Response,
     responses={200: {"content": {CONTENT_TYPE_LATEST: {}}, "description": "Prometheus text"}},
 )

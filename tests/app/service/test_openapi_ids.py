@@ -22,6 +22,8 @@ IDS = {
     ("get", "/fruits"): "localisation_fruits",
     ("post", "/localise"): "localisation_localise",
     ("get", "/harvests"): "harvests_list",
+    ("get", "/harvests/counts"): "harvests_counts",
+    ("get", "/harvest/jobs"): "jobs_list",
     ("post", "/harvest/jobs"): "jobs_create",
     ("get", "/harvest/jobs/{job_id}"): "jobs_get",
     ("post", "/harvest/jobs/{job_id}/cancel"): "jobs_cancel",
@@ -35,6 +37,8 @@ IDS = {
     ("post", "/stop"): "motion_stop",
     ("post", "/home"): "motion_home",
     ("post", "/session"): "session_create",
+    ("get", "/farm/cells"): "farm_cells",
+    ("get", "/metrics"): "metrics_scrape",
 }
 
 
