@@ -185,3 +185,20 @@ def test_writes_wait_while_postgresql_refuses_and_go_through_in_order(pg_server,
     finally:
         queue.close()
         store.close()
+
+
+def test_the_farm_migration_goes_down_and_up_again(db_url):
+    store = Store.open(db_url, cell="a")
+    store.upsert_dataset(name="default", path="/a", n_samples=1, scenario=None, meta={})
+    cfg = alembic_config()
+    with store.engine.begin() as conn:
+        cfg.attributes["connection"] = conn
+        command.downgrade(cfg, "0001")
+        columns = list(conn.execute(text("SELECT * FROM datasets")).keys())
+        assert "cell" not in columns and "name" in columns
+    store.close()
+    again = Store.open(db_url, cell="b")
+    assert again.upsert_dataset(name="default", path="/b", n_samples=2, scenario=None, meta={})
+    with again.session() as s:
+        assert [(r.cell, r.path) for r in s.scalars(select(DatasetRecord))] == [("b", "/b")]
+    again.close()
