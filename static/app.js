@@ -213,8 +213,21 @@ async function loadMethods() {
   if (methods.includes("sphere_fit")) $("method").value = "sphere_fit";
 }
 
+// On a farm's shared store /harvests is every cell's: this dashboard counts its own cell's,
+// the one /farm/cells marks "this" (the farm page, farm.html, shows them all).
+let cellId = null;
+async function ownCell() {
+  if (cellId == null) {
+    const farm = await api("/farm/cells");
+    const me = farm.cells.find((c) => c.this);
+    if (me) { cellId = me.cell; $("cell").textContent = `cell: ${me.cell}`; }
+  }
+  return cellId;
+}
+
 async function refreshHarvests() {
-  const h = await api("/harvests?limit=10000");
+  const cell = await ownCell();
+  const h = await api(`/harvests?limit=10000${cell ? "&cell=" + encodeURIComponent(cell) : ""}`);
   // "started": stored before its first motion, not ended yet; neither picked nor failed
   const rows = h.attempts, picked = rows.filter((a) => a.outcome === "picked");
   const failed = rows.filter((a) => !["picked", "stopped", "started"].includes(a.outcome));

@@ -1,7 +1,8 @@
 """The farm page (static/farm.html, farm.js): served beside the dashboard, which links to it;
 every API path it calls is in the spec; and in headless Chromium, on a live service whose store
 holds two other cells, it lists every cell with its state, today's counts and success rate, and
-a link only to an http(s) dashboard (a hostile URL in the store is not made a link)."""
+a link only to an http(s) dashboard (a hostile URL in the store is not made a link); the cell's
+own dashboard counts only its own cell's attempts."""
 
 from __future__ import annotations
 
@@ -64,6 +65,9 @@ def test_the_farm_page_lists_every_cell_in_a_browser(tmp_path):
     port = free_port()
     s = make_settings(tmp_path, port=port, cell_id="here", cell_url=f"http://127.0.0.1:{port}")
     _other_cells(s.database_url)
+    here = Store.open(s.database_url, cell="here")
+    here.record_attempt(method="lr", outcome="picked")
+    here.close()
     server = uvicorn.Server(uvicorn.Config(create_app(s), port=port, log_level="warning"))
     thread = threading.Thread(target=server.run, daemon=True)
     thread.start()
@@ -87,6 +91,17 @@ def test_the_farm_page_lists_every_cell_in_a_browser(tmp_path):
             "return [...document.querySelectorAll('#cells tbody tr')].map(r => "
             "[r.dataset.cell, r.innerText, [...r.querySelectorAll('a')].map(a => a.href)])"
         )
+        driver.get(f"http://127.0.0.1:{port}/")  # the cell's dashboard counts its own only
+        deadline = time.monotonic() + 20
+        while time.monotonic() < deadline:
+            shown = driver.execute_script(
+                "return [document.getElementById('cell').textContent, "
+                "document.getElementById('n-picked').textContent, "
+                "document.getElementById('n-failed').textContent]"
+            )
+            if shown[0] == "cell: here" and shown[1] != "0":  # both fetched
+                break
+            time.sleep(0.1)
     finally:
         if driver is not None:
             driver.quit()
@@ -100,3 +115,4 @@ def test_the_farm_page_lists_every_cell_in_a_browser(tmp_path):
     assert cols[1] == "picking" and cols[3:7] == ["3", "1", "75 %", "12.0 s"], cols
     assert north[1] == ["http://10.1.2.3:8000/"]
     assert south[1] == [] and "no PICKPOINT_CELL_URL" in south[0]  # javascript: is no link
+    assert shown == ["cell: here", "1", "0"]  # not north's 3 picked and 1 dropped
