@@ -16,7 +16,7 @@ from starlette.requests import Request
 from app.service.api.auth import VIEWER_ERRORS, Viewer
 from app.service.api.deps import RuntimeDep
 from app.service.api.schemas import problem
-from app.service.store.farm import OFFLINE_AFTER_S, farm_cells, known_cells
+from app.service.store.farm import OFFLINE_AFTER_S, farm_cells, is_known, known_cells
 
 CELL_PATTERN = r"^[A-Za-z0-9_-]{1,64}$"  # settings.CELL_ID_PATTERN
 
@@ -53,14 +53,12 @@ def cell_param(
     ] = None,
 ) -> str | None:
     """The ``?cell=`` filter: a cell the store knows (404 naming the known ones otherwise)."""
-    if cell is None:
-        return None
+    if cell is None or is_known(runtime.store, cell):
+        return cell
     cells = known_cells(runtime.store)
-    if cell not in cells:
-        raise HTTPException(
-            404, f"no cell {cell!r} in the store; cells: {', '.join(cells) or 'none yet'}"
-        )
-    return cell
+    raise HTTPException(
+        404, f"no cell {cell!r} in the store; cells: {', '.join(cells) or 'none yet'}"
+    )
 
 
 CellFilter = Annotated[str | None, Depends(cell_param)]

@@ -158,6 +158,17 @@ def known_cells(store: Store) -> list[str]:
         return sorted(s.scalars(q))
 
 
+def is_known(store: Store, cell: str) -> bool:
+    """Whether ``cell`` has a heartbeat row, attempts or jobs (indexed lookups, not a scan)."""
+    with store.session() as s:
+        if s.get(CellRecord, cell) is not None:
+            return True
+        return any(
+            s.scalar(select(model.id).where(model.cell == cell).limit(1)) is not None
+            for model in (Attempt, Job)
+        )
+
+
 def counts(
     store: Store,
     *,
