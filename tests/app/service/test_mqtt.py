@@ -130,7 +130,7 @@ def test_a_rolled_back_attempt_is_not_published(tmp_path, mosquitto):
         with service(tmp_path, mosquitto.url) as client:
             runtime = client.app.state.runtime
             with Session(runtime.store.engine) as s:
-                s.add(Attempt(method="analytical", outcome="picked"))
+                s.add(Attempt(cell=runtime.store.cell, method="analytical", outcome="picked"))
                 s.flush()  # the row exists in the transaction, which then rolls back
                 s.rollback()
             (kept,) = store_attempts(runtime, 1)
@@ -289,7 +289,7 @@ def test_the_broker_refuses_a_cell_without_its_password(tmp_path, mosquitto):
         ("mqtt_url", "http://broker", "mqtt://host[:port]"),
         ("mqtt_url", "mqtt://user:pw@broker", "holds credentials"),
         ("mqtt_url", "mqtt://broker:70000", "Port out of range"),
-        ("cell_id", "farm/cell", "none of / + #"),
+        ("cell_id", "farm/cell", "not a short slug"),
         ("mqtt_telemetry_hz", 5.0, "less than or equal to 2"),
     ],
 )
@@ -300,7 +300,7 @@ def test_bad_mqtt_settings_are_refused_naming_the_field(field, value, message):
 
 
 def test_any_host_name_gives_a_usable_default_cell_id():
-    assert host_cell_id("orchard-3.farm.example") == "orchard-3.farm.example"
+    assert host_cell_id("orchard-3.farm.example") == "orchard-3-farm-example"  # a slug
     assert host_cell_id("a/b+c#d") == "a-b-c-d" and host_cell_id("") == "cell"
     assert len(host_cell_id("x" * 300)) == 64
     Settings(_env_file=None, cell_id=host_cell_id("x" * 300 + "/#"))  # accepted
