@@ -36,6 +36,14 @@ function ago(iso) {
 // only http(s) links: the URL comes from the store, which any cell of the farm writes
 const safeUrl = (u) => (u && /^https?:\/\/[^\s"'<>]+$/.test(u) ? u : null);
 
+// The cell's live status on the farm's broker (its retained pickpoint/<cell>/status), or a dash.
+function mqtt(m) {
+  if (!m) return '<span class="muted">–</span>';
+  const cls = m.state === "online" ? "ok" : "bad";
+  const why = m.reason ? ` (${esc(m.reason)})` : "";
+  return `<span class="badge ${cls}" data-mqtt="${esc(m.state)}">${esc(m.state)}${why}</span>`;
+}
+
 function row(c) {
   const stateClass = c.online ? (c.state === "stopped" || c.state === "fault" ? "warn" : "ok") : "bad";
   const rate = c.success_rate == null ? "–" : `${Math.round(c.success_rate * 100)} %`;
@@ -46,6 +54,7 @@ function row(c) {
   return `<tr data-cell="${esc(c.cell)}" data-online="${c.online}">` +
     `<td><b>${esc(c.cell)}</b>${c.this ? ' <span class="muted">(this)</span>' : ""}</td>` +
     `<td><span class="badge ${stateClass}">${esc(c.state)}</span></td>` +
+    `<td>${mqtt(c.mqtt)}</td>` +
     `<td>${ago(c.last_seen)}</td><td>${c.picked_today}</td><td>${c.failed_today}</td>` +
     `<td>${rate}</td><td>${cycle}</td><td>${last}</td><td>${link}</td></tr>`;
 }
@@ -54,7 +63,7 @@ async function refresh() {
   try {
     const farm = await api("/farm/cells");
     $("cells").querySelector("tbody").innerHTML = farm.cells.map(row).join("") ||
-      '<tr><td colspan="9" class="muted">no cell in the store yet</td></tr>';
+      '<tr><td colspan="10" class="muted">no cell in the store yet</td></tr>';
     $("farm-count").textContent = `cells: ${farm.count}`;
     const online = farm.cells.filter((c) => c.online).length;
     $("farm-online").textContent = `online: ${online}`;

@@ -68,6 +68,13 @@ router = APIRouter(
 )
 
 
+class MqttStatusOut(BaseModel):
+    state: str = Field(description="online or offline, as the cell's retained status says")
+    reason: str | None = Field(description="offline: shutdown (stopped) or lost (last will)")
+    time: float | None = Field(description="when the cell wrote it, unix s")
+    harvest: str | None = Field(description="the harvest state it announced coming online")
+
+
 class CellOut(BaseModel):
     cell: str
     url: str | None = Field(description="the cell's dashboard (its PICKPOINT_CELL_URL)")
@@ -86,6 +93,9 @@ class CellOut(BaseModel):
     median_cycle_s: float | None = Field(description="median attempt duration today, s")
     last_attempt_at: dt.datetime | None
     last_outcome: str | None
+    mqtt: MqttStatusOut | None = Field(
+        None, description="its live status on the farm's broker (none: no MQTT, or not heard)"
+    )
 
 
 class FarmCells(BaseModel):
@@ -99,8 +109,13 @@ def cells(runtime: RuntimeDep) -> FarmCells:
     """Every cell in the shared store, by id."""
     now = dt.datetime.now(dt.UTC)
     day_start = now.replace(hour=0, minute=0, second=0, microsecond=0)
+    live = runtime.mqtt.farm if runtime.mqtt is not None else None
     out = [
-        CellOut(**vars(c), this=c.cell == runtime.store.cell)
+        CellOut(
+            **vars(c),
+            this=c.cell == runtime.store.cell,
+            mqtt=vars(status) if live is not None and (status := live.get(c.cell)) else None,
+        )
         for c in farm_cells(runtime.store, day_start=day_start, now=now)
     ]
     return FarmCells(count=len(out), day_start=day_start, cells=out)

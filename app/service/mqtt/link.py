@@ -19,8 +19,9 @@ A message whose PUBACK is lost with its connection is sent again by paho on reco
 (flagged DUP); one not acknowledged within ``RESEND_AFTER_S`` while connected is published
 again. Either way a consumer may see an attempt twice, with the same id, and must drop the
 second (the broker's QoS 1 is at least once). :meth:`MqttLink.close` publishes the retained
-``offline`` (a clean shutdown) and disconnects. No topic is subscribed unless
-``settings.mqtt_commands`` is on: then the stop command (:mod:`app.service.mqtt.commands`).
+``offline`` (a clean shutdown) and disconnects. The link reads every cell's retained status
+(:mod:`app.service.mqtt.farm_status`, for the farm page); no command topic is subscribed
+unless ``settings.mqtt_commands`` is on: then the stop (:mod:`app.service.mqtt.commands`).
 """
 
 from __future__ import annotations
@@ -39,6 +40,7 @@ from app.service.events import EventBus
 from app.service.mqtt import topics
 from app.service.mqtt.capture import StoredAttempts, final_attempts
 from app.service.mqtt.commands import Commands, Stoppable
+from app.service.mqtt.farm_status import FarmStatus
 from app.service.mqtt.outbox import Outbox
 from app.service.settings import Settings
 from app.service.store import Store
@@ -85,6 +87,7 @@ class MqttLink:
         self.commands = (
             Commands(self.cell, service, service.events.publish) if settings.mqtt_commands else None
         )
+        self.farm = FarmStatus()  # every cell's retained status, for the farm page
 
     def _client(self) -> paho.Client:
         s = self.settings
@@ -227,6 +230,7 @@ class MqttLink:
             return
         online = topics.status_message(self.cell, "online", harvest=self.service.harvest_state())
         client.publish(self.topics.status, online, qos=1, retain=True)
+        self.farm.subscribe(client)
         if self.commands is not None:
             self.commands.subscribe(client)
         self.connected_since, self.last_error = time.time(), None

@@ -112,7 +112,9 @@ def test_the_farm_page_lists_every_cell_in_a_browser(tmp_path):
     here, north, south = by_cell["here"], by_cell["north"], by_cell["south"]
     assert "(this)" in here[0] and "idle" in here[0] and here[1] == [f"http://127.0.0.1:{port}/"]
     cols = north[0].split("\t")
-    assert cols[1] == "picking" and cols[3:7] == ["3", "1", "75 %", "12.0 s"], cols
+    assert cols[1] == "picking" and cols[2] == "–" and cols[4:8] == ["3", "1", "75 %", "12.0 s"], (
+        cols
+    )
     assert north[1] == ["http://10.1.2.3:8000/"]
     assert south[1] == [] and "no PICKPOINT_CELL_URL" in south[0]  # javascript: is no link
     assert shown == ["cell: here", "1", "0"]  # not north's 3 picked and 1 dropped
