@@ -11,12 +11,20 @@ import json
 import time
 
 import paho.mqtt.client as paho
+import pytest
 
 from app.service.store.farm import beat
 from app.service.store.repository import Store
-from tests.app.service.test_mqtt import mosquitto, service  # noqa: F401 (the fixture)
+from tests.fixtures.mosquitto import running_broker
+from tests.fixtures.service import offline_client
 
 OTHER = "cell-north"
+
+
+@pytest.fixture
+def mosquitto(tmp_path):
+    with running_broker(tmp_path / "mosquitto") as broker:
+        yield broker
 
 
 def publish(broker, topic: str, payload: bytes) -> None:
@@ -43,11 +51,12 @@ def wait_for(predicate, timeout: float = 10.0):
     raise AssertionError("not within the timeout")
 
 
-def test_the_farm_page_shows_every_cells_status_on_the_broker(tmp_path, mosquitto):  # noqa: F811
+def test_the_farm_page_shows_every_cells_status_on_the_broker(tmp_path, mosquitto):
     lost = {"schema": 1, "cell": OTHER, "time": 1.0, "state": "offline", "reason": "lost"}
     publish(mosquitto, f"pickpoint/{OTHER}/status", json.dumps(lost).encode())
     publish(mosquitto, "pickpoint/cell-bad/status", b"not json")
-    with service(tmp_path, mosquitto.url) as client:
+    settings = {"mqtt_url": mosquitto.url, "cell_id": "cell-here"}
+    with offline_client(tmp_path, mqtt_outbox=tmp_path / "outbox.db", **settings) as client:
         runtime = client.app.state.runtime
         other = Store(runtime.store.engine, cell=OTHER)  # the farm's other cell, alive in the store
         now = dt.datetime.now(dt.UTC)
