@@ -10,6 +10,7 @@ from localisation import geometry as g
 from robot.arm.base import ArmError
 from robot.arm.franky import FrankyArm
 from robot.gripper.franky import FrankyGripper
+from robot.kinematics import Q_HOME
 from robot.sim.client import Mocap
 from robot.sim.world import generate_world, segment_distance
 
@@ -22,6 +23,10 @@ BACK = np.array([0.25, 0.0, 0.0])  # the start of the push into the branch, m be
 def arm(rig):
     with FrankyArm(rig.robot_host) as a:
         yield a
+        with contextlib.suppress(ArmError):
+            a.recover()
+        a.move_joints(Q_HOME)  # out of the fixed camera's view, as the session found it
+        assert a.wait_settled(timeout=8.0)
 
 
 @pytest.fixture(scope="module")
