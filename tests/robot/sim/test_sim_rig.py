@@ -1,15 +1,33 @@
 """The simulated rig, tested through its real process (``pickpoint sim``)."""
 
+import contextlib
 import time
 
 import numpy as np
 import pytest
 
 from localisation import geometry as g
+from robot.arm.base import ArmError
+from robot.arm.franky import FrankyArm
 from robot.cameras import FixedMount
 from robot.cameras.noise import depth_rms
 from robot.cameras.sim import SimCamera
 from robot.sim.client import Mocap
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _scene_as_the_scenario_has_it(rig):
+    """These tests look at the scene through both cameras: every fruit back on its stem and
+    the arm where the rig starts it, whatever the session's earlier tests left; then two fresh
+    frames (the cameras render behind the physics)."""
+    rig.channel.reset_fruit()
+    with FrankyArm(rig.robot_host) as arm:
+        with contextlib.suppress(ArmError):
+            arm.recover()
+        arm.move_joints(np.array(rig.scenario.robot.initial_q))  # where the rig starts it
+        assert arm.wait_settled(timeout=8.0)
+    for _ in range(2):
+        rig.channel.frame("fixed", timeout=5)
 
 
 def _true_pose(rig, camera: str, mocap: Mocap) -> np.ndarray:
