@@ -1,4 +1,5 @@
-"""The service tests' database fixtures: ``db_url`` runs a test on both engines, SQLite (a file
+"""The service tests' servers. ``mosquitto``: a real broker for one test
+(tests/fixtures/mosquitto.py). ``db_url`` runs a test on both engines, SQLite (a file
 in the test's folder) and PostgreSQL (a fresh database on a real server, see
 tests/fixtures/postgres.py, started once for the session)."""
 
@@ -8,6 +9,7 @@ import itertools
 
 import pytest
 
+from tests.fixtures.mosquitto import running_broker
 from tests.fixtures.postgres import postgres_server
 
 _names = itertools.count()
@@ -35,3 +37,9 @@ def db_url(request, tmp_path):
     if request.param == "sqlite":
         return f"sqlite:///{tmp_path}/pickpoint.db"
     return request.getfixturevalue("pg_url")
+
+
+@pytest.fixture
+def mosquitto(tmp_path):
+    with running_broker(tmp_path / "mosquitto") as broker:
+        yield broker

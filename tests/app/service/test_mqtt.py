@@ -25,12 +25,6 @@ from tests.fixtures.service import offline_client
 CELL = "cell-t"
 
 
-@pytest.fixture
-def mosquitto(tmp_path):
-    with running_broker(tmp_path / "mosquitto") as broker:
-        yield broker
-
-
 def store_attempts(runtime, n: int, outcome: str = "picked") -> list[int]:
     """``n`` attempts through the service's store, as a harvest job stores them."""
     ids = []

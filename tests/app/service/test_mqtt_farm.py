@@ -11,20 +11,12 @@ import json
 import time
 
 import paho.mqtt.client as paho
-import pytest
 
 from app.service.store.farm import beat
 from app.service.store.repository import Store
-from tests.fixtures.mosquitto import running_broker
 from tests.fixtures.service import offline_client
 
 OTHER = "cell-north"
-
-
-@pytest.fixture
-def mosquitto(tmp_path):
-    with running_broker(tmp_path / "mosquitto") as broker:
-        yield broker
 
 
 def publish(broker, topic: str, payload: bytes) -> None:

@@ -12,33 +12,16 @@ import threading
 import time
 from types import SimpleNamespace
 
-import pytest
-
 from app.service.events import EventBus
 from app.service.harvest_jobs import JobManager
 from app.service.mqtt.link import MqttLink
 from app.service.mqtt.outbox import Outbox
 from app.service.settings import Settings
 from app.service.store import AttemptFilter, Store
-from tests.fixtures.fake_franky import Centre, fake_cell, scripted_controller
-from tests.fixtures.mosquitto import Listener, running_broker
+from tests.fixtures.fake_franky import CentreMethods, fake_cell, scripted_controller
+from tests.fixtures.mosquitto import Listener
 
 CELL = "cell-j"
-
-
-@pytest.fixture
-def mosquitto(tmp_path):
-    with running_broker(tmp_path / "mosquitto") as broker:
-        yield broker
-
-
-class _Methods:
-    enabled_names = ("centre",)
-
-    def get(self, name):
-        if name != "centre":
-            raise KeyError(name)
-        return Centre()
 
 
 @contextlib.contextmanager
@@ -61,7 +44,7 @@ def harvesting(tmp_path, broker):
     cell = fake_cell()
     jm = JobManager(
         cell=cell,
-        methods=_Methods(),
+        methods=CentreMethods(),
         store=store,
         events=service.events,
         motion_lock=threading.Lock(),

@@ -10,18 +10,10 @@ import subprocess
 import sys
 from pathlib import Path
 
-import pytest
-
-from tests.fixtures.mosquitto import Listener, running_broker
+from tests.fixtures.mosquitto import Listener
 from tests.fixtures.service import free_port
 
 CELL = "cell-k"
-
-
-@pytest.fixture
-def mosquitto(tmp_path):
-    with running_broker(tmp_path / "mosquitto") as broker:
-        yield broker
 
 
 def serve(tmp_path: Path, broker_url: str) -> subprocess.Popen:

@@ -18,17 +18,8 @@ import pytest
 from app.service.events import EventBus
 from app.service.harvest_jobs import JobManager, StoreUnavailable
 from app.service.store import AttemptFilter, Store
-from tests.fixtures.fake_franky import Centre, fake_cell, scripted_controller
+from tests.fixtures.fake_franky import CentreMethods, fake_cell, scripted_controller
 from tests.fixtures.small_disk import small_disk
-
-
-class _Methods:
-    enabled_names = ("centre",)
-
-    def get(self, name):
-        if name != "centre":
-            raise KeyError(name)
-        return Centre()
 
 
 @pytest.fixture
@@ -42,7 +33,7 @@ def _manager(db_path):
     runtime = SimpleNamespace(
         store=store,
         events=EventBus(),
-        methods=_Methods(),
+        methods=CentreMethods(),
         session_id=store.start_session(version="test", rig="none"),
         motion_lock=threading.Lock(),
     )
