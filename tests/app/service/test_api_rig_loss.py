@@ -15,6 +15,9 @@ from tests.fixtures.service import live_server, make_settings
 HOST, PORT = "127.0.0.90", 1390
 
 
+pytestmark = pytest.mark.slow  # CI runs it in `make test-slow`
+
+
 def _health(url):
     return httpx.get(url + "/api/v1/health", timeout=10).json()
 

@@ -102,6 +102,7 @@ def test_a_stop_during_the_keepout_check_of_a_real_motion_refuses_it(live, monke
     assert not runtime.cell.latch.tripped
 
 
+@pytest.mark.slow  # a minute: CI runs it in `make test-slow`
 def test_the_rig_killed_mid_approach_loses_nothing_and_recovers(live):
     url, runtime, rig, restart = live
     rig.channel.reset_fruit()

@@ -113,8 +113,11 @@ def test_a_stop_from_an_allowed_user_latches_the_cell_as_post_stop_does(tmp_path
             assert cell.latch.tripped
             assert cell.latch.reason == "MQTT stop: person in the row (by farm console)"
             assert done[0]["type"] == "command.stop" and done[0]["data"]["error"] is None
-            kinds = [e["type"] for e in farm.on("events")]
-            assert "arm.stopped" in kinds  # the halt of POST /stop ran
+            # the halt of POST /stop ran: its hold ends after the preemption answered
+            farm.wait(
+                "arm.stopped",
+                lambda: [e for e in farm.on("events") if e["type"] == "arm.stopped"],
+            )
             assert runtime.harvest_state() == "stopped"
     finally:
         farm.close()

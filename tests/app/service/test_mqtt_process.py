@@ -10,8 +10,12 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from tests.fixtures.mosquitto import Listener
 from tests.fixtures.service import free_port
+
+pytestmark = pytest.mark.slow  # CI runs it in `make test-slow`
 
 CELL = "cell-k"
 

@@ -17,6 +17,9 @@ from tests.fixtures.mosquitto import Listener, running_broker
 from tests.fixtures.service import make_settings
 
 RIG_HOST, RIG_PORT = "127.0.0.97", 1397
+
+pytestmark = pytest.mark.slow  # CI runs it in `make test-slow`
+
 CELL = "cell-rig"
 OUTAGE_S = 30.0
 
