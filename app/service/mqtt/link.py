@@ -115,10 +115,11 @@ class MqttLink:
     def start(self) -> None:
         self.recover()
         port = self.port
+        # listening first: what the first connection brings (a retained stop refused) is an event
+        self.service.events.listen(self._on_event)
         self.client.connect_async(self.url.hostname, port, self.settings.mqtt_keepalive_s)
         self.client.loop_start()
         self.thread.start()
-        self.service.events.listen(self._on_event)
         log.info("mqtt: cell %s publishing to %s:%d", self.cell, self.url.hostname, port)
 
     def recover(self) -> int:
