@@ -19,6 +19,7 @@ from starlette.concurrency import run_in_threadpool
 from app import __version__
 from app.service.api import PREFIX, api_router, metrics
 from app.service.api.errors import invalid_request, store_unavailable
+from app.service.api.localise_fast import FastLocalise
 from app.service.api.localise_worker import LocaliseWorker
 from app.service.api.protect import install as install_protection
 from app.service.runtime import Runtime
@@ -77,6 +78,7 @@ def create_app(settings: Settings | None = None, runtime: Runtime | None = None)
     )
     app.state.runtime = runtime
     app.state.localise = LocaliseWorker(runtime.methods)  # POST /localise's work
+    app.add_middleware(FastLocalise, settings=settings)  # innermost: small bodies, no router
     if settings.cors_origins:
         app.add_middleware(
             CORSMiddleware,

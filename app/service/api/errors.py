@@ -71,6 +71,8 @@ def json_safe(v: Any, depth: int = MAX_ECHO_DEPTH, max_chars: int = MAX_ECHO_CHA
     JSON, more would be longer than an echo keeps anyway."""
     if isinstance(v, float) and not math.isfinite(v):
         return str(v)
+    if isinstance(v, bytes | bytearray):  # a body FastAPI did not parse (not JSON)
+        v = bytes(v[: max_chars * 4]).decode("utf-8", "backslashreplace")
     if isinstance(v, str):
         v = v.encode("utf-8", "backslashreplace").decode("utf-8")
         return v if len(v) <= max_chars else v[:max_chars] + "…"

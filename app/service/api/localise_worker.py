@@ -80,6 +80,17 @@ class LocaliseWorker:
         """Start the worker now (it takes a few seconds to import); the future gives its pid."""
         return self._current().submit(_ready)
 
+    def quick(self, raw: bytes) -> bytes | None:
+        """The 200 reply's bytes for a body answered on the event loop (small, taken by the
+        fast reader, its method ready); None for any other body, or another reply."""
+        if len(raw) > LOOP_MAX_BYTES:
+            return None
+        body = read(raw)  # None: one for pydantic to judge, in the thread
+        if body is None or not self.registry.ready(body[0]):
+            return None
+        status, value = answer(self.registry, *body)
+        return value if status == 200 else None
+
     async def run(self, raw: bytes) -> Reply:
         if len(raw) <= LOOP_MAX_BYTES:
             body = read(raw)  # None: one for pydantic to judge, in the thread
