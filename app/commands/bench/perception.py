@@ -12,30 +12,36 @@ Each cycle runs :func:`localisation.pipeline.perceive` with every geometric meth
 default), the two cameras in turn and side by side (as the service's loop runs them on a
 multi-core machine), interleaved so that both see the same machine. Reported: the median and
 each stage's median and share of it.
+
+With ``--baseline REV`` (default :data:`BASELINE_REV`, main before the faster cycle; ``none``:
+this code alone) the old revision's cycle runs beside this one on the same frames, both in
+child processes, interleaved cycle by cycle (:mod:`.perception_side`); ``--plot OUT.png``
+draws both against the target (:data:`TARGET_MS`).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
 import statistics
 import time
 from concurrent.futures import ThreadPoolExecutor
 from typing import TYPE_CHECKING
 
+import numpy as np
+
 from app.commands.bench.machine import machine
+from app.commands.bench.perception_side import MODES, STAGES, compare, summary
+from app.commands.bench.served import worktree
 
 if TYPE_CHECKING:
     from robot.sim.process import SimRig
 
 log = logging.getLogger(__name__)
 
-STAGES = {
-    "detect": ("detect_fix", "detect_eih"),
-    "surface": ("surface_fix", "surface_eih"),
-    "associate": ("associate",),
-    "localise": ("localise",),
-}
+BASELINE_REV = "41964cc"  # main before the perception cycle's speed-up (issue 21)
+TARGET_MS = 8.0  # one cycle at the observation poses, median, side by side
 
 
 def bench_perception(args: argparse.Namespace) -> dict:
@@ -44,11 +50,26 @@ def bench_perception(args: argparse.Namespace) -> dict:
     host, port = args.host or "127.0.0.88", args.port or 1388
     with sim_rig(args.scenario, host=host, port=port) as rig:
         frames = capture_frames(rig, views=3)
-    return {
-        "benchmark": "perception",
-        "machine": machine(),
-        **perception_cycle(frames, min(args.n, 300)),
-    }
+    baseline = args.baseline or BASELINE_REV
+    baseline = None if baseline.lower() == "none" else baseline
+    with contextlib.ExitStack() as stack:
+        tree, commit = stack.enter_context(worktree(baseline)) if baseline else (None, None)
+        result = {
+            "benchmark": "perception",
+            "machine": machine(),
+            "baseline": {"rev": baseline, "commit": commit},
+            "methods": _methods(),
+            **compare(frames, min(args.n, 300), tree),
+        }
+    if args.plot:
+        plot(result, args.plot)
+    return result
+
+
+def _methods() -> list[str]:
+    from localisation.localisers import GEOMETRIC
+
+    return list(GEOMETRIC)
 
 
 def capture_frames(rig: SimRig, *, views: int = 3) -> dict[str, list[dict]]:
@@ -116,20 +137,40 @@ def perception_cycle(frames: dict[str, list[dict]], cycles: int) -> dict:
             out[name] = {
                 "frame_sets": len(sets),
                 "fruits_seen_by_both_median": statistics.median(fruits),
-                **{mode: _summary(totals[mode], stages[mode]) for mode in modes},
+                **{mode: summary(totals[mode], stages[mode]) for mode in modes},
                 "side_by_side_over_in_turn": round(side / in_turn, 3),
             }
             log.info("perception cycle, %s: %s", name, out[name])
     return out
 
 
-def _summary(totals: list[float], stages: dict[str, list[float]]) -> dict:
-    median = {k: statistics.median(v) for k, v in stages.items()}
-    total = statistics.median(totals)
-    return {
-        "median_ms": round(total, 2),
-        "p90_ms": round(sorted(totals)[int(0.9 * (len(totals) - 1))], 2),
-        "stage_median_ms": {k: round(v, 2) for k, v in median.items()},
-        # with the cameras side by side, detect and surface overlap: shares of the stage sum
-        "stage_share": {k: round(v / sum(median.values()), 3) for k, v in median.items()},
-    }
+def plot(result: dict, path: str) -> None:
+    """Median ms of a cycle per frame set and mode, old beside new, the target marked."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    sets = [k for k in ("home", "views") if k in result]
+    sides = [s for s in ("old", "new") if s in result[sets[0]]]
+    labels = [f"{name}\n{mode.replace('_', ' ')}" for name in sets for mode in MODES]
+    x = np.arange(len(labels))
+    fig, ax = plt.subplots(figsize=(7, 3.8))
+    for k, side in enumerate(sides):
+        values = [result[name][side][mode]["median_ms"] for name in sets for mode in MODES]
+        rev = result["baseline"]["rev"] if side == "old" else "this code"
+        off = (k - (len(sides) - 1) / 2) * 0.38
+        bars = ax.bar(x + off, values, 0.38, label=f"{side} ({rev})")
+        ax.bar_label(bars, fmt="{:.1f}", fontsize=7)
+    ax.axhline(TARGET_MS, color="k", ls="--", lw=0.8, label=f"target {TARGET_MS:g} ms (views)")
+    ax.set_xticks(x, labels, fontsize=8)
+    ax.set_ylabel("one perception cycle, median ms")
+    ax.legend(fontsize=7)
+    ax.set_title(
+        f"pickpoint bench perception: {result['cycles']} cycles each, interleaved, on "
+        f"{result['machine']}",
+        fontsize=8,
+    )
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

@@ -39,6 +39,8 @@ import time
 import numpy as np
 
 from app.commands.bench.machine import machine
+from app.commands.bench.perception import BASELINE_REV as PERCEPTION_BASELINE
+from app.commands.bench.perception import capture_frames, perception_cycle
 from app.commands.bench.served import Client, serve_child, worktree
 
 log = logging.getLogger(__name__)
@@ -56,7 +58,6 @@ SIM_BLOCKS = ("old", "new", "new", "old")
 
 
 def bench_service(args: argparse.Namespace) -> dict:
-    from app.commands.bench.perception import capture_frames, perception_cycle
     from robot.sim.process import sim_rig
 
     host, port = args.host or "127.0.0.88", args.port or 1388
@@ -66,7 +67,8 @@ def bench_service(args: argparse.Namespace) -> dict:
         frames = capture_frames(rig)
     perception = perception_cycle(frames, min(args.n, 200))
     bodies = _bodies(args.seed)
-    baseline = args.baseline if args.baseline.lower() != "none" else None
+    baseline = args.baseline or BASELINE_REV
+    baseline = baseline if baseline.lower() != "none" else None
     commit = None
     with contextlib.ExitStack() as stack:
         sources = {"new": None}
@@ -104,9 +106,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     """The options only this benchmark reads (``pickpoint bench`` registers them)."""
     p.add_argument(
         "--baseline",
-        default=BASELINE_REV,
         metavar="REV",
-        help=f"service: the revision measured beside this code (default {BASELINE_REV}; none)",
+        help="service, perception: the revision measured beside this code (none: this code "
+        f"alone; default: service {BASELINE_REV}, perception {PERCEPTION_BASELINE})",
     )
 
 
