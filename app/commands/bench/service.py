@@ -22,7 +22,8 @@ revision's.
 
 The figures as JSON, and with ``--plot OUT.png`` both phases old against new beside the targets
 (≤ 1 ms a request, ≥ 10 000 observations/s). The rig runs on ``--host``/``--port`` (default
-127.0.0.88:1388, apart from other rigs).
+127.0.0.88:1388, apart from other rigs). ``--no-rig`` measures the ``none`` phase alone (1 and
+3 are left out), without starting a rig.
 """
 
 from __future__ import annotations
@@ -62,10 +63,13 @@ def bench_service(args: argparse.Namespace) -> dict:
 
     host, port = args.host or "127.0.0.88", args.port or 1388
     measure_s = max(args.seconds / 4, 2.0)  # per measure, service and phase
-    _progress(f"perception: capturing frames from the rig on {host}:{port}")
-    with sim_rig(args.scenario, host=host, port=port) as rig:
-        frames = capture_frames(rig)
-    perception = perception_cycle(frames, min(args.n, 200))
+    rig = not args.no_rig
+    perception = telemetry = sim = None
+    if rig:
+        _progress(f"perception: capturing frames from the rig on {host}:{port}")
+        with sim_rig(args.scenario, host=host, port=port) as running:
+            frames = capture_frames(running)
+        perception = perception_cycle(frames, min(args.n, 200))
     bodies = _bodies(args.seed)
     baseline = args.baseline or BASELINE_REV
     baseline = baseline if baseline.lower() != "none" else None
@@ -77,8 +81,9 @@ def bench_service(args: argparse.Namespace) -> dict:
             sources["old"] = tree
             _progress(f"baseline {baseline} ({commit[:12]}) checked out in {tree}")
         none = _phase_none(sources, bodies, measure_s)
-        with sim_rig(args.scenario, host=host, port=port):
-            sim, telemetry = _phase_sim(sources, bodies, measure_s, host, port)
+        if rig:
+            with sim_rig(args.scenario, host=host, port=port):
+                sim, telemetry = _phase_sim(sources, bodies, measure_s, host, port)
     result = {
         "benchmark": "service",
         "machine": machine(),
@@ -91,7 +96,7 @@ def bench_service(args: argparse.Namespace) -> dict:
                 "batch_obs_per_s": TARGET_OBS_PER_S,
             },
             "none": none,
-            "sim": sim,
+            **({"sim": sim} if sim is not None else {}),
         },
         "websocket_telemetry": telemetry,
     }
@@ -109,6 +114,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         metavar="REV",
         help="service, perception: the revision measured beside this code (none: this code "
         f"alone; default: service {BASELINE_REV}, perception {PERCEPTION_BASELINE})",
+    )
+    p.add_argument(
+        "--no-rig",
+        action="store_true",
+        help="service: the RIG=none phase only (no rig: no perception cycle, sim phase or "
+        "telemetry)",
     )
 
 
@@ -258,7 +269,7 @@ def _table(result: dict) -> None:
     api = result["api"]
     print(f"pickpoint's API on {result['machine']}, baseline {api['baseline']['rev']}")
     print(f"{'phase':<6}{'measure':<22}{'old median ms':>15}{'new median ms':>15}{'new obs/s':>11}")
-    for phase in ("none", "sim"):
+    for phase in (p for p in ("none", "sim") if p in api):
         figures = api[phase]
         for measure in MEASURES:
             old = figures.get("old", {}).get(measure, {}).get("median_ms")
@@ -279,10 +290,11 @@ def plot(result: dict, path: str) -> None:
     import matplotlib.pyplot as plt
 
     api = result["api"]
-    fig, axes = plt.subplots(2, 2, figsize=(9, 6))
+    phases = [p for p in ("none", "sim") if p in api]
+    fig, axes = plt.subplots(len(phases), 2, figsize=(9, 3 * len(phases)), squeeze=False)
     latency = [m for m in MEASURES if not m.endswith(f"×{BATCH}")]
     batches = [m for m in MEASURES if m.endswith(f"×{BATCH}")]
-    for row, phase in enumerate(("none", "sim")):
+    for row, phase in enumerate(phases):
         figures = api[phase]
         names = [n for n in ("old", "new") if n in figures]
         for col, (measures, key, unit, fmt) in enumerate(

@@ -3,6 +3,7 @@ a git worktree, the figures and the plot (the full benchmark needs the rig and m
 
 from __future__ import annotations
 
+import argparse
 import json
 import subprocess
 import threading
@@ -82,3 +83,26 @@ def test_figures_and_the_plot(tmp_path):
     path = tmp_path / "service.png"
     service.plot({"machine": "test machine", "api": api}, str(path))
     assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.mark.slow
+def test_without_the_rig_both_services_are_measured_and_drawn(tmp_path):
+    args = argparse.Namespace(
+        host=None,
+        port=None,
+        seconds=2.0,
+        n=10,
+        seed=0,
+        scenario=None,
+        baseline="HEAD",
+        no_rig=True,
+        plot=str(tmp_path / "service.png"),
+    )
+    result = service.bench_service(args)
+    api = result["api"]
+    assert "sim" not in api and result["perception_cycle"] is None
+    for side in ("old", "new"):
+        one = api["none"][side]["analytical_ray ×1"]
+        assert one["requests"] >= 3 and 0 < one["median_ms"] < 1000
+        assert api["none"][side][f"adaboost ×{service.BATCH}"]["observations_per_s"] > 0
+    assert (tmp_path / "service.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
