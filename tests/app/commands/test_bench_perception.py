@@ -45,3 +45,10 @@ def test_a_child_that_cannot_start_is_an_error_that_says_where(tmp_path):
     frames = {"views": [{cam: frame(cam) for cam in ("fix", "eih")}]}
     with pytest.raises(RuntimeError, match="perception child"):
         compare(frames, 1, tmp_path)  # not a checkout: its child would import this one's
+
+
+def test_without_a_baseline_only_this_code_is_measured():
+    frames = {"home": [{cam: frame(cam) for cam in ("fix", "eih")}]}
+    out = compare(frames, 2, None)
+    assert set(out["home"]) == {"frame_sets", "new"}
+    assert out["home"]["new"]["fruits_seen_by_both_median"] == 2
