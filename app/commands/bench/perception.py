@@ -13,7 +13,7 @@ default), the two cameras in turn and side by side (as the service's loop runs t
 multi-core machine), interleaved so that both see the same machine. Reported: the median and
 each stage's median and share of it.
 
-With ``--baseline REV`` (default :data:`BASELINE_REV`, main before the faster cycle; ``none``:
+With ``--baseline REV`` (default :data:`BASELINE_REV`, main before issue 21; ``none``:
 this code alone) the old revision's cycle runs beside this one on the same frames, both in
 child processes, interleaved cycle by cycle (:mod:`.perception_side`); ``--plot OUT.png``
 draws both against the target (:data:`TARGET_MS`).
@@ -40,7 +40,7 @@ if TYPE_CHECKING:
 
 log = logging.getLogger(__name__)
 
-BASELINE_REV = "41964cc"  # main before the perception cycle's speed-up (issue 21)
+BASELINE_REV = "41964cc"  # main before issue 21's work on the cycle (none of it changed the cycle)
 TARGET_MS = 8.0  # one cycle at the observation poses, median, side by side
 
 
