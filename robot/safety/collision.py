@@ -1,12 +1,7 @@
 """The whole robot against the world: every FR3 link, the Franka Hand at its finger width and
 the held fruit, checked with coal against a :class:`robot.safety.world_model.WorldModel`.
 
-:class:`RobotCollision` is the robot's collision model: pinocchio's ``GeometryModel`` of the
-collision elements of the shipped ``robot/description/fr3.urdf`` (franky-sim's ``*_coll.stl``
-for link0–link7 and the hand, Franka's boxes for the fingers), each mesh replaced by its
-convex hull (a superset of the mesh, and coal's GJK on a convex is faster than on triangles),
-the fingers at ``opening / 2`` each, and, while carrying, a sphere of the fruit's radius at the
-TCP. Its kinematics are the 7-joint model's (the same joint placements; a test holds them equal).
+:class:`RobotCollision` (:mod:`robot.safety.robot_geometry`) is the robot's collision model.
 
 :class:`CollisionChecker` answers for one world:
 
@@ -14,15 +9,19 @@ TCP. Its kinematics are the 7-joint model's (the same joint placements; a test h
   10 mm: the D415's depth noise near half a metre is about 5 mm, the arm tracks a motion to a
   few millimetres, and a 1 cm octree cell already covers the point that filled it.
 - ``segment_free(q0, q1)``: the straight joint motion (as the FR3's joint motions are, in q)
-  sampled so that no point of the robot moves more than :data:`STEP` between two samples. The
-  bound: a point of the robot at distance d from joint i's origin moves at most d·|Δq_i| when
-  that joint turns by Δq_i, so |Δp| ≤ Σ_i r_i |Δq_i|, with r_i (:attr:`RobotCollision.lever`)
-  the farthest any collision geometry (fingers fully open, the largest held fruit) can be from
+  keeps MARGIN / 2 (5 mm) from every blocking object all along. The bound it rests on: a
+  point of the robot at distance d from joint i's origin moves at most d·|Δq_i| when that
+  joint turns by Δq_i, so |Δp| ≤ Σ_i r_i |Δq_i|, with r_i (:attr:`RobotCollision.lever`) the
+  farthest any collision geometry (fingers fully open, the largest held fruit) can be from
   joint i's origin — by the triangle inequality, the lengths of the links between plus the
-  geometry's own extent. Each sample is clear by MARGIN, every configuration between two
-  samples lies within STEP / 2 of one of them, so with STEP = MARGIN every point of the
-  motion keeps MARGIN / 2 (5 mm) from every obstacle; a thin obstacle between samples is
-  within MARGIN of the nearer one and is caught.
+  geometry's own extent. With ``continuous`` (the default) the motion is certified from
+  graded samples (:mod:`robot.safety.continuous`: each sample's clearance, bracketed by coal
+  queries at a few margins, lets the samples be as far apart as that clearance allows, and
+  the proof is there); without it, sampled at a fixed resolution: no point of the robot
+  moving more than :data:`STEP` between two samples, each sample clear by MARGIN, every
+  configuration between two samples lies within STEP / 2 of one of them, so with STEP =
+  MARGIN every point keeps MARGIN / 2. Both keep the same 5 mm; the fixed resolution is the
+  certificate's worst case (no interval is split finer than STEP).
 - ``tcp_path_free(poses, q_start)``: a Cartesian path along its IK (from ``q_start``, each
   pose's solution seeding the next), each step between solutions checked as a joint segment.
 - ``config_hits``, ``segment_hits``, ``path_hits``: how much of each kind a
@@ -33,90 +32,38 @@ from __future__ import annotations
 
 import itertools
 from collections.abc import Sequence
-from dataclasses import dataclass
-from pathlib import Path
 
 import coal
 import numpy as np
 import pinocchio as pin
 
-from robot.kinematics import FR3Kinematics
+from robot.safety.continuous import CACHED, Grader, certify, coarse_to_fine
+from robot.safety.robot_geometry import (
+    FINGER_OPENING,
+    MAX_FRUIT_RADIUS,
+    N_ARM,
+    Collision,
+    RobotCollision,
+    collision_urdf_path,
+)
 from robot.safety.world_model import KINDS, WorldModel
+
+__all__ = [
+    "FINGER_OPENING",
+    "MARGIN",
+    "MAX_FRUIT_RADIUS",
+    "STEP",
+    "Collision",
+    "CollisionChecker",
+    "RobotCollision",
+    "collision_urdf_path",
+]
 
 MARGIN = 0.01  # m between the robot (its samples) and anything it must not touch
 STEP = MARGIN  # m any point of the robot may move between two checked samples
-FINGER_OPENING = 0.08  # m between the open hand's fingertips
-MAX_FRUIT_RADIUS = 0.06  # m: the largest held fruit the lever arms allow for
 HAND_LINKS = ("fr3_hand", "fr3_leftfinger", "fr3_rightfinger", "held fruit")
 IK_TOLERANCE = {"position_tolerance": 1e-4, "rotation_tolerance": 1e-3}  # 0.1 mm, 0.06°
-MAX_CONTACTS, COUNTED, N_ARM = 20, 16, 7  # counting: contacts a pair, samples; arm joints
-
-
-def collision_urdf_path() -> Path:
-    """The FR3 description with its collision elements (``robot/description/fr3.urdf``)."""
-    if not (path := Path(__file__).parents[1] / "description/fr3.urdf").is_file():
-        raise FileNotFoundError(f"the FR3 collision description is missing at {path}")
-    return path
-
-
-@dataclass(frozen=True)
-class Collision:
-    """What touched what: the robot ``part`` (a link, the held fruit), the object's ``name``."""
-
-    part: str
-    name: str
-    kind: str
-
-    def __str__(self) -> str:
-        return f"the {self.part.removeprefix('fr3_')} would touch the {self.name}"
-
-
-class RobotCollision:
-    """The robot's collision model (see the module docstring); load it once and share it."""
-
-    def __init__(self, urdf: Path | None = None):
-        urdf = urdf or collision_urdf_path()
-        self.model = pin.buildModelFromUrdf(str(urdf))
-        self.geom = pin.buildGeomFromUrdf(
-            self.model, str(urdf), pin.GeometryType.COLLISION, package_dirs=[str(urdf.parent)]
-        )
-        for go in self.geom.geometryObjects:
-            if isinstance(go.geometry, coal.BVHModelBase):
-                go.geometry.buildConvexHull(True, "Qt")
-                go.geometry = go.geometry.convex
-        tcp_id = self.model.getFrameId("fr3_hand_tcp")
-        tcp = self.model.frames[tcp_id]
-        fruit = pin.GeometryObject(
-            "held fruit", tcp.parentJoint, tcp.placement, coal.Sphere(MAX_FRUIT_RADIUS)
-        )
-        fruit.parentFrame = tcp_id
-        self.fruit_id = self.geom.addGeometryObject(fruit)
-        self.parts = [self.model.frames[go.parentFrame].name for go in self.geom.geometryObjects]
-        self.parts[self.fruit_id] = "held fruit"
-        self.lever = self._lever_arms()
-        self.kin = FR3Kinematics()  # (the same joints: the IK of the Cartesian paths)
-
-    def _lever_arms(self) -> np.ndarray:
-        """r_i (7,), metres: no collision geometry is farther than r_i from joint i's origin."""
-        m, lever = self.model, np.zeros(N_ARM)
-        for go in self.geom.geometryObjects:
-            go.geometry.computeLocalAABB()
-            box = go.geometry.aabb_local
-            corners = np.array(np.meshgrid(*zip(box.min_, box.max_, strict=True))).reshape(3, -1)
-            extent = np.linalg.norm(corners, axis=0).max()
-            reach = float(np.linalg.norm(go.placement.translation) + extent)
-            j = go.parentJoint
-            while j > 0:  # up the chain: each joint's offset (and a finger's travel) adds
-                if j <= N_ARM:
-                    lever[j - 1] = max(lever[j - 1], reach)
-                travel = FINGER_OPENING / 2 if j > N_ARM else 0.0
-                reach += float(np.linalg.norm(m.jointPlacements[j].translation)) + travel
-                j = m.parents[j]
-        return lever
-
-    def full_q(self, q: np.ndarray, opening: float) -> np.ndarray:
-        """The 9-joint configuration: the arm's ``q`` (7,), each finger at ``opening / 2``."""
-        return np.concatenate([np.asarray(q, dtype=np.float64), [opening / 2] * 2])
+MAX_CONTACTS, COUNTED = 20, 16  # counting: contacts a pair, samples
 
 
 class CollisionChecker:
@@ -129,6 +76,8 @@ class CollisionChecker:
             ``"zone"``); the ``*_hits`` methods count every kind.
         margin: metres; ``carrying``: the held fruit's radius, or None; ``opening``: metres
             between the fingers.
+        continuous: certify joint motions from graded samples (else the fixed resolution;
+            both proofs in the module docstring).
     """
 
     def __init__(
@@ -140,10 +89,11 @@ class CollisionChecker:
         margin: float = MARGIN,
         carrying: float | None = None,
         opening: float = FINGER_OPENING,
+        continuous: bool = True,
     ):
         self.world, self.robot = world, robot or RobotCollision()
         self.blocking, self.margin = tuple(blocking), margin
-        self.opening = opening
+        self.opening, self.continuous = opening, continuous
         self.checks = 0
         self.kin = self.robot.kin
         self._build(carrying)
@@ -156,7 +106,7 @@ class CollisionChecker:
             if not 0.0 < carrying <= MAX_FRUIT_RADIUS:
                 raise ValueError(f"a held fruit's radius must be in (0, {MAX_FRUIT_RADIUS}] m")
             geom.geometryObjects[self.robot.fruit_id].geometry = coal.Sphere(carrying)
-        n_robot = geom.ngeoms
+        robot_geom, n_robot = geom.copy(), geom.ngeoms
         self.objects = []
         for o in self.world.objects:
             self.objects.append(o)
@@ -181,6 +131,17 @@ class CollisionChecker:
         for p, (_, k) in enumerate(self.pairs):
             if self.objects[k].kind not in self.blocking:
                 self._free.deactivateCollisionPair(p)
+        self._segments: dict[bytes, tuple[float, Collision] | None] = {}
+        blocks = [self.objects[k].kind in self.blocking for _, k in self.pairs]
+        self._grader = Grader(
+            self.robot.model,
+            robot_geom,
+            self.objects,
+            self.pairs,
+            blocks,
+            self.margin,
+            self.robot.reach,
+        )
 
     def set_world(self, world: WorldModel) -> None:
         """Check against ``world`` from now on (the hand's state is kept)."""
@@ -190,6 +151,8 @@ class CollisionChecker:
     def hold(self, radius: float | None, opening: float = FINGER_OPENING) -> None:
         """From now on the hand holds a fruit of ``radius`` (m; None: none), ``opening`` wide."""
         self.opening = opening
+        self._grader.clear()
+        self._segments.clear()
         if radius != self.carrying:
             self._build(radius)
 
@@ -204,7 +167,21 @@ class CollisionChecker:
 
     def config_free(self, q: np.ndarray) -> bool:
         """No part of the robot at ``q`` (7,) within the margin of a blocking object."""
-        return not self._collide(q, self._free, first=True)
+        if not self.continuous:
+            return not self._collide(q, self._free, first=True)
+        return self.grade(q) > 0.0
+
+    def grade(self, q: np.ndarray, want: float = 0.0) -> float:
+        """How clear ``q`` (7,) is of every blocking object, m: a level of
+        :class:`robot.safety.continuous.Grader` (0: within the margin), at least ``want``
+        where one is clear."""
+        self.checks += 1
+        return self._grader.grade(self.robot.full_q(q, self.opening), want)
+
+    @property
+    def configs_checked(self) -> int:
+        """Configurations checked so far (the benchmark's name for :attr:`checks`)."""
+        return self.checks
 
     def collision(self, q: np.ndarray) -> Collision | None:
         """The first blocking contact at ``q``, or None."""
@@ -248,11 +225,31 @@ class CollisionChecker:
 
     def segment_collision(self, q0: np.ndarray, q1: np.ndarray) -> tuple[float, Collision] | None:
         """Where (the fraction of the motion) and what the joint motion ``q0`` → ``q1`` first
-        touches, or None. The samples are checked coarse to fine (the end first, then halves),
-        so a blocked motion is found after few checks."""
+        touches, or None. Coarse to fine (the end first, then halves), so a blocked motion is
+        found after few checks; certified from graded samples or at the fixed resolution
+        (``continuous``, module docstring)."""
         q0, q1 = np.asarray(q0, dtype=np.float64), np.asarray(q1, dtype=np.float64)
+        if not self.continuous:
+            return self._sampled(q0, q1)
+        key = q0.tobytes() + q1.tobytes()  # (the planner checks its path's segments again)
+        if key not in self._segments:
+            length = float(np.abs(q1 - q0) @ self.robot.lever)
+            at = certify(
+                lambda s, want: self.grade(q0 + s * (q1 - q0), want), length, self.margin / 2
+            )
+            named = None if at is None else self.collision(q0 + at * (q1 - q0))
+            if at is not None and named is None:  # (cannot be: the same pairs and margin)
+                named = Collision("robot", "an obstacle", "rigid")
+            if len(self._segments) >= CACHED:
+                self._segments.clear()
+            self._segments[key] = None if at is None else (at, named)
+        return self._segments[key]
+
+    def _sampled(self, q0: np.ndarray, q1: np.ndarray) -> tuple[float, Collision] | None:
+        """:meth:`segment_collision` at the fixed resolution (the check before issue 19's
+        speed-up, kept for the benchmark's comparison)."""
         n = self.samples(q0, q1)
-        for k in _coarse_to_fine(n):
+        for k in coarse_to_fine(n):
             q = q0 + (k / n) * (q1 - q0)
             if not self.config_free(q):
                 c = self.collision(q)
@@ -321,15 +318,3 @@ class CollisionChecker:
             hits = self.segment_hits(a, b, coarse=coarse)
             out = {kind: max(v, hits[kind]) for kind, v in out.items()}
         return out
-
-
-def _coarse_to_fine(n: int) -> list[int]:
-    """0 … n, the end first, then the middle, the quarters, …: each once."""
-    order, seen, stride = [n, 0], {0, n}, 1 << max(0, (n - 1).bit_length())
-    while stride >= 1:
-        for k in range(stride, n, stride):
-            if k not in seen:
-                seen.add(k)
-                order.append(k)
-        stride //= 2
-    return order
