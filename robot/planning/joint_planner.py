@@ -16,6 +16,10 @@ nothing of the total is a ``timeout``, the shortcutting gets at most half of wha
 the final check follows. OMPL checks its termination condition between iterations, so a
 search ends at most one iteration (a handful of segment checks) after its budget.
 
+A search path of at most :data:`GREEDY_UP_TO` states (RRT-Connect's usual 3–5 here) is
+shortcut greedily instead (from each vertex kept, on to the farthest later one a free segment
+reaches: a handful of segment checks, where OMPL's rounds of random tries took 10–110 ms of
+long segments near the obstacle on the benchmark's problems; a path of more states gets OMPL's).
 The returned path is checked again, segment by segment, through ``segment_free`` and the joint
 limits (never trusting the simplifier): when OMPL's shortcut path fails that check (seen now
 and then), the search's own path is shortcut greedily through ``segment_free`` instead and
@@ -51,10 +55,13 @@ REASONS = ("limits", "start_in_collision", "goal_in_collision", "no_solution", "
 STEP_TRIES = 8  # random tries per shortcutting step (each a segment check or two)
 QUIET_ROUNDS = 2  # shortcutting ends after this many rounds without a change
 SMOOTH_STEPS = 2  # B-spline smoothing passes per round
+GREEDY_UP_TO = 6  # a search path of at most this many states is shortcut greedily
 PLANNERS: dict[str, Callable[[Any], Any]] = {
     "RRTConnect": og.RRTConnect,
     "RRT": og.RRT,
     "AORRTC": og.AORRTC,
+    "LBKPIECE1": og.LBKPIECE1,  # (lazy: edges checked once a path is found)
+    "BKPIECE1": og.BKPIECE1,
 }
 
 
@@ -181,9 +188,12 @@ class JointPlanner:
                 f"the search took the whole {s.total_budget_s * 1e3:.0f} ms total", reason="timeout"
             )
         t1 = time.perf_counter()
-        path = self._shortcut(raw, si, counted, min(s.simplify_budget_s, 0.5 * left))
+        if raw.getStateCount() <= GREEDY_UP_TO:  # (a few vertices: one greedy pass is enough)
+            waypoints = self._greedy(waypoints_of(raw), counted)
+        else:
+            path = self._shortcut(raw, si, counted, min(s.simplify_budget_s, 0.5 * left))
+            waypoints = waypoints_of(path)
         simplify_s = time.perf_counter() - t1
-        waypoints = waypoints_of(path)
         rejected = not self._valid(waypoints, counted)
         if rejected:  # seen on RRT-Connect's paths now and then (OMPL's partial shortcuts)
             log.info("the shortcut path failed its final check; shortcutting the search's own")
