@@ -64,11 +64,17 @@ CheckerFactory = Callable[[FR3Kinematics, KeepOut, np.ndarray, np.ndarray], Vali
 
 
 def whole_robot(
-    kin: FR3Kinematics, keepout: KeepOut, centres: np.ndarray, radii: np.ndarray
+    kin: FR3Kinematics,
+    keepout: KeepOut,
+    centres: np.ndarray,
+    radii: np.ndarray,
+    *,
+    continuous: bool = True,
 ) -> CollisionChecker:
     """The guard's own checker (every link, the hand; the keep-out zones as primitives) with
     each obstacle sphere filled with points at the world model's resolution, as a camera's
-    obstacle points fill their cells."""
+    obstacle points fill their cells; ``continuous``: its joint motions certified from graded
+    samples (else at the fixed resolution, as before issue 19's speed-up)."""
     del kin  # (the checker's robot has its own kinematics)
     d = np.arange(-radii.max(initial=0.0), radii.max(initial=0.0) + 1e-9, RESOLUTION)
     grid = np.stack(np.meshgrid(d, d, d), axis=-1).reshape(-1, 3)
@@ -77,12 +83,13 @@ def whole_robot(
     ]
     rigid = np.concatenate(points) if points else None
     world = WorldModel(rigid=rigid, zones=keepout.zones, zone_margin=keepout.margin)
-    return CollisionChecker(world, shared_robot(), blocking=GUARD_BLOCKS)
+    return CollisionChecker(world, shared_robot(), blocking=GUARD_BLOCKS, continuous=continuous)
 
 
 CHECKERS: dict[str, CheckerFactory] = {
     "spheres": lambda kin, keepout, centres, radii: SphereValidity(kin, keepout, centres, radii),
     "robot": whole_robot,
+    "robot-fixed": lambda kin, keepout, c, r: whole_robot(kin, keepout, c, r, continuous=False),
 }
 
 
@@ -147,9 +154,14 @@ def _ring(
 
 
 def _fits(kin: FR3Kinematics, keepout: KeepOut, centre: np.ndarray, goal: np.ndarray) -> bool:
-    """Whether a branch at ``centre`` leaves the start and the goal free."""
-    check = SphereValidity(kin, keepout, centre[None], BRANCH_RADIUS)
-    return check.config_free(Q_HOME) and check.config_free(goal)
+    """Whether a branch at ``centre`` leaves the start and the goal free, for the spheres and
+    for the whole robot (so that every checker gets the same problems, each one solvable)."""
+    r = np.array([BRANCH_RADIUS])
+    checks = (
+        SphereValidity(kin, keepout, centre[None], BRANCH_RADIUS),
+        whole_robot(kin, keepout, centre[None], r),
+    )
+    return all(c.config_free(Q_HOME) and c.config_free(goal) for c in checks)
 
 
 def bench_planning(args: argparse.Namespace) -> dict:

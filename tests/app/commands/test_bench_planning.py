@@ -28,8 +28,11 @@ def test_the_problems_block_the_straight_move_but_not_the_start_or_the_goal(cell
         v = SphereValidity(kin, keepout, p.centres, p.radii)
         assert v.config_free(Q_HOME) and v.config_free(p.goal), p.name
         assert v.segment_free(Q_HOME, p.goal) == p.name.endswith("clear"), p.name
+        robot = planning.CHECKERS["robot"](kin, keepout, p.centres, p.radii)  # each solvable
+        assert robot.config_free(Q_HOME) and robot.config_free(p.goal), p.name
     narrow = [p for p in problems if p.name.endswith("narrow")]
-    assert all(len(p.centres) >= 6 for p in narrow)  # the ring, a gap or a few left out
+    # the ring, a gap, and a few left out where they would touch the whole arm at either end
+    assert all(len(p.centres) >= 5 for p in narrow)
 
 
 def test_the_benchmark_reports_per_problem_times_and_check_rates(tmp_path, capsys):
