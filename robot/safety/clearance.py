@@ -60,16 +60,18 @@ class HandSweep:
         for i, M in checker.hand_placements().items():
             go = checker.geometry.geometryObjects[i]
             self.geom.addGeometryObject(pin.GeometryObject(go.name, joint, M, go.geometry))
-        n, self.kinds = self.geom.ngeoms, []
+        parts = [checker.robot.parts[i] for i in checker.hand_placements()]
+        n, self.kinds, margins = self.geom.ngeoms, [], []
         for o in checker.objects:
             self.geom.addGeometryObject(pin.GeometryObject(o.name, 0, o.placement, o.geometry))
         for i in range(n):
             for k, o in enumerate(checker.objects):
                 self.geom.addCollisionPair(pin.CollisionPair(i, n + k))
                 self.kinds.append(o.kind)
+                margins.append(checker.margin_of(parts[i], k))  # (the target's branch: less)
         self.data, self.gdata = self.model.createData(), pin.GeometryData(self.geom)
-        for r in self.gdata.collisionRequests:
-            r.security_margin, r.num_max_contacts = checker.margin, MAX_CONTACTS
+        for r, margin in zip(self.gdata.collisionRequests, margins, strict=True):
+            r.security_margin, r.num_max_contacts = margin, MAX_CONTACTS
 
     def hits(self, poses: Sequence[np.ndarray]) -> dict[str, int]:
         """By kind, the most contacts at any of the TCP ``poses`` (4×4, base frame)."""

@@ -50,6 +50,7 @@ from robot.safety.world_model import KINDS, WorldModel
 
 __all__ = [
     "FINGER_OPENING",
+    "GRASP_MARGIN",
     "MARGIN",
     "MAX_FRUIT_RADIUS",
     "STEP",
@@ -60,6 +61,7 @@ __all__ = [
 ]
 
 MARGIN = 0.01  # m between the robot (its samples) and anything it must not touch
+GRASP_MARGIN = 0.004  # m between the hand (or the held fruit) and the target's own branch
 STEP = MARGIN  # m any point of the robot may move between two checked samples
 HAND_LINKS = ("fr3_hand", "fr3_leftfinger", "fr3_rightfinger", "held fruit")
 IK_TOLERANCE = {"position_tolerance": 1e-4, "rotation_tolerance": 1e-3}  # 0.1 mm, 0.06°
@@ -120,14 +122,16 @@ class CollisionChecker:
                 self.pairs.append((i, k))
         self.geometry, self.carrying = geom, carrying
         self._data = self.robot.model.createData()
+        allow = [self.margin - self.margin_of(self.robot.parts[i], k) for i, k in self.pairs]
         self._free, self._count = pin.GeometryData(geom), pin.GeometryData(geom)
-        for r in self._free.collisionRequests:
-            r.security_margin = self.margin
-        for r in self._count.collisionRequests:
-            r.security_margin, r.num_max_contacts = self.margin, MAX_CONTACTS
         self._free_all = pin.GeometryData(geom)  # (every kind active: is there anything?)
-        for r in self._free_all.collisionRequests:
-            r.security_margin = self.margin
+        for data in (self._free, self._count, self._free_all):
+            for r, a in zip(data.collisionRequests, allow, strict=True):
+                r.security_margin = self.margin - a
+        for r in self._count.collisionRequests:
+            r.num_max_contacts = MAX_CONTACTS
+        # every pair keeps half its own margin between samples (robot.safety.continuous)
+        self.keep = 0.5 * (self.margin + max(allow, default=0.0))
         for p, (_, k) in enumerate(self.pairs):
             if self.objects[k].kind not in self.blocking:
                 self._free.deactivateCollisionPair(p)
@@ -141,7 +145,16 @@ class CollisionChecker:
             blocks,
             self.margin,
             self.robot.reach,
+            allow,
         )
+
+    def margin_of(self, part: str, k: int) -> float:
+        """The margin between the robot ``part`` and object ``k``: GRASP_MARGIN for the hand
+        (and the held fruit) against the target's own branch (:mod:`robot.safety.world_model`),
+        else the checker's."""
+        if self.objects[k].own and part in HAND_LINKS:
+            return min(self.margin, GRASP_MARGIN)
+        return self.margin
 
     def set_world(self, world: WorldModel) -> None:
         """Check against ``world`` from now on (the hand's state is kept)."""
@@ -234,9 +247,7 @@ class CollisionChecker:
         key = q0.tobytes() + q1.tobytes()  # (the planner checks its path's segments again)
         if key not in self._segments:
             length = float(np.abs(q1 - q0) @ self.robot.lever)
-            at = certify(
-                lambda s, want: self.grade(q0 + s * (q1 - q0), want), length, self.margin / 2
-            )
+            at = certify(lambda s, want: self.grade(q0 + s * (q1 - q0), want), length, self.keep)
             named = None if at is None else self.collision(q0 + at * (q1 - q0))
             if at is not None and named is None:  # (cannot be: the same pairs and margin)
                 named = Collision("robot", "an obstacle", "rigid")

@@ -22,9 +22,15 @@ L (b − a) ≤ d_a + d_b − 2·keep, every configuration of [a, b] keeps ``kee
 5 mm, as the fixed resolution kept); else the middle is graded and both halves are taken in
 turn, breadth first (coarse to fine: a blocked motion is found after few checks). A sample
 graded 0 ends it: the motion is not free there. Every interval with both ends free and
-L (b − a) ≤ margin is certified at once (d_a + d_b − 2·keep ≥ margin), so no interval is split
-finer than the fixed resolution's step (STEP = margin) and the check ends; far from the tree
-(grades of 8–32 cm) a whole segment is certified in a few samples.
+L (b − a) ≤ 2·(margin − keep) is certified at once, so no interval is split finer than that
+(the fixed resolution's step, STEP = margin, at keep = margin / 2) and the check ends; far
+from the tree (grades of 8–32 cm) a whole segment is certified in a few samples.
+
+A pair allowed nearer than the margin (the hand and the target's own branch, by ``a``) is
+graded on its distance + a, which is as Lipschitz as the distance; the certificate then keeps
+its distance ≥ keep − a, so the checker certifies with keep = (margin + a) / 2: that pair keeps
+half its own margin ((margin − a) / 2: 2 mm of 4 mm) and every other pair more than half of
+its (8 mm of 10 mm); the step's floor is then margin − a (4 mm).
 """
 
 from __future__ import annotations
@@ -54,6 +60,9 @@ class Grader:
         margin: the clearance a free configuration keeps, m.
         reach: per robot part, the farthest it can be from joint 1's origin (0: it never
             moves).
+        allowance: per collision pair, how much nearer than the margin it may come, m (the
+            hand and the target's own branch): at every level m the pair is asked for
+            m − allowance, so a grade is the least over the pairs of distance + allowance.
     """
 
     def __init__(
@@ -65,6 +74,7 @@ class Grader:
         blocking: Sequence[bool],
         margin: float,
         reach: np.ndarray,
+        allowance: Sequence[float],
     ):
         self.model, self.margin = model, margin
         self.levels = (margin, *(m for m in LEVELS if m > margin))
@@ -82,20 +92,23 @@ class Grader:
                 geometry.addCollisionPair(pin.CollisionPair(i, robot.ngeoms + k))
             data = pin.GeometryData(geometry)
             for p, r in enumerate(data.collisionRequests):
-                r.security_margin, r.enable_contact = m, False  # (no EPA: yes or no is enough)
+                r.security_margin = m - allowance[p]
+                r.enable_contact = False  # (no EPA: yes or no is enough)
                 if not blocking[p] or static[p] or far[p] >= m:
                     data.deactivateCollisionPair(p)
             self._graded.append((geometry, data))
-        self.static_grade = self._static(blocking, static)
+        self.static_grade = self._static(blocking, static, allowance)
         self._cache: dict[bytes, tuple[float, float]] = {}
 
-    def _static(self, blocking: Sequence[bool], static: Sequence[bool]) -> float:
+    def _static(
+        self, blocking: Sequence[bool], static: Sequence[bool], allowance: Sequence[float]
+    ) -> float:
         """The grade of the parts that never move (the top level when there are none)."""
         q = pin.neutral(self.model)
         for m, (geometry, _) in zip(reversed(self.levels), reversed(self._graded), strict=True):
             data = pin.GeometryData(geometry)
             for p, r in enumerate(data.collisionRequests):
-                r.security_margin = m
+                r.security_margin = m - allowance[p]
                 if not (blocking[p] and static[p]):
                     data.deactivateCollisionPair(p)
             if not pin.computeCollisions(self.model, self._data, geometry, data, q, True):

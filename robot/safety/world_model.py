@@ -13,6 +13,16 @@ A cell with no occupied neighbour among its 26 is dropped (:func:`denoise`): a f
 a leaf's edge is a lone cell, a branch or a fruit seen in depth is a connected run of them (this
 stands where the hand check's "three points" threshold stood).
 
+The target's own tree (``target``: G and the fruit's radius): the fingers close around the
+fruit where its stem joins it, and the stem's branch is a stem's length (15 mm on the default
+cell) from its top; a point of the fruit's own edge that the colour test calls bark, or G a
+centimetre off, puts cells closer still. The rigid cells whose centres lie within the fruit's
+radius plus :data:`OWN_REACH` of G are kept apart, as ``"the target's branch"`` (``own``):
+the collision checker lets the hand and the held fruit (and nothing else) come to
+:data:`robot.safety.collision.GRASP_MARGIN` of them, where every other pair keeps the full
+margin. They are nowhere but beside the fruit, so only a hand closing on it (and the fruit it
+pulls off) comes near them; the forearm, the wrist and every other cell keep the full margin.
+
 The keep-out zones (:class:`robot.safety.keepout.Cylinder`: the trunk, posts) are coal
 cylinders grown by the keep-out margin; they come from the cell's layout (the scenario on the
 simulated cell, settings on a real one), never from the simulator's truth.
@@ -33,6 +43,7 @@ from robot.safety.keepout import Cylinder
 RESOLUTION = 0.01  # m, the octree's cells
 ZONE_MARGIN = 0.02  # m added to every keep-out zone (robot.safety.keepout.KeepOut's margin)
 KINDS = ("rigid", "fruit")  # of octree; a keep-out zone's kind is "zone"
+OWN_REACH = 0.025  # m beyond the target's radius: its stem (15 mm) and G's error (~10 mm)
 
 
 @dataclass(frozen=True)
@@ -46,6 +57,7 @@ class Obstacle:
     geometry: coal.CollisionGeometry
     placement: pin.SE3
     centres: np.ndarray | None = None  # (M, 3) of the occupied octree cells (None: a primitive)
+    own: bool = False  # the target's own branch (module docstring)
 
 
 def denoise(points: np.ndarray, resolution: float = RESOLUTION) -> np.ndarray:
@@ -81,6 +93,7 @@ class WorldModel:
         zones: the keep-out zones.
         resolution: the octree's cell size, metres.
         zone_margin: metres every zone is grown by.
+        target: G (3,) and the target fruit's radius, m: its own branch kept apart.
     """
 
     def __init__(
@@ -91,27 +104,41 @@ class WorldModel:
         zones: Iterable[Cylinder] = (),
         resolution: float = RESOLUTION,
         zone_margin: float = ZONE_MARGIN,
+        target: tuple[np.ndarray, float] | None = None,
     ):
         self.resolution, self.zone_margin = resolution, zone_margin
-        self.zones = tuple(zones)
+        self.zones, self.target = tuple(zones), target
         self.objects: list[Obstacle] = []
         for kind, points in (("rigid", rigid), ("fruit", fruit)):
             centres = denoise(np.empty((0, 3)) if points is None else points, resolution)
-            if len(centres):
-                tree = coal.makeOctree(centres, resolution)
-                name = "branches" if kind == "rigid" else "other fruit"
-                self.objects.append(Obstacle(name, kind, tree, pin.SE3.Identity(), centres))
+            own = np.zeros(len(centres), dtype=bool)
+            if kind == "rigid" and target is not None:
+                G, radius = np.asarray(target[0], dtype=np.float64), float(target[1])
+                own = np.linalg.norm(centres - G, axis=1) < radius + OWN_REACH
+            name = "branches" if kind == "rigid" else "other fruit"
+            for part, label, is_own in ((~own, name, False), (own, "target's branch", True)):
+                if part.any():
+                    tree = coal.makeOctree(centres[part], resolution)
+                    self.objects.append(
+                        Obstacle(label, kind, tree, pin.SE3.Identity(), centres[part], is_own)
+                    )
         for zone in self.zones:
             self.objects.append(_cylinder(zone, zone_margin))
 
     @classmethod
     def from_obstacles(
-        cls, obstacles: Obstacles | None, zones: Iterable[Cylinder] = (), **kw: float
+        cls,
+        obstacles: Obstacles | None,
+        zones: Iterable[Cylinder] = (),
+        *,
+        target: tuple[np.ndarray, float] | None = None,
+        **kw: float,
     ) -> WorldModel:
-        """The world of what the cameras saw (``obstacles``; None: nothing) and the zones."""
+        """The world of what the cameras saw (``obstacles``; None: nothing) and the zones,
+        the ``target``'s own branch kept apart."""
         if obstacles is None:
-            return cls(zones=zones, **kw)
-        return cls(rigid=obstacles.rigid, fruit=obstacles.fruit, zones=zones, **kw)
+            return cls(zones=zones, target=target, **kw)
+        return cls(rigid=obstacles.rigid, fruit=obstacles.fruit, zones=zones, target=target, **kw)
 
     def cells(self, kind: str) -> int:
         """Occupied octree cells of ``kind`` (``"rigid"`` or ``"fruit"``)."""
