@@ -60,6 +60,8 @@ __all__ = [
     "collision_urdf_path",
 ]
 
+# the last joint of each group of parts certified on its own (short lever arms near the base)
+GROUPS = (4,)
 MARGIN = 0.01  # m between the robot (its samples) and anything it must not touch
 GRASP_MARGIN = 0.004  # m between the hand (or the held fruit) and the target's own branch
 STEP = MARGIN  # m any point of the robot may move between two checked samples
@@ -137,16 +139,25 @@ class CollisionChecker:
                 self._free.deactivateCollisionPair(p)
         self._segments: dict[bytes, tuple[float, Collision] | None] = {}
         blocks = [self.objects[k].kind in self.blocking for _, k in self.pairs]
-        self._grader = Grader(
-            self.robot.model,
-            robot_geom,
-            self.objects,
-            self.pairs,
-            blocks,
-            self.margin,
-            self.robot.reach,
-            allow,
-        )
+        joints = [robot_geom.geometryObjects[i].parentJoint for i in range(n_robot)]
+        group = [sum(j > end for end in GROUPS) for j in joints]
+        self._graders, levers = [], []
+        for g in range(len(GROUPS) + 1):  # (each graded and certified on its own)
+            mine = [b and group[i] == g for b, (i, _) in zip(blocks, self.pairs, strict=True)]
+            self._graders.append(
+                Grader(
+                    self.robot.model,
+                    robot_geom,
+                    self.objects,
+                    self.pairs,
+                    mine,
+                    self.margin,
+                    self.robot.reach,
+                    allow,
+                )
+            )
+            levers.append(self.robot.levers[[i for i in range(n_robot) if group[i] == g]].max(0))
+        self._levers = np.stack(levers)  # (2, 7): r_i of each group
 
     def margin_of(self, part: str, k: int) -> float:
         """The margin between the robot ``part`` and object ``k``: GRASP_MARGIN for the hand
@@ -164,7 +175,8 @@ class CollisionChecker:
     def hold(self, radius: float | None, opening: float = FINGER_OPENING) -> None:
         """From now on the hand holds a fruit of ``radius`` (m; None: none), ``opening`` wide."""
         self.opening = opening
-        self._grader.clear()
+        for grader in self._graders:
+            grader.clear()
         self._segments.clear()
         if radius != self.carrying:
             self._build(radius)
@@ -182,14 +194,18 @@ class CollisionChecker:
         """No part of the robot at ``q`` (7,) within the margin of a blocking object."""
         if not self.continuous:
             return not self._collide(q, self._free, first=True)
-        return self.grade(q) > 0.0
+        self.checks += 1
+        full = self.robot.full_q(q, self.opening)
+        return all(grader.grade(full) > 0.0 for grader in self._graders)
 
-    def grade(self, q: np.ndarray, want: float = 0.0) -> float:
+    def grade(self, q: np.ndarray, want: float = 0.0, group: int | None = None) -> float:
         """How clear ``q`` (7,) is of every blocking object, m: a level of
         :class:`robot.safety.continuous.Grader` (0: within the margin), at least ``want``
-        where one is clear."""
+        where one is clear; of one ``group`` of parts (:data:`GROUPS`)."""
         self.checks += 1
-        return self._grader.grade(self.robot.full_q(q, self.opening), want)
+        full = self.robot.full_q(q, self.opening)
+        graders = self._graders if group is None else [self._graders[group]]
+        return min(grader.grade(full, want) for grader in graders)
 
     @property
     def configs_checked(self) -> int:
@@ -246,8 +262,10 @@ class CollisionChecker:
             return self._sampled(q0, q1)
         key = q0.tobytes() + q1.tobytes()  # (the planner checks its path's segments again)
         if key not in self._segments:
-            length = float(np.abs(q1 - q0) @ self.robot.lever)
-            at = certify(lambda s, want: self.grade(q0 + s * (q1 - q0), want), length, self.keep)
+            lengths = self._levers @ np.abs(q1 - q0)
+            at = certify(
+                lambda s, want, g: self.grade(q0 + s * (q1 - q0), want, g), lengths, self.keep
+            )
             named = None if at is None else self.collision(q0 + at * (q1 - q0))
             if at is not None and named is None:  # (cannot be: the same pairs and margin)
                 named = Collision("robot", "an obstacle", "rigid")

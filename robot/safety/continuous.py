@@ -16,7 +16,9 @@ asks a state's validity, then a segment from it).
 distance from the robot at ``q0 + s (q1 − q0)`` to the nearest blocking object, and
 L = Σ_i r_i |q1_i − q0_i| (:attr:`RobotCollision.lever`): no point of the robot moves more
 than L |s − s'| between s and s' (module docstring of :mod:`robot.safety.collision`), so D is
-L-Lipschitz. Two samples a < b graded d_a ≤ D(a), d_b ≤ D(b) give, for every s between,
+L-Lipschitz (and the distance of a group of the robot's parts, with the group's own lever
+arms, is L_g-Lipschitz: each group is certified on its own, the proof is the same). Two
+samples a < b graded d_a ≤ D(a), d_b ≤ D(b) give, for every s between,
 D(s) ≥ max(d_a − L (s − a), d_b − L (b − s)) ≥ (d_a + d_b − L (b − a)) / 2. So where
 L (b − a) ≤ d_a + d_b − 2·keep, every configuration of [a, b] keeps ``keep`` (half the margin,
 5 mm, as the fixed resolution kept); else the middle is graded and both halves are taken in
@@ -152,29 +154,38 @@ class Grader:
         return not pin.computeCollisions(self.model, self._data, geometry, data, q_full, True)
 
 
-def certify(grade: Callable[[float, float], float], length: float, keep: float) -> float | None:
+def certify(
+    grade: Callable[[float, float, int], float], lengths: Sequence[float], keep: float
+) -> float | None:
     """The fraction of the segment where a sample is not free, or None when the segment is
-    certified to keep ``keep`` all along (the module docstring's proof). ``grade(s, want)``
-    grades the configuration at fraction s (0 … 1); ``length`` is L, metres."""
-    d1 = grade(1.0, 0.0)
-    if d1 <= 0.0:
-        return 1.0
-    d0 = grade(0.0, 0.0)
-    if d0 <= 0.0:
-        return 0.0
-    todo = deque([(0.0, 1.0, d0, d1)])
+    certified to keep ``keep`` all along (the module docstring's proof), for each group of the
+    robot's parts apart: ``grade(s, want, g)`` grades group g at fraction s (0 … 1) and
+    ``lengths[g]`` is its L, metres (a group whose lever arms are short, or that is far from
+    everything, is certified in fewer samples, and only the groups not yet certified on an
+    interval are graded inside it)."""
+    groups = range(len(lengths))
+    ends = []
+    for s in (1.0, 0.0):
+        d = [grade(s, 0.0, g) for g in groups]
+        if min(d, default=1.0) <= 0.0:
+            return s
+        ends.append(d)
+    todo = deque([(0.0, 1.0, ends[1], ends[0], tuple(groups))])
     while todo:
-        a, b, da, db = todo.popleft()
-        if length * (b - a) <= da + db - 2.0 * keep:
+        a, b, da, db, left = todo.popleft()
+        left = tuple(g for g in left if lengths[g] * (b - a) > da[g] + db[g] - 2.0 * keep)
+        if not left:
             continue
         m = 0.5 * (a + b)
-        # both halves certified at once when the middle is graded at least this
-        want = 0.5 * length * (b - a) + 2.0 * keep - min(da, db)
-        dm = grade(m, want)
-        if dm <= 0.0:
-            return m
-        todo.append((a, m, da, dm))
-        todo.append((m, b, dm, db))
+        dm = list(da)  # (the groups certified on [a, b] are not graded again)
+        for g in left:
+            # both halves certified at once when the middle is graded at least this
+            want = 0.5 * lengths[g] * (b - a) + 2.0 * keep - min(da[g], db[g])
+            dm[g] = grade(m, want, g)
+            if dm[g] <= 0.0:
+                return m
+        todo.append((a, m, da, dm, left))
+        todo.append((m, b, dm, db, left))
     return None
 
 

@@ -66,13 +66,16 @@ class RobotCollision:
         self.fruit_id = self.geom.addGeometryObject(fruit)
         self.parts = [self.model.frames[go.parentFrame].name for go in self.geom.geometryObjects]
         self.parts[self.fruit_id] = "held fruit"
-        self.lever, self.reach = self._lever_arms()
+        self.levers, self.reach = self._lever_arms()
+        self.lever = self.levers.max(axis=0)
         self.kin = FR3Kinematics()  # (the same joints: the IK of the Cartesian paths)
 
     def _lever_arms(self) -> tuple[np.ndarray, np.ndarray]:
-        """r_i (7,), metres: no collision geometry is farther than r_i from joint i's origin;
-        and per geometry, the farthest it can be from joint 1's origin (0: it never moves)."""
-        m, lever = self.model, np.zeros(N_ARM)
+        """Per geometry (ngeoms, 7), metres: it is never farther than r_i from joint i's
+        origin (0 where joint i does not move it); and per geometry, the farthest it can be
+        from joint 1's origin (0: it never moves)."""
+        m = self.model
+        levers = np.zeros((self.geom.ngeoms, N_ARM))
         reach_base = np.zeros(self.geom.ngeoms)
         for g, go in enumerate(self.geom.geometryObjects):
             go.geometry.computeLocalAABB()
@@ -83,13 +86,13 @@ class RobotCollision:
             j = go.parentJoint
             while j > 0:  # up the chain: each joint's offset (and a finger's travel) adds
                 if j <= N_ARM:
-                    lever[j - 1] = max(lever[j - 1], reach)
+                    levers[g, j - 1] = reach
                 if j == 1:
                     reach_base[g] = reach
                 travel = FINGER_OPENING / 2 if j > N_ARM else 0.0
                 reach += float(np.linalg.norm(m.jointPlacements[j].translation)) + travel
                 j = m.parents[j]
-        return lever, reach_base
+        return levers, reach_base
 
     def full_q(self, q: np.ndarray, opening: float) -> np.ndarray:
         """The 9-joint configuration: the arm's ``q`` (7,), each finger at ``opening / 2``."""

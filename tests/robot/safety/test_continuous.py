@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import coal
 import numpy as np
+import pinocchio as pin
 import pytest
 
 from robot.kinematics import Q_HOME, Q_PARK, FR3Kinematics
@@ -101,11 +102,11 @@ def test_the_certificate_splits_no_finer_than_the_fixed_step():
     """Every configuration graded just the margin: intervals stop at L·Δ ≤ margin."""
     asked = []
 
-    def grade(s: float, want: float) -> float:
+    def grade(s: float, want: float, group: int) -> float:
         asked.append(s)
         return MARGIN
 
-    assert certify(grade, 1.0, MARGIN / 2) is None
+    assert certify(grade, [1.0], MARGIN / 2) is None
     steps = np.diff(sorted(asked))
     assert steps.min() >= MARGIN / 2 - 1e-12 and len(asked) <= 2 / MARGIN + 2
 
@@ -137,3 +138,32 @@ def test_a_new_world_or_hand_forgets_what_was_certified(robot, kin):
     free_empty = checker.config_free(q1)
     checker.hold(0.04, opening=0.07)  # the held fruit reaches the bark ahead of the TCP
     assert free_empty and not checker.config_free(q1)
+
+
+def test_each_parts_own_lever_arms_bound_how_far_it_moves(robot):
+    """|Δp| ≤ Σ r_{i,g} |Δq_i| for every corner of every geometry g (the groups' proof)."""
+    model, data = robot.model, robot.model.createData()
+    gdata = [pin.GeometryData(robot.geom) for _ in range(2)]
+
+    def corners(q: np.ndarray, gd: pin.GeometryData) -> list[np.ndarray]:
+        pin.updateGeometryPlacements(model, data, robot.geom, gd, robot.full_q(q, 0.08))
+        out = []
+        for i, go in enumerate(robot.geom.geometryObjects):
+            box = go.geometry.aabb_local
+            c = np.array(np.meshgrid(*zip(box.min_, box.max_, strict=True))).reshape(3, -1)
+            out.append((gd.oMg[i].rotation @ c).T + gd.oMg[i].translation)
+        return out
+
+    rng = np.random.default_rng(9)
+    worst = np.zeros(robot.geom.ngeoms)
+    for _ in range(150):
+        q0 = rng.uniform(limits.Q_MIN, limits.Q_MAX)
+        q1 = np.clip(q0 + rng.normal(0, 0.3, 7), limits.Q_MIN, limits.Q_MAX)
+        bound = robot.levers @ np.abs(q1 - q0)
+        for g, (a, b) in enumerate(zip(corners(q0, gdata[0]), corners(q1, gdata[1]), strict=True)):
+            moved = np.linalg.norm(b - a, axis=1).max()
+            assert moved <= bound[g] + 1e-9
+            worst[g] = max(worst[g], moved / max(bound[g], 1e-12))
+    assert robot.levers[0].sum() == 0.0  # link0 never moves
+    assert worst[1:].min() > 0.2  # (not vacuous for any moving part)
+    np.testing.assert_allclose(robot.lever, robot.levers.max(axis=0))
