@@ -20,7 +20,8 @@ it starts clear, :class:`robot.planning.joint_planner.JointPlanner` looks for a 
 checker) and the arm runs it as one waypoint motion, each segment checked again here before
 it is commanded (:meth:`GuardedArm.move_joint_path`). The straight motion stays the first
 choice whenever it is clear; ``detours=None`` refuses instead. Each planned detour is kept in
-``detours`` (newest last).
+``detours`` (newest last), and ``planning_s`` adds up the seconds spent planning them (the
+ones that found no way round too).
 
 A stopped cell (the arm's :class:`robot.safety.estop.StopLatch`) is refused first, so no time goes
 into checking a motion that cannot run; the arm checks the latch again, atomically with the
@@ -31,6 +32,7 @@ from __future__ import annotations
 
 import itertools
 import logging
+import time
 from collections.abc import Sequence
 from typing import Any, Unpack
 
@@ -45,9 +47,10 @@ from robot.safety.motion_checks import LINEAR_PATH_SAMPLES, check_tcp_target, in
 from robot.safety.world_model import WorldModel
 
 GUARD_BLOCKS = ("rigid", "zone")  # what a guarded motion must not touch
-# The straight motion was just refused, so not tried again. The whole-robot checker checks a
-# segment at ~100 samples (8-10 ms on the 2-core VM): the planner's default 100 ms search sees
-# only a dozen segments there, so a detour gets half a second to search and one in all.
+# The straight motion was just refused, so not tried again. A detour gets half a second to
+# search and one in all (the planner's default is 100 ms: with the fixed-resolution check, 8-10
+# ms a segment on the 2-core VM, that saw a dozen segments; the certified check of issue 19 is
+# 2-16 times faster, measured in `pickpoint bench planning`, and the budget stays a bound).
 DETOURS = PlannerSettings(try_straight=False, solve_budget_s=0.5, total_budget_s=1.0)
 
 log = logging.getLogger(__name__)
@@ -102,6 +105,7 @@ class GuardedArm:
         self.checker = CollisionChecker(world, robot, blocking=GUARD_BLOCKS, margin=MARGIN)
         self.planner = JointPlanner(self.checker, detours) if detours is not None else None
         self.detours: list[JointPath] = []
+        self.planning_s = 0.0  # seconds spent planning detours, found or not (for the trial)
 
     def _not_stopped(self) -> None:
         if self.arm.latch.tripped:
@@ -140,10 +144,13 @@ class GuardedArm:
             self._refuse(CollisionRefused(why))
         if not self.checker.config_free(q_now):  # (from contact: only straight out)
             self._refuse(CollisionRefused(f"{why}; no way round from a contact"))
+        t0 = time.perf_counter()
         try:
             path = self.planner.plan(q_now, np.asarray(q, dtype=np.float64))
         except PlanningError as e:
             self._refuse(CollisionRefused(f"{why}; no way round: {e}"))
+        finally:
+            self.planning_s += time.perf_counter() - t0
         self.detours.append(path)
         log.info(
             "the straight joint motion touches %s: going round it through %d waypoints "

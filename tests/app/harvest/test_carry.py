@@ -88,6 +88,7 @@ def test_the_carry_goes_round_a_branch_between_the_tree_and_the_bin(layout, kin)
     for a, b in itertools.pairwise([q_pulled, *waypoints]):
         assert all(fine.config_free(a + s * (b - a)) for s in np.linspace(0, 1, 200))
     assert guarded.refusals == []
+    assert guarded.planning_s == pytest.approx(guarded.detours[0].total_s, abs=2e-3)
 
 
 def test_with_no_way_round_the_carry_is_refused_and_nothing_moves(layout, kin):
@@ -97,3 +98,4 @@ def test_with_no_way_round_the_carry_is_refused_and_nothing_moves(layout, kin):
     with pytest.raises(CollisionRefused):
         guarded.move_to_pose(T, q_hint=q_pulled)
     assert commanded(cell) == [] and len(guarded.refusals) == 1
+    assert guarded.planning_s > 0.0 and guarded.detours == []  # (the failed search counted)
