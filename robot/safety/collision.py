@@ -44,21 +44,8 @@ from robot.safety.robot_geometry import (
     N_ARM,
     Collision,
     RobotCollision,
-    collision_urdf_path,
 )
 from robot.safety.world_model import KINDS, WorldModel
-
-__all__ = [
-    "FINGER_OPENING",
-    "GRASP_MARGIN",
-    "MARGIN",
-    "MAX_FRUIT_RADIUS",
-    "STEP",
-    "Collision",
-    "CollisionChecker",
-    "RobotCollision",
-    "collision_urdf_path",
-]
 
 # the last joint of each group of parts certified on its own (short lever arms near the base)
 GROUPS = (4,)
@@ -167,6 +154,12 @@ class CollisionChecker:
             return min(self.margin, GRASP_MARGIN)
         return self.margin
 
+    def forget(self) -> None:
+        """Drop the cached grades and segments (a benchmark's cold start)."""
+        for grader in self._graders:
+            grader.clear()
+        self._segments.clear()
+
     def set_world(self, world: WorldModel) -> None:
         """Check against ``world`` from now on (the hand's state is kept)."""
         self.world = world
@@ -175,9 +168,7 @@ class CollisionChecker:
     def hold(self, radius: float | None, opening: float = FINGER_OPENING) -> None:
         """From now on the hand holds a fruit of ``radius`` (m; None: none), ``opening`` wide."""
         self.opening = opening
-        for grader in self._graders:
-            grader.clear()
-        self._segments.clear()
+        self.forget()
         if radius != self.carrying:
             self._build(radius)
 

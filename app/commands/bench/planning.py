@@ -243,7 +243,9 @@ def _run(
     planner = JointPlanner(timed, settings)
     ms, waypoints, lengths, failures, rejected = [], [], [], Counter(), 0
     configs_before = getattr(validity, "configs_checked", None)
+    forget = getattr(validity, "forget", lambda: None)  # (each plan from a cold cache)
     for _ in range(repeats):
+        forget()
         try:
             path = planner.plan(Q_HOME, problem.goal)
         except PlanningError as e:
