@@ -4,13 +4,16 @@ segment certified where those grades prove that every configuration between keep
 :class:`Grader` grades a configuration ``q``: the largest of :data:`LEVELS` (and the margin)
 within which no blocking object comes of any part of the robot, or 0 when one is within the
 margin (``q`` is not free). A level is one coal collision query per pair with that security
-margin (``distance < level``, exact for the convex geometries and the octree's cell boxes);
-coal's own distance on an octree costs ~100 times a collision query, so distances are bracketed
-by levels instead. The grader also leaves out what cannot matter: the base's link0 never moves,
-so its grade is computed once per world; a pair whose object lies farther from joint 1's origin
-than the robot part can ever reach (its :attr:`RobotCollision.reach`) plus the top level can
-never be within a level, and is not asked. Grades are cached per configuration (the planner
-asks a state's validity, then a segment from it).
+margin (``distance < level``, exact to coal's GJK tolerance, ~1e-6 m, for the convex hulls and
+the octree's cell boxes); above the margin the octree is asked as cubes of half the level, each
+holding the 1 cm cells it merges (:func:`coarse`: a superset, so clear of it is clear of them,
+and far fewer cells to traverse). coal's own distance on an octree costs ~100 times a collision
+query, so distances are bracketed by levels instead. The grader also leaves out what cannot
+matter: the base's link0 never moves, so its grade is computed once per world; a pair whose
+object lies farther from joint 1's origin than the robot part can ever reach (its
+:attr:`RobotCollision.reach`) plus the top level can never be within a level, and is not asked.
+Grades are cached per configuration (the planner asks a state's validity, then a segment from
+it).
 
 :func:`certify` proves a segment ``q0 → q1`` clear or finds where it is not. Let D(s) be the
 distance from the robot at ``q0 + s (q1 − q0)`` to the nearest blocking object, and
