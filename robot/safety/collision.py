@@ -119,8 +119,6 @@ class CollisionChecker:
                 r.security_margin = self.margin - a
         for r in self._count.collisionRequests:
             r.num_max_contacts = MAX_CONTACTS
-        # every pair keeps half its own margin between samples (robot.safety.continuous)
-        self.keep = 0.5 * (self.margin + max(allow, default=0.0))
         for p, (_, k) in enumerate(self.pairs):
             if self.objects[k].kind not in self.blocking:
                 self._free.deactivateCollisionPair(p)
@@ -128,7 +126,7 @@ class CollisionChecker:
         blocks = [self.objects[k].kind in self.blocking for _, k in self.pairs]
         joints = [robot_geom.geometryObjects[i].parentJoint for i in range(n_robot)]
         group = [sum(j > end for end in GROUPS) for j in joints]
-        self._graders, levers = [], []
+        self._graders, levers, self.keeps = [], [], []
         for g in range(len(GROUPS) + 1):  # (each graded and certified on its own)
             mine = [b and group[i] == g for b, (i, _) in zip(blocks, self.pairs, strict=True)]
             self._graders.append(
@@ -144,6 +142,9 @@ class CollisionChecker:
                 )
             )
             levers.append(self.robot.levers[[i for i in range(n_robot) if group[i] == g]].max(0))
+            # each pair keeps half its own margin between samples (robot.safety.continuous)
+            allowed = max((a for a, m in zip(allow, mine, strict=True) if m), default=0.0)
+            self.keeps.append(0.5 * (self.margin + allowed))
         self._levers = np.stack(levers)  # (2, 7): r_i of each group
 
     def margin_of(self, part: str, k: int) -> float:
@@ -255,7 +256,7 @@ class CollisionChecker:
         if key not in self._segments:
             lengths = self._levers @ np.abs(q1 - q0)
             at = certify(
-                lambda s, want, g: self.grade(q0 + s * (q1 - q0), want, g), lengths, self.keep
+                lambda s, want, g: self.grade(q0 + s * (q1 - q0), want, g), lengths, self.keeps
             )
             named = None if at is None else self.collision(q0 + at * (q1 - q0))
             if at is not None and named is None:  # (cannot be: the same pairs and margin)

@@ -33,9 +33,10 @@ from the tree (grades of 8–32 cm) a whole segment is certified in a few sample
 
 A pair allowed nearer than the margin (the hand and the target's own branch, by ``a``) is
 graded on its distance + a, which is as Lipschitz as the distance; the certificate then keeps
-its distance ≥ keep − a, so the checker certifies with keep = (margin + a) / 2: that pair keeps
-half its own margin ((margin − a) / 2: 2 mm of 4 mm) and every other pair more than half of
-its (8 mm of 10 mm); the step's floor is then margin − a (4 mm).
+its distance ≥ keep − a, so the checker certifies the group holding it (the hand's) with
+keep = (margin + a) / 2: that pair keeps half its own margin ((margin − a) / 2: 2 mm of 4 mm)
+and the group's other pairs more than half of theirs (8 mm of 10 mm); that group's step floor
+is then margin − a (4 mm). A group with no such pair keeps margin / 2.
 """
 
 from __future__ import annotations
@@ -158,10 +159,12 @@ class Grader:
 
 
 def certify(
-    grade: Callable[[float, float, int], float], lengths: Sequence[float], keep: float
+    grade: Callable[[float, float, int], float],
+    lengths: Sequence[float],
+    keeps: Sequence[float],
 ) -> float | None:
     """The fraction of the segment where a sample is not free, or None when the segment is
-    certified to keep ``keep`` all along (the module docstring's proof), for each group of the
+    certified to keep ``keeps[g]`` all along (the module docstring's proof), for each group of the
     robot's parts apart: ``grade(s, want, g)`` grades group g at fraction s (0 … 1) and
     ``lengths[g]`` is its L, metres (a group whose lever arms are short, or that is far from
     everything, is certified in fewer samples, and only the groups not yet certified on an
@@ -176,14 +179,14 @@ def certify(
     todo = deque([(0.0, 1.0, ends[1], ends[0], tuple(groups))])
     while todo:
         a, b, da, db, left = todo.popleft()
-        left = tuple(g for g in left if lengths[g] * (b - a) > da[g] + db[g] - 2.0 * keep)
+        left = tuple(g for g in left if lengths[g] * (b - a) > da[g] + db[g] - 2.0 * keeps[g])
         if not left:
             continue
         m = 0.5 * (a + b)
         dm = list(da)  # (the groups certified on [a, b] are not graded again)
         for g in left:
             # both halves certified at once when the middle is graded at least this
-            want = 0.5 * lengths[g] * (b - a) + 2.0 * keep - min(da[g], db[g])
+            want = 0.5 * lengths[g] * (b - a) + 2.0 * keeps[g] - min(da[g], db[g])
             dm[g] = grade(m, want, g)
             if dm[g] <= 0.0:
                 return m

@@ -106,7 +106,7 @@ def test_the_certificate_splits_no_finer_than_the_fixed_step():
         asked.append(s)
         return MARGIN
 
-    assert certify(grade, [1.0], MARGIN / 2) is None
+    assert certify(grade, [1.0], [MARGIN / 2]) is None
     steps = np.diff(sorted(asked))
     assert steps.min() >= MARGIN / 2 - 1e-12 and len(asked) <= 2 / MARGIN + 2
 

@@ -110,5 +110,7 @@ def test_only_the_hand_and_the_held_fruit_get_the_allowance(robot):
     for i in range(8):
         assert checker.margin_of(f"fr3_link{i}", own) == MARGIN
     # between samples the allowed pairs keep half their margin, every other pair more than half
-    assert checker.keep - (MARGIN - GRASP_MARGIN) == pytest.approx(GRASP_MARGIN / 2)
-    assert checker.keep >= MARGIN / 2
+    # (the hand's group: the arm's group, which has no allowance, keeps half the margin)
+    arm, hand = checker.keeps
+    assert hand - (MARGIN - GRASP_MARGIN) == pytest.approx(GRASP_MARGIN / 2)
+    assert arm == pytest.approx(MARGIN / 2) and hand >= MARGIN / 2
