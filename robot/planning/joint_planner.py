@@ -189,7 +189,8 @@ class JointPlanner:
             )
         t1 = time.perf_counter()
         if raw.getStateCount() <= GREEDY_UP_TO:  # (a few vertices: one greedy pass is enough)
-            waypoints = self._greedy(waypoints_of(raw), counted)
+            deadline = t1 + min(s.simplify_budget_s, 0.5 * left)
+            waypoints = self._greedy(waypoints_of(raw), counted, deadline)
         else:
             path = self._shortcut(raw, si, counted, min(s.simplify_budget_s, 0.5 * left))
             waypoints = waypoints_of(path)
@@ -207,10 +208,17 @@ class JointPlanner:
         )
         return dataclasses.replace(result, shortcut_rejected=rejected)
 
-    def _greedy(self, waypoints: np.ndarray, counted: Counted) -> np.ndarray:
-        """From each vertex kept, on to the farthest later one a free segment reaches."""
+    def _greedy(
+        self, waypoints: np.ndarray, counted: Counted, deadline: float = np.inf
+    ) -> np.ndarray:
+        """From each vertex kept, on to the farthest later one a free segment reaches; past
+        ``deadline`` (perf_counter s) the rest of ``waypoints`` as it is (its segments are the
+        search's, each checked)."""
         out, i = [waypoints[0]], 0
         while i < len(waypoints) - 1:
+            if time.perf_counter() > deadline:
+                out.extend(waypoints[i + 1 :])
+                break
             j = len(waypoints) - 1
             while j > i + 1 and not counted.segment_free(waypoints[i], waypoints[j]):
                 j -= 1

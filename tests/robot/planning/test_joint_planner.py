@@ -17,6 +17,7 @@ from robot.planning.joint_planner import (
     PlanningError,
     StateValidity,
 )
+from robot.planning.ompl_glue import Counted
 from robot.safety import limits
 from tests.fixtures.joint_boxes import JointBoxes, wall_with_window
 
@@ -166,3 +167,14 @@ def test_settings_are_checked():
         PlannerSettings(planner="PRM*")
     with pytest.raises(ValueError, match="within the total"):
         PlannerSettings(solve_budget_s=0.3, total_budget_s=0.2)
+
+
+def test_the_greedy_shortcut_stops_at_its_deadline_and_keeps_the_rest():
+    boxes = JointBoxes([])
+    planner = JointPlanner(boxes)
+    zigzag = np.array([Q_HOME + [0.1 * k, 0.05 * (-1) ** k, 0, 0, 0, 0, 0] for k in range(5)])
+    counted = Counted(boxes.config_free, boxes.segment_free)
+    np.testing.assert_array_equal(planner._greedy(zigzag, counted, deadline=0.0), zigzag)
+    assert counted.segments == 0  # (nothing checked past the deadline)
+    shortcut = planner._greedy(zigzag, counted)  # (no deadline: start to goal, nothing between)
+    np.testing.assert_array_equal(shortcut, zigzag[[0, -1]])
