@@ -7,9 +7,12 @@ the held fruit, checked with coal against a :class:`robot.safety.world_model.Wor
 
 - ``config_free(q)``: no part of the robot within :data:`MARGIN` (10 mm) of a blocking object.
   10 mm: the D415's depth noise near half a metre is about 5 mm, the arm tracks a motion to a
-  few millimetres, and a 1 cm octree cell already covers the point that filled it.
+  few millimetres, and a 1 cm octree cell already covers the point that filled it. The one
+  exception: the hand and the held fruit against the target's own branch keep
+  :data:`GRASP_MARGIN` (4 mm; :mod:`robot.safety.world_model` says which cells and why).
 - ``segment_free(q0, q1)``: the straight joint motion (as the FR3's joint motions are, in q)
-  keeps MARGIN / 2 (5 mm) from every blocking object all along. The bound it rests on: a
+  keeps MARGIN / 2 (5 mm) from every blocking object all along (GRASP_MARGIN / 2 for the
+  exception, and then the hand's other pairs 8 mm). The bound it rests on: a
   point of the robot at distance d from joint i's origin moves at most d·|Δq_i| when that
   joint turns by Δq_i, so |Δp| ≤ Σ_i r_i |Δq_i|, with r_i (:attr:`RobotCollision.lever`) the
   farthest any collision geometry (fingers fully open, the largest held fruit) can be from
