@@ -16,10 +16,11 @@ nothing of the total is a ``timeout``, the shortcutting gets at most half of wha
 the final check follows. OMPL checks its termination condition between iterations, so a
 search ends at most one iteration (a handful of segment checks) after its budget.
 
-A search path of at most :data:`GREEDY_UP_TO` states (RRT-Connect's usual 3–5 here) is
+A search path of at most :data:`GREEDY_UP_TO` states (RRT-Connect's usual 3–7 here) is
 shortcut greedily instead (from each vertex kept, on to the farthest later one a free segment
-reaches: a handful of segment checks, where OMPL's rounds of random tries took 10–110 ms of
-long segments near the obstacle on the benchmark's problems; a path of more states gets OMPL's).
+reaches: a handful of segment checks, where OMPL's rounds of random tries took 10–200 ms of
+long segments near the obstacle on the benchmark's problems, a single round past the budget),
+stopping at the shortcutting's budget; a path of more states gets OMPL's.
 The returned path is checked again, segment by segment, through ``segment_free`` and the joint
 limits (never trusting the simplifier): when OMPL's shortcut path fails that check (seen now
 and then), the search's own path is shortcut greedily through ``segment_free`` instead and
@@ -55,7 +56,7 @@ REASONS = ("limits", "start_in_collision", "goal_in_collision", "no_solution", "
 STEP_TRIES = 8  # random tries per shortcutting step (each a segment check or two)
 QUIET_ROUNDS = 2  # shortcutting ends after this many rounds without a change
 SMOOTH_STEPS = 2  # B-spline smoothing passes per round
-GREEDY_UP_TO = 6  # a search path of at most this many states is shortcut greedily
+GREEDY_UP_TO = 12  # a search path of at most this many states is shortcut greedily
 PLANNERS: dict[str, Callable[[Any], Any]] = {
     "RRTConnect": og.RRTConnect,
     "RRT": og.RRT,
