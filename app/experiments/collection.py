@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from app.harvest.layout import CellLayout
 from localisation.dataset import DatasetWriter, Sample
 from localisation.detection.onnx import Detector, default_detector
 from localisation.localisers import AnalyticalRay, Located
@@ -28,6 +29,8 @@ from robot.calibration.record import load_calibration
 from robot.cell import Calibration, Cell
 from robot.kinematics import Q_PARK
 from robot.planning.viewpoints import NoViewpoint, Viewpoint, approach_viewpoint, plan_viewpoint
+from robot.safety.guarded import GuardedArm
+from robot.safety.limits import LimitError
 from robot.sim.client import Mocap
 from robot.sim.process import SimRig, rig_answers, sim_rig
 from robot.sim.scenario import load_scenario
@@ -79,8 +82,10 @@ def collect(
                 if running and world > 0:
                     log.info("a running rig has only one world: revisiting its fruit")
                 with Cell.simulated(rig, calibration) as cell:
+                    arm = CellLayout.from_scenario(rig.scenario).guard(cell.arm)
                     _collect_world(
                         cell,
+                        arm,
                         Mocap(rig.channel),
                         detector,
                         writer,
@@ -92,7 +97,7 @@ def collect(
                         viewpoint=viewpoint,
                         radius=rig.scenario.nominal_radius,
                     )
-                    cell.arm.move_joints(Q_PARK)  # left parked, as every command leaves it
+                    arm.move_joints(Q_PARK)  # left parked, as every command leaves it
             world += 1
             if world > 4 * poses:
                 raise RuntimeError(f"gave up after {world} worlds with {writer.count} samples")
@@ -112,6 +117,7 @@ def collect(
 
 def _collect_world(
     cell: Cell,
+    arm: GuardedArm,
     mocap: Mocap,
     detector: Detector,
     writer: DatasetWriter,
@@ -123,7 +129,6 @@ def _collect_world(
     viewpoint: str,
     radius: float,
 ) -> None:
-    arm = cell.arm
     arm.move_joints(Q_PARK)  # out of the fixed camera's view of the tree
     arm.wait_settled()
     fix_frame = cell.capture(cameras=("fix",))[
@@ -143,6 +148,9 @@ def _collect_world(
             arm.wait_settled()
         except NoViewpoint as e:
             _skip(skipped, "no_viewpoint", e)
+            continue
+        except LimitError as e:  # the guard refused the view move (nothing was commanded)
+            _skip(skipped, "refused", e)
             continue
         except ArmConnectionError as e:  # libfranka's link timed out (a loaded machine)
             _skip(skipped, "arm_lost", e)

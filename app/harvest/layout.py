@@ -12,7 +12,9 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from robot.safety.keepout import Cylinder
+from robot.arm.base import Arm
+from robot.safety.guarded import GuardedArm
+from robot.safety.keepout import Cylinder, KeepOut
 
 if TYPE_CHECKING:  # a real cell's layout needs no simulator
     from robot.sim.scenario import Scenario
@@ -38,3 +40,9 @@ class CellLayout:
             t.trunk_height,
         )
         return cls(np.array(scenario.bin.position, dtype=float), scenario.bin.size[2], (trunk,))
+
+    def guard(self, arm: Arm) -> GuardedArm:
+        """``arm`` behind the guard: every motion checked against the joint limits, the
+        workspace, this layout's keep-out zones and, with the whole robot, the world the guard
+        is given (its zones alone until a harvest attempt sets what the cameras see)."""
+        return GuardedArm(arm, KeepOut(self.keep_out, arm.kinematics))
