@@ -1,0 +1,34 @@
+"""The harvest loop's settings: forces, dynamics factors, tolerances and the timing of each
+phase (what an attempt waits for, and for how long), in SI units."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from localisation.observation import DEFAULT_RADIUS
+
+TWIST_DEG = 35.0  # wrist twist about the approach axis when a straight pull does not detach
+OPEN_WIDTH = 0.075  # m: a hand this wide (of 80 mm) clears a 70 mm orange; else open it first
+RELEASED = 0.006  # m wider than it held the fruit: the fingers have let go of it
+
+
+@dataclass(frozen=True)
+class HarvestConfig:
+    grasp_force: float = 40.0  # N
+    transit_factor: float = 1.0  # franky dynamics factor for joint motions (FR3's limits)
+    carry_factor: float = 1.0  # joint motions with a fruit in the hand
+    approach_factor: float = 0.8  # for the straight motions near the tree
+    brushing_factor: float = 0.25  # for those of a plan that brushes another fruit: gently
+    target_gate: float = 0.06  # m: the eye-in-hand fruit must be this near the target
+    detach_tolerance: float = 0.01  # m the TCP may lag the pull target (else the stem held)
+    approach_tolerance: float = 0.02  # m the hand may stop short of G (else it was blocked)
+    grasp_ready: float = 0.002  # m from G: the hand closes, the arm still settling
+    # the arm camera's pose is read with its frame: each joint resting to under 10 mrad/s
+    # turns under 0.5 mrad in a 50 ms frame delay (0.2 mm at 0.4 m)
+    view_settle_rad: float = 3e-3
+    bin_clearance: float = 0.18  # m above the bin's rim for the release
+    radius: float = DEFAULT_RADIUS
+    observe: str = "approach"  # first view: "approach" (on the grasp axis) or "above"
+    max_views: int = 3  # views an attempt looks from before it gives the target up as unseen
+    max_width_ratio: float = 1.08  # a grasp wider than this × the nominal diameter holds more
+    defer_brushing: bool = True  # a fruit whose way in brushes another waits for the others
