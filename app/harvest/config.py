@@ -26,6 +26,7 @@ class HarvestConfig:
     # the arm camera's pose is read with its frame: each joint resting to under 10 mrad/s
     # turns under 0.5 mrad in a 50 ms frame delay (0.2 mm at 0.4 m)
     view_settle_rad: float = 3e-3
+    release_settle_rad: float = 0.02  # the arm rests to about this before the hand lets go
     bin_clearance: float = 0.18  # m above the bin's rim for the release
     radius: float = DEFAULT_RADIUS
     observe: str = "approach"  # first view: "approach" (on the grasp axis) or "above"

@@ -170,6 +170,7 @@ class HarvestController:
         self.arm.wait_settled()
         frame = self.cell.capture(cameras=("fix",))["fix"]
         self.phases.scan_frame = frame
+        self.phases.forget_tree()  # (the tree may have been put back: the next look sees it)
         seen = perceive({"fix": frame, "eih": None}, self.detector, radius=self.config.radius)
         targets = [rough_centre(f.fix.surface, self.config.radius) for f in seen.fruits if f.fix]
         return sorted(targets, key=lambda c: (c[1], -c[2]))  # sweep across, top first

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Callable, Mapping
+from concurrent.futures import Future, ThreadPoolExecutor
 
 import numpy as np
 
@@ -28,6 +29,7 @@ from localisation.detection.base import Detector
 from localisation.localisers import Localiser
 from localisation.obstacles import Obstacles
 from localisation.pipeline import FruitEstimate, perceive
+from localisation.types import RGBDFrame
 from robot.arm.base import ArmError
 from robot.cell import Cell
 from robot.gripper.base import HOLDING_MIN_WIDTH, Gripper, GripperError
@@ -39,6 +41,8 @@ from robot.safety.limits import LimitError
 from robot.safety.world_model import WorldModel
 
 log = logging.getLogger(__name__)
+
+TREE_FRAME_MOVED = 0.05  # rad: an arm moved this far since the frame at the bin was taken
 
 
 class AttemptPhases:
@@ -68,6 +72,9 @@ class AttemptPhases:
         self.last_plan: GraspPlan | None = None
         self.blocked: list[np.ndarray] = []  # approach axes blocked at this target
         self.may_defer = False  # this pick may put off a fruit whose way in brushes another
+        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="tree-frame")
+        # the fixed camera's frame taken at the bin, and where the arm was (see _tree_now)
+        self.tree_frame: tuple[Future[dict[str, RGBDFrame]], np.ndarray] | None = None
 
     @property
     def gripper(self) -> Gripper:
@@ -98,8 +105,7 @@ class AttemptPhases:
             first=self.config.observe,
         )[: self.config.max_views]
         # the tree as it is now, from where the arm is: at the bin or parked, out of the way
-        fix = self.cell.capture(cameras=("fix",))["fix"]
-        self.seen = Sightings(fix, self.arm.state().q)
+        self.seen = self._tree_now()
         self.set_world(target, target)  # the views are checked against the tree as seen so far
         unseen: Abort | None = None
         for n, plan_view in enumerate(views):
@@ -268,13 +274,33 @@ class AttemptPhases:
 
     def place(self) -> None:
         self.arm.move_to_pose(self.bin_pose(), dynamics_factor=self.config.carry_factor)
+        # out of the fixed camera's view from here: the next look's frame of the tree is
+        # taken while the arm settles and lets go (the tree changes no more this attempt)
+        frame = self._pool.submit(self.cell.capture, cameras=("fix",))
         # released while still swinging, a fruit can fly past the bin (seen on a loaded machine)
-        self.arm.wait_settled(tolerance_rad=0.02, timeout=2.0)
+        self.arm.wait_settled(tolerance_rad=self.config.release_settle_rad, timeout=2.0)
         held = self.gripper.width()
         if held < HOLDING_MIN_WIDTH:
             raise Abort(Outcome.DROPPED, "the hand was empty over the bin")
         self.gripper.open(until_width=held + RELEASED)  # the fruit falls; the hand opens on
         self.arm.checker.hold(None)
+        self.tree_frame = (frame, self.arm.state().q)
+
+    def _tree_now(self) -> Sightings:
+        """The tree as it is now, from the fixed camera, with where the arm is (at the bin or
+        parked, out of its view): the frame the last place took, when the arm has not moved
+        since (and no scan since: :meth:`forget_tree`), else a fresh one."""
+        q, taken, self.tree_frame = self.arm.state().q, self.tree_frame, None
+        if taken is not None and np.abs(q - taken[1]).max() < TREE_FRAME_MOVED:
+            try:
+                return Sightings(taken[0].result(timeout=5.0)["fix"], taken[1])
+            except Exception as e:  # (a camera that failed then: capture again)
+                log.warning("the fixed camera's frame at the bin failed (%s): again", e)
+        return Sightings(self.cell.capture(cameras=("fix",))["fix"], q)
+
+    def forget_tree(self) -> None:
+        """The tree may have changed (a scan, fruit put back): the next look captures it."""
+        self.tree_frame = None
 
     def open_hand(self) -> None:
         if self.gripper.width() < OPEN_WIDTH:

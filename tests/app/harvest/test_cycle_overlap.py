@@ -1,0 +1,85 @@
+"""The harvest cycle's overlaps: the fixed camera's frame of the tree taken at the bin while
+the arm settles and lets go, reused by the next look only while it still shows the tree as it
+is (the arm where it was, no scan since)."""
+
+from __future__ import annotations
+
+import threading
+from types import SimpleNamespace
+
+import numpy as np
+
+from app.harvest.config import HarvestConfig
+from app.harvest.layout import CellLayout
+from app.harvest.phases import AttemptPhases
+from robot.kinematics import Q_HOME
+
+
+class _Cell:
+    """Captures count, each from the thread it ran on; the hand holds a fruit."""
+
+    def __init__(self):
+        self.captures: list[str] = []
+        self.gripper = SimpleNamespace(width=lambda: 0.068, open=lambda until_width=None: 0.08)
+
+    def capture(self, *, cameras=("fix", "eih"), **_):
+        self.captures.append(threading.current_thread().name)
+        name = threading.current_thread().name
+        return {c: SimpleNamespace(n=len(self.captures), thread=name) for c in cameras}
+
+
+class _Arm:
+    def __init__(self):
+        self.q = Q_HOME.copy()
+        self.settles: list[float] = []
+        self.checker = SimpleNamespace(hold=lambda *a, **k: None)
+
+    def state(self):
+        return SimpleNamespace(q=self.q.copy())
+
+    def move_to_pose(self, T, **kw):
+        return self.q
+
+    def wait_settled(self, tolerance_rad=1e-3, timeout=3.0, **kw):
+        self.settles.append(tolerance_rad)
+        return True
+
+
+def _phases(config=None):
+    cell, arm = _Cell(), _Arm()
+    phases = AttemptPhases(
+        cell=cell,
+        arm=arm,
+        detector=None,
+        localisers={},
+        layout=CellLayout(np.array([0.3, -0.4]), 0.14, ()),
+        config=config or HarvestConfig(),
+        on_event=lambda *a: None,
+        step=lambda s: None,
+        state=lambda: None,
+    )
+    return phases, cell, arm
+
+
+def test_the_frame_taken_at_the_bin_is_the_next_looks_and_taken_off_the_main_thread():
+    phases, cell, arm = _phases(HarvestConfig(release_settle_rad=0.015))
+    phases.place()
+    assert arm.settles == [0.015]  # the release waits for the setting's rest
+    seen = phases._tree_now()
+    assert len(cell.captures) == 1 and cell.captures[0].startswith("tree-frame")
+    assert seen.tree.n == 1 and np.allclose(seen.tree_q, arm.q)
+    again = phases._tree_now()  # used once: the next look captures afresh
+    assert len(cell.captures) == 2 and again.tree.n == 2
+
+
+def test_a_moved_arm_or_a_scan_makes_the_next_look_capture_again():
+    phases, cell, arm = _phases()
+    phases.place()
+    arm.q = arm.q + 0.1  # the arm went elsewhere (a scan, home): the arm may be in view
+    seen = phases._tree_now()
+    assert seen.tree.n == 2 and cell.captures[1] == threading.current_thread().name
+    assert np.allclose(seen.tree_q, arm.q)
+    phases.place()
+    phases.forget_tree()  # a scan: the fruit may have been put back
+    fresh = phases._tree_now().tree
+    assert fresh.thread == threading.current_thread().name and len(cell.captures) >= 3
