@@ -124,8 +124,7 @@ class HarvestController:
         """Emergency stop from any thread: the cell's latch trips and the arm halts at once
         (before any lock of the controller is taken); a running job waits for :meth:`resume`,
         :meth:`home` or :meth:`cancel`. Returns the seconds the halt took."""
-        prev = self._state
-        took = float("nan")
+        prev, took = self._state, float("nan")
         try:
             took = self.cell.stop("operator stop", on_preempted=on_preempted)
         finally:
@@ -168,9 +167,8 @@ class HarvestController:
         picking order. The frame is kept for the attempts that follow."""
         self.arm.move_joints(Q_PARK, dynamics_factor=self.config.transit_factor)
         self.arm.wait_settled()
-        frame = self.cell.capture(cameras=("fix",))["fix"]
-        self.phases.scan_frame = frame
-        self.phases.forget_tree()  # (the tree may have been put back: the next look sees it)
+        self.phases.scan_frame = frame = self.cell.capture(cameras=("fix",))["fix"]
+        self.phases.forget_tree()  # (fruit may have been put back since the last place)
         seen = perceive({"fix": frame, "eih": None}, self.detector, radius=self.config.radius)
         targets = [rough_centre(f.fix.surface, self.config.radius) for f in seen.fruits if f.fix]
         return sorted(targets, key=lambda c: (c[1], -c[2]))  # sweep across, top first
@@ -260,10 +258,10 @@ class HarvestController:
         return out
 
     def _find_again(self, near: np.ndarray) -> np.ndarray | None:
-        """After a try that touched the fruit: scan again with the fixed camera (the arm
-        parks, and the fruit stops swinging meanwhile) and return the fruit still within the
-        target gate of ``near``, or None (with a log line) when there is none: fallen, or
-        pushed away. (With twice the gate, the trial's retry picked a neighbour 12 cm off.)"""
+        """After a try that touched the fruit: scan again (the arm parks, the fruit stops
+        swinging) and return the fruit still within the target gate of ``near``, or None
+        when there is none: fallen, or pushed away. (With twice the gate, the trial's retry
+        picked a neighbour 12 cm off.)"""
         gate = self.config.target_gate
         seen = [t for t in self.scan() if np.linalg.norm(t - near) < gate]
         if not seen:
@@ -285,6 +283,7 @@ class HarvestController:
             phase[0] = now
 
         phases, plan, unexpected = self.phases, None, None
+        phases.mark = mark  # (place marks the carry)
         try:
             fruit, a.extra["views"] = phases.look(target, method, side_view, mark)
             self._set(State.LOCALISING)
@@ -295,6 +294,7 @@ class HarvestController:
             a.g = G.tolist()
             self._set(State.PLANNING)
             plan = phases.plan(G, rough_centre(fruit.eih.surface, self.config.radius))
+            mark("plan")  # (with the localisation)
             self._set(State.APPROACHING)
             phases.approach(plan)
             mark("approach")

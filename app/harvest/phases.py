@@ -72,6 +72,7 @@ class AttemptPhases:
         self.last_plan: GraspPlan | None = None
         self.blocked: list[np.ndarray] = []  # approach axes blocked at this target
         self.may_defer = False  # this pick may put off a fruit whose way in brushes another
+        self.mark: Callable[[str], None] = lambda phase: None  # the attempt's (see look)
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="tree-frame")
         # the fixed camera's frame taken at the bin, and where the arm was (see _tree_now)
         self.tree_frame: tuple[Future[dict[str, RGBDFrame]], np.ndarray] | None = None
@@ -274,6 +275,7 @@ class AttemptPhases:
 
     def place(self) -> None:
         self.arm.move_to_pose(self.bin_pose(), dynamics_factor=self.config.carry_factor)
+        self.mark("carry")
         # out of the fixed camera's view from here: the next look's frame of the tree is
         # taken while the arm settles and lets go (the tree changes no more this attempt)
         frame = self._pool.submit(self.cell.capture, cameras=("fix",))
