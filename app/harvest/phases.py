@@ -18,9 +18,10 @@ from concurrent.futures import Future, ThreadPoolExecutor
 
 import numpy as np
 
-from app.harvest.config import OPEN_WIDTH, RELEASED, TWIST_DEG, HarvestConfig
+from app.harvest.config import RELEASED, TWIST_DEG, HarvestConfig
 from app.harvest.layout import CellLayout
 from app.harvest.planning import PlanError, observation_views, plan_pick, straight_in
+from app.harvest.recovery import Recovery
 from app.harvest.states import Abort, NotSeen, Outcome, State
 from app.harvest.world import Sightings, attempt_world
 from localisation import geometry as g
@@ -30,9 +31,8 @@ from localisation.localisers import Localiser
 from localisation.obstacles import Obstacles
 from localisation.pipeline import FruitEstimate, perceive
 from localisation.types import RGBDFrame
-from robot.arm.base import ArmError
 from robot.cell import Cell
-from robot.gripper.base import HOLDING_MIN_WIDTH, Gripper, GripperError
+from robot.gripper.base import HOLDING_MIN_WIDTH, Gripper
 from robot.kinematics import FR3Kinematics
 from robot.planning.grasp import GraspPlan, approach_rotation
 from robot.planning.viewpoints import NoViewpoint
@@ -45,7 +45,7 @@ log = logging.getLogger(__name__)
 TREE_FRAME_MOVED = 0.05  # rad: an arm moved this far since the frame at the bin was taken
 
 
-class AttemptPhases:
+class AttemptPhases(Recovery):
     """See the module docstring. ``step(state)`` moves the controller to a state (raising
     :class:`~robot.arm.base.MotionStopped` when the cell is stopped), ``state()`` reads it."""
 
@@ -303,46 +303,6 @@ class AttemptPhases:
     def forget_tree(self) -> None:
         """The tree may have changed (a scan, fruit put back): the next look captures it."""
         self.tree_frame = None
-
-    def open_hand(self) -> None:
-        if self.gripper.width() < OPEN_WIDTH:
-            self.gripper.open()
-        self.arm.checker.hold(None)
-
-    # ------------------------------------------------------------------ recovery
-
-    def recover_reflex(self, plan: GraspPlan | None) -> None:
-        """After a reflex: the arm's automatic recovery, then back off (or, when that fails,
-        wait for the operator)."""
-        self.step(State.FAULT)
-        if not self.cell.arm.recover():
-            log.error("automatic error recovery failed; the operator must recover the arm")
-            return
-        self.back_off(plan)
-
-    def reconnect(self) -> None:
-        """The connection to the robot dropped (libfranka's 1 kHz link timed out): connect
-        again, so that the job goes on with the next fruit."""
-        self.step(State.FAULT)
-        try:
-            for part in (self.cell.arm, self.cell.gripper):
-                part.disconnect()
-                part.connect()
-        except Exception as e:
-            log.error("could not reconnect to the arm: %s", e)
-            raise
-
-    def back_off(self, plan: GraspPlan | None) -> None:
-        """After a failed attempt near the tree: open the hand, pull straight back out."""
-        try:
-            self.open_hand()
-            T = self.arm.state().T_base_tcp
-            if plan is not None and np.linalg.norm(T[:3, 3] - plan.G) < 0.2:
-                back = T.copy()
-                back[:3, 3] -= 0.12 * plan.axis
-                self.arm.move_linear(back, dynamics_factor=self.config.approach_factor)
-        except (LimitError, ArmError, GripperError) as e:
-            log.warning("backing off after a failed attempt: %s", e)
 
 
 def _near(p: np.ndarray, within: float):
