@@ -122,8 +122,8 @@ class HarvestController:
 
     def stop(self, *, on_preempted: Callable[[], None] | None = None) -> float:
         """Emergency stop from any thread: the cell's latch trips and the arm halts at once
-        (before any lock of the controller is taken); a running job waits for :meth:`resume`,
-        :meth:`home` or :meth:`cancel`. Returns the seconds the halt took."""
+        (before any lock of the controller is taken); a running job waits for the operator
+        (:meth:`resume`, :meth:`home`, :meth:`cancel`). Returns the seconds the halt took."""
         prev, took = self._state, float("nan")
         try:
             took = self.cell.stop("operator stop", on_preempted=on_preempted)
@@ -148,10 +148,9 @@ class HarvestController:
         self.operator.give("cancel")
 
     def home(self, q: np.ndarray | None = None) -> dict | None:
-        """Send the arm home: a stopped job ends by going home (to the controller's park; the
-        job does it, and None is returned); with no job, release the stop and move to ``q``
-        (default the park) now, through the guarded path, and return ``q_target``, ``q`` and
-        ``settled``."""
+        """Send the arm home: a stopped job ends by going home (to the park; the job does it:
+        None); with no job, release the stop and move to ``q`` (default the park) now, through
+        the guarded path, and return ``q_target``, ``q`` and ``settled``."""
         if self._job_running:
             self.operator.give("home")
             return None
@@ -167,11 +166,12 @@ class HarvestController:
         picking order. The frame is kept for the attempts that follow."""
         self.arm.move_joints(Q_PARK, dynamics_factor=self.config.transit_factor)
         self.arm.wait_settled()
-        self.phases.scan_frame = frame = self.cell.capture(cameras=("fix",))["fix"]
-        self.phases.forget_tree()  # (fruit may have been put back since the last place)
+        frame = self.cell.capture(cameras=("fix",))["fix"]
         seen = perceive({"fix": frame, "eih": None}, self.detector, radius=self.config.radius)
         targets = [rough_centre(f.fix.surface, self.config.radius) for f in seen.fruits if f.fix]
-        return sorted(targets, key=lambda c: (c[1], -c[2]))  # sweep across, top first
+        targets.sort(key=lambda c: (c[1], -c[2]))  # sweep across, top first
+        self.phases.scanned(frame, targets)
+        return targets
 
     def harvest(self, method: str, targets: Sequence[np.ndarray] | None = None) -> list[Attempt]:
         """Pick ``targets`` (rough centres; default: all the fixed camera sees) with ``method``,

@@ -35,7 +35,7 @@ from robot.cell import Cell
 from robot.gripper.base import HOLDING_MIN_WIDTH, Gripper
 from robot.kinematics import FR3Kinematics
 from robot.planning.grasp import GraspPlan, approach_rotation
-from robot.planning.viewpoints import NoViewpoint
+from robot.planning.viewpoints import NoViewpoint, Viewpoint
 from robot.safety.guarded import GuardedArm
 from robot.safety.limits import LimitError
 from robot.safety.world_model import WorldModel
@@ -73,6 +73,9 @@ class AttemptPhases(Recovery):
         self.blocked: list[np.ndarray] = []  # approach axes blocked at this target
         self.may_defer = False  # this pick may put off a fruit whose way in brushes another
         self.mark: Callable[[str], None] = lambda phase: None  # the attempt's (see look)
+        self.upcoming: list[np.ndarray] = []  # the last scan's targets, in picking order
+        self.target: np.ndarray | None = None  # the fruit looked for
+        self.next_view: tuple[np.ndarray, Viewpoint] | None = None  # (see _plan_next_view)
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="tree-frame")
         # the fixed camera's frame taken at the bin, and where the arm was (see _tree_now)
         self.tree_frame: tuple[Future[dict[str, RGBDFrame]], np.ndarray] | None = None
@@ -97,14 +100,10 @@ class AttemptPhases(Recovery):
         :func:`observation_views` in turn (up to ``config.max_views``); returns the fruit and
         the views it took. ``mark(phase)`` adds the robot time since the last mark to a
         phase."""
-        views = observation_views(
-            self.kin,
-            target,
-            self.cell.calibration.T_flange_eih,
-            self.cell.calibration.T_base_fix[:3, 3],
-            side_view=side_view,
-            first=self.config.observe,
-        )[: self.config.max_views]
+        views, self.target = self._views(target, side_view), target
+        pre, self.next_view = self.next_view, None  # (planned during the last carry)
+        if pre is not None and (side_view or not np.allclose(pre[0], target)):
+            pre = None  # planned for another fruit than the one picked now
         # the tree as it is now, from where the arm is: at the bin or parked, out of the way
         self.seen = self._tree_now()
         self.set_world(target, target)  # the views are checked against the tree as seen so far
@@ -113,7 +112,7 @@ class AttemptPhases(Recovery):
             if self.state() is not State.OBSERVING:  # (a view that cannot be planned stays)
                 self.step(State.OBSERVING)
             try:
-                vp = plan_view(self.arm.state().q)
+                vp = pre[1] if n == 0 and pre else plan_view(self.arm.state().q)
                 self.arm.keepout.check_configuration(vp.q, "observation pose refused")
                 # (the guard checks the whole robot on the way: a refused view, the next one)
                 self.arm.move_joints(vp.q, dynamics_factor=self.config.transit_factor)
@@ -134,6 +133,37 @@ class AttemptPhases(Recovery):
                 mark("perceive")
             return fruit, n + 1
         raise unseen or Abort(Outcome.UNREACHABLE, "no observation pose reaches the target")
+
+    def _views(self, target: np.ndarray, side_view: bool) -> list[Callable]:
+        cal = self.cell.calibration
+        return observation_views(
+            self.kin,
+            target,
+            cal.T_flange_eih,
+            cal.T_base_fix[:3, 3],
+            side_view=side_view,
+            first=self.config.observe,
+        )[: self.config.max_views]
+
+    def scanned(self, frame: RGBDFrame, targets: list[np.ndarray]) -> None:
+        """A scan saw the tree in ``frame`` and found ``targets`` (in picking order)."""
+        self.scan_frame, self.upcoming = frame, list(targets)
+        self.forget_tree()  # (fruit may have been put back since the last place)
+
+    def _plan_next_view(self, q_at_bin: np.ndarray) -> None:
+        """The first view of the scan's next fruit after this one, from ``q_at_bin``: planned
+        while the arm carries this one to the bin (look() takes it if that fruit is next)."""
+        self.next_view = None
+        if self.target is None:
+            return
+        at = [i for i, t in enumerate(self.upcoming) if np.allclose(t, self.target)]
+        if not at or at[0] + 1 >= len(self.upcoming):
+            return
+        nxt = self.upcoming[at[0] + 1]
+        try:
+            self.next_view = (nxt, self._views(nxt, side_view=False)[0](q_at_bin))
+        except (NoViewpoint, LimitError) as e:  # (look() plans it again, and the others)
+            log.info("no first view of the next fruit from the bin: %s", e)
 
     def find_in_view(self, target: np.ndarray, method: str) -> FruitEstimate:
         """The target in the arm camera's view now, fused with the scan's fixed view."""
@@ -274,7 +304,11 @@ class AttemptPhases(Recovery):
         return T
 
     def place(self) -> None:
-        self.arm.move_to_pose(self.bin_pose(), dynamics_factor=self.config.carry_factor)
+        q_bin = self.arm.move_to_pose(
+            self.bin_pose(), dynamics_factor=self.config.carry_factor, asynchronous=True
+        )
+        self._plan_next_view(q_bin)  # while the arm carries this one
+        self.arm.finish()  # (a stop meanwhile raises here; a carry that hangs is halted)
         self.mark("carry")
         # out of the fixed camera's view from here: the next look's frame of the tree is
         # taken while the arm settles and lets go (the tree changes no more this attempt)

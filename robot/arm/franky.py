@@ -159,11 +159,9 @@ class FrankyArm:
     def move_joints(
         self, q: np.ndarray, *, dynamics_factor: float | None = None, asynchronous: bool = False
     ) -> np.ndarray:
-        """Joint motion to ``q`` (7,), rad; returns the target commanded.
-
-        Unless ``asynchronous``, returns when franky reports the motion done, with up to
-        ~0.02 rad still to settle (see :meth:`wait_settled`).
-        """
+        """Joint motion to ``q`` (7,), rad; returns the target commanded. Unless
+        ``asynchronous``, returns when franky reports the motion done, with up to ~0.02 rad
+        still to settle (see :meth:`wait_settled`); else see :meth:`finish`."""
         robot = self._require()
         try:
             target = limits.check_joint_target(q)
@@ -242,10 +240,8 @@ class FrankyArm:
         return T
 
     def wait(self, timeout: float | None = None) -> bool:
-        """Wait for the motion to finish; False if ``timeout`` (s) passed first.
-
-        Raises the motion's failure: :class:`ReflexError`, :class:`MotionStopped`, ….
-        """
+        """Wait for the motion to finish; False if ``timeout`` (s) passed first. Raises the
+        motion's failure: :class:`ReflexError`, :class:`MotionStopped`, …."""
         robot, epoch = self._require(), self._motion_epoch
         try:
             with self._translate(self._motion_action, epoch):
@@ -335,11 +331,16 @@ class FrankyArm:
             with self._translate(action, epoch):
                 robot.move(motion, asynchronous=True)
             self._motion_epoch, self._motion_action = epoch, action
-        if not asynchronous and not self.wait(self.motion_timeout):
+        if not asynchronous:
+            self.finish()
+
+    def finish(self) -> None:
+        """Wait for the last motion to end as a blocking one does: its failure raised, and
+        one still running after ``motion_timeout`` halted (:class:`MotionTimeout`)."""
+        if not self.wait(self.motion_timeout):
             self._halt()
-            raise MotionTimeout(
-                f"{action} did not finish within {self.motion_timeout:.0f} s (blocked?); stopped"
-            )
+            action, s = self._motion_action, self.motion_timeout
+            raise MotionTimeout(f"{action} did not finish within {s:.0f} s (blocked?); stopped")
 
     def _translate(self, action: str, epoch: int | None = None):
         """franky's errors while ``action`` as the arm's (:func:`arm_errors`); with ``epoch``

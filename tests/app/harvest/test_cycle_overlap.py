@@ -32,13 +32,18 @@ class _Arm:
     def __init__(self):
         self.q = Q_HOME.copy()
         self.settles: list[float] = []
+        self.calls: list[str] = []
         self.checker = SimpleNamespace(hold=lambda *a, **k: None)
 
     def state(self):
         return SimpleNamespace(q=self.q.copy())
 
-    def move_to_pose(self, T, **kw):
-        return self.q
+    def move_to_pose(self, T, *, asynchronous=False, **kw):
+        self.calls.append("carry (asynchronous)" if asynchronous else "carry")
+        return self.q + 0.01  # the joint target commanded
+
+    def finish(self):
+        self.calls.append("finish")
 
     def wait_settled(self, tolerance_rad=1e-3, timeout=3.0, **kw):
         self.settles.append(tolerance_rad)
@@ -83,3 +88,29 @@ def test_a_moved_arm_or_a_scan_makes_the_next_look_capture_again():
     phases.forget_tree()  # a scan: the fruit may have been put back
     fresh = phases._tree_now().tree
     assert fresh.thread == threading.current_thread().name and len(cell.captures) >= 3
+
+
+def test_the_next_fruits_first_view_is_planned_during_the_carry_from_the_bin():
+    phases, _, arm = _phases()
+    targets = [np.array([0.5, -0.1, 0.6]), np.array([0.5, 0.1, 0.6])]
+    planned = []
+
+    def views(target, side_view):
+        def plan(q):
+            arm.calls.append("plan the next view")
+            planned.append((target, q))
+            return SimpleNamespace(q=q, approach=(0.0, 0.0))
+
+        return [plan]
+
+    phases._views = views
+    phases.scanned(SimpleNamespace(), targets)
+    phases.target = targets[0]
+    phases.place()
+    assert arm.calls == ["carry (asynchronous)", "plan the next view", "finish"]
+    ((target, q_from),) = planned
+    assert np.allclose(target, targets[1]) and np.allclose(q_from, Q_HOME + 0.01)  # the bin's
+    assert phases.next_view[0] is targets[1]
+    phases.target = targets[1]  # the last fruit: there is no next one to plan
+    phases.place()
+    assert phases.next_view is None and len(planned) == 1
