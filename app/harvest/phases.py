@@ -307,7 +307,7 @@ class AttemptPhases(Recovery):
         q_bin = self.arm.move_to_pose(
             self.bin_pose(), dynamics_factor=self.config.carry_factor, asynchronous=True
         )
-        self._plan_next_view(q_bin)  # while the arm carries this one
+        self._plan_next_view(np.atleast_2d(q_bin)[-1])  # (a detour's last waypoint) meanwhile
         self.arm.finish()  # (a stop meanwhile raises here; a carry that hangs is halted)
         self.mark("carry")
         # out of the fixed camera's view from here: the next look's frame of the tree is
