@@ -20,7 +20,7 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Any, Self
+from typing import Any, Self
 
 import numpy as np
 
@@ -34,15 +34,14 @@ from robot.arm.base import (
     checked_waypoints,
     wait_for_rest,
 )
+from robot.arm.dynamics import apply_fr3_limits
 from robot.arm.franky_errors import arm_errors, checked_factor, hold_still
 from robot.franky_link import CONNECT_TIMEOUT_S, connect_franky
+from robot.kinematics import FR3Kinematics
 from robot.safety import limits
 from robot.safety.estop import StopLatch
 from robot.safety.motion_checks import check_linear_path, check_tcp_target
 from robot.safety.motion_checks import mm as _mm
-
-if TYPE_CHECKING:
-    from robot.kinematics import FR3Kinematics
 
 log = logging.getLogger(__name__)
 
@@ -78,8 +77,6 @@ class FrankyArm:
         latch: StopLatch | None = None,
     ):
         if kinematics is None:
-            from robot.kinematics import FR3Kinematics
-
             kinematics = FR3Kinematics()
         self.host = host
         self.dynamics_factor = checked_factor(dynamics_factor)
@@ -117,6 +114,7 @@ class FrankyArm:
         timeout = self.connect_timeout
         franky, robot = connect_franky("FR3", self.host, timeout, make, ArmConnectionError)
         robot.relative_dynamics_factor = 1.0  # each motion carries the absolute factor
+        apply_fr3_limits(robot)  # (franky starts with the Panda's)
         self._franky, self._robot = franky, robot
         if robot.has_errors:
             log.warning("the FR3 at %s has errors on connect; recovering", self.host)
