@@ -17,7 +17,9 @@ class HarvestConfig:
     grasp_force: float = 40.0  # N
     transit_factor: float = 1.0  # franky dynamics factor for joint motions (FR3's limits)
     carry_factor: float = 1.0  # joint motions with a fruit in the hand
-    approach_factor: float = 0.8  # for the straight motions near the tree
+    # for the straight motions near the tree: of the FR3's 9 m/s², less than the 0.8 of the
+    # Panda's 13 m/s² that franky planned with before (robot/arm/dynamics.py)
+    approach_factor: float = 1.0
     brushing_factor: float = 0.25  # for those of a plan that brushes another fruit: gently
     target_gate: float = 0.06  # m: the eye-in-hand fruit must be this near the target
     detach_tolerance: float = 0.01  # m the TCP may lag the pull target (else the stem held)
