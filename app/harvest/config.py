@@ -29,6 +29,8 @@ class HarvestConfig:
     # turns under 0.5 mrad in a 50 ms frame delay (0.2 mm at 0.4 m)
     view_settle_rad: float = 3e-3
     release_settle_rad: float = 0.02  # the arm rests to about this before the hand lets go
+    # the hand's turns over the bin (deg about the vertical) the carry chooses the quickest of
+    bin_yaws_deg: tuple[float, ...] = (0.0, -30.0, 30.0, -60.0, 60.0)
     bin_clearance: float = 0.18  # m above the bin's rim for the release
     radius: float = DEFAULT_RADIUS
     observe: str = "approach"  # first view: "approach" (on the grasp axis) or "above"

@@ -22,6 +22,7 @@ from app.harvest.config import RELEASED, TWIST_DEG, HarvestConfig
 from app.harvest.layout import CellLayout
 from app.harvest.planning import PlanError, observation_views, plan_pick, straight_in
 from app.harvest.recovery import Recovery
+from app.harvest.release import bin_pose, quickest_bin_pose
 from app.harvest.states import Abort, NotSeen, Outcome, State
 from app.harvest.world import Sightings, attempt_world
 from localisation import geometry as g
@@ -34,7 +35,7 @@ from localisation.types import RGBDFrame
 from robot.cell import Cell
 from robot.gripper.base import HOLDING_MIN_WIDTH, Gripper
 from robot.kinematics import FR3Kinematics
-from robot.planning.grasp import GraspPlan, approach_rotation
+from robot.planning.grasp import GraspPlan
 from robot.planning.viewpoints import NoViewpoint, Viewpoint
 from robot.safety.guarded import GuardedArm
 from robot.safety.limits import LimitError
@@ -296,16 +297,13 @@ class AttemptPhases(Recovery):
             log.info("the stem held (TCP %.0f mm behind the pull): twisting", lag * 1e3)
         raise Abort(Outcome.NOT_DETACHED, f"the stem held: the TCP lags {lag * 1e3:.0f} mm")
 
-    def bin_pose(self) -> np.ndarray:
-        b = self.layout.bin_centre
-        T = np.eye(4)
-        T[:3, :3] = approach_rotation(np.array([b[0], b[1], 0.0]) / np.hypot(*b))
-        T[:3, 3] = [b[0], b[1], self.layout.bin_top + self.config.bin_clearance]
-        return T
+    def bin_pose(self, yaw_deg: float = 0.0) -> np.ndarray:
+        return bin_pose(self.layout, self.config.bin_clearance, yaw_deg)
 
     def place(self) -> None:
-        q_bin = self.arm.move_to_pose(
-            self.bin_pose(), dynamics_factor=self.config.carry_factor, asynchronous=True
+        T_bin, q_hint = quickest_bin_pose(self.kin, self.layout, self.config, self.arm.state().q)
+        q_bin = self.arm.move_to_pose(  # (checked by the guard as any pose: workspace, path)
+            T_bin, q_hint=q_hint, dynamics_factor=self.config.carry_factor, asynchronous=True
         )
         self._plan_next_view(np.atleast_2d(q_bin)[-1])  # (a detour's last waypoint) meanwhile
         self.arm.finish()  # (a stop meanwhile raises here; a carry that hangs is halted)

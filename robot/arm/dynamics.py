@@ -46,3 +46,19 @@ def apply_fr3_limits(robot: Any) -> None:
         100 * LIMIT_MARGIN,
         np.round(robot.joint_velocity_limit.get(), 2).tolist(),
     )
+
+
+# franky's joint accelerations (rad/s²), Franka's for the FR3 as for the Panda
+JOINT_ACCELERATION = np.array([15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0])
+
+
+def joint_motion_time(q0: np.ndarray, q1: np.ndarray, dynamics_factor: float = 1.0) -> float:
+    """About how long (s) franky's joint motion from rest at ``q0`` to rest at ``q1`` takes
+    with :func:`apply_fr3_limits` at ``dynamics_factor``: the slowest joint's time at its
+    velocity and acceleration limits (the joints are synchronised; jerk adds a little), to
+    compare motions, not to time one."""
+    v = dynamics_factor * fr3_limits()["joint_velocity_limit"]
+    a = dynamics_factor * JOINT_ACCELERATION
+    d = np.abs(np.asarray(q1, dtype=np.float64) - np.asarray(q0, dtype=np.float64))
+    t = np.where(d > v**2 / a, d / v + v / a, 2.0 * np.sqrt(d / a))
+    return float(t.max())

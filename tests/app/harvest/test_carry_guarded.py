@@ -16,6 +16,7 @@ import pytest
 from app.harvest.config import HarvestConfig
 from app.harvest.layout import CellLayout
 from app.harvest.phases import AttemptPhases
+from app.harvest.release import quickest_bin_pose
 from robot.arm.base import MotionStopped
 from robot.kinematics import Q_PARK, FR3Kinematics
 from robot.planning.grasp import plan_grasp
@@ -58,11 +59,11 @@ def _carry(robot, *, detours: bool = True, motion_s: float = 0.002):
     cell.arm.robot.q = ik.q.copy()
     cell.gripper._gripper.width = 0.068  # holding the fruit
     guarded.checker.hold(0.035, opening=0.068)
-    q_bin = kin.ik(phases.bin_pose(), ik.q, max_restarts=3)
-    assert q_bin.success
-    mid = kin.link_poses(ik.q + 0.5 * (q_bin.q - ik.q))["link4"][:3, 3]
+    _, q_bin = quickest_bin_pose(kin, LAYOUT, phases.config, ik.q)  # where the carry goes
+    assert q_bin is not None
+    mid = kin.link_poses(ik.q + 0.5 * (q_bin - ik.q))["link4"][:3, 3]
     branch = mid + np.linspace(-0.1, 0.1, 40)[:, None] * np.array([0.0, 0.0, 1.0])
-    return cell, guarded, phases, ik.q, q_bin.q, branch
+    return cell, guarded, phases, ik.q, q_bin, branch
 
 
 def _commanded(cell) -> list:

@@ -12,11 +12,13 @@ import numpy as np
 from app.harvest.config import HarvestConfig
 from app.harvest.layout import CellLayout
 from app.harvest.phases import AttemptPhases
-from robot.kinematics import Q_HOME
+from robot.kinematics import Q_HOME, FR3Kinematics
 
 
 class _Cell:
     """Captures count, each from the thread it ran on; the hand holds a fruit."""
+
+    kinematics = FR3Kinematics()
 
     def __init__(self):
         self.captures: list[str] = []
