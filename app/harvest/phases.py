@@ -163,7 +163,7 @@ class AttemptPhases(Recovery):
         nxt = self.upcoming[at[0] + 1]
         try:
             self.next_view = (nxt, self._views(nxt, side_view=False)[0](q_at_bin))
-        except (NoViewpoint, LimitError) as e:  # (look() plans it again, and the others)
+        except Exception as e:  # only a head start: look() plans it again, and the others
             log.info("no first view of the next fruit from the bin: %s", e)
 
     def find_in_view(self, target: np.ndarray, method: str) -> FruitEstimate:
