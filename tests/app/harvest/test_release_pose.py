@@ -1,5 +1,5 @@
 """The release over the bin: of the level hand's turns, the carry goes to the one the arm
-reaches soonest (franky's joint motion time with the FR3's limits), above the bin's centre."""
+reaches soonest (franky's joint motion time with its limits), above the bin's centre."""
 
 from __future__ import annotations
 
@@ -16,12 +16,13 @@ from robot.sim.scenario import load_scenario
 LAYOUT = CellLayout.from_scenario(load_scenario("default"))
 
 
-def test_joint_motion_time_is_the_slowest_joints_at_the_fr3s_limits():
+def test_joint_motion_time_is_the_slowest_joints_at_frankys_limits():
     q0 = Q_PARK
     assert joint_motion_time(q0, q0) == 0.0
-    shoulder = q0 + [0, 1.0, 0, 0, 0, 0, 0]  # joint 2: 7.5 rad/s², 2.49 rad/s
-    wrist = q0 + [0, 0, 0, 0, 0, 0, 1.0]  # joint 7: 20 rad/s², 5.0 rad/s
-    assert joint_motion_time(q0, wrist) < 0.65 * joint_motion_time(q0, shoulder)
+    shoulder = q0 + [0, 1.0, 0, 0, 0, 0, 0]  # joint 2: 7.5 rad/s², 2.175 rad/s
+    wrist = q0 + [0, 0, 0, 0, 0, 0, 1.0]  # joint 7: 20 rad/s², 2.61 rad/s
+    assert np.isclose(joint_motion_time(q0, shoulder), 1.0 / 2.175 + 2.175 / 7.5)
+    assert np.isclose(joint_motion_time(q0, wrist), 1.0 / 2.61 + 2.61 / 20)
     assert np.isclose(joint_motion_time(q0, shoulder), joint_motion_time(shoulder, q0))
     both = q0 + [0, 1.0, 0, 0, 0, 0, 1.0]
     assert np.isclose(joint_motion_time(q0, both), joint_motion_time(q0, shoulder))
