@@ -17,9 +17,9 @@ class HarvestConfig:
     grasp_force: float = 40.0  # N
     transit_factor: float = 1.0  # franky dynamics factor for joint motions (FR3's limits)
     carry_factor: float = 1.0  # joint motions with a fruit in the hand
-    # for the straight motions near the tree: of the FR3's 9 m/s², less than the 0.8 of the
-    # Panda's 13 m/s² that franky planned with before (robot/arm/dynamics.py)
-    approach_factor: float = 1.0
+    # for the straight motions near the tree (of the FR3's 9 m/s², robot/arm/dynamics.py):
+    # at 1.0 (up to 1.7 m/s) the hand knocked 3 of 27 fruit off before the grasp in a trial
+    approach_factor: float = 0.8
     brushing_factor: float = 0.25  # for those of a plan that brushes another fruit: gently
     target_gate: float = 0.06  # m: the eye-in-hand fruit must be this near the target
     detach_tolerance: float = 0.01  # m the TCP may lag the pull target (else the stem held)
@@ -30,7 +30,11 @@ class HarvestConfig:
     view_settle_rad: float = 3e-3
     release_settle_rad: float = 0.02  # the arm rests to about this before the hand lets go
     # the hand's turns over the bin (deg about the vertical) the carry chooses the quickest of
-    bin_yaws_deg: tuple[float, ...] = (0.0, -30.0, 30.0, -60.0, 60.0)
+    # (app/harvest/release.py). Only the unturned one by default: with (0, ±30, ±60) the carry
+    # was 0.4 s shorter, but the arm's later IK, seeded from there, put joints 5 and 7 at
+    # their limits 4 times as often, and 2 of 27 carries were refused from a pull that ended
+    # 2 mrad past joint 5's limit
+    bin_yaws_deg: tuple[float, ...] = (0.0,)
     bin_clearance: float = 0.18  # m above the bin's rim for the release
     radius: float = DEFAULT_RADIUS
     observe: str = "approach"  # first view: "approach" (on the grasp axis) or "above"

@@ -31,7 +31,7 @@ def test_joint_motion_time_is_the_slowest_joints_at_frankys_limits():
 
 
 def test_the_release_pose_chosen_is_the_quickest_to_reach_and_over_the_bin():
-    kin, config = FR3Kinematics(), HarvestConfig()
+    kin, config = FR3Kinematics(), HarvestConfig(bin_yaws_deg=(0.0, -30.0, 30.0, -60.0, 60.0))
     for G in ([0.55, 0.05, 0.55], [0.5, 0.25, 0.7], [0.6, -0.1, 0.45]):
         q = kin.ik(plan_grasp(np.array(G)).T_detach, Q_PARK).q  # where a pull ends
         T, q_bin = quickest_bin_pose(kin, LAYOUT, config, q)
@@ -47,11 +47,12 @@ def test_the_release_pose_chosen_is_the_quickest_to_reach_and_over_the_bin():
         assert np.isclose(joint_motion_time(q, q_bin), min(times))
         unturned = kin.ik(bin_pose(LAYOUT, config.bin_clearance), q, max_restarts=3)
         assert joint_motion_time(q, q_bin) <= joint_motion_time(q, unturned.q)
+        assert len(times) > 1
 
 
-def test_with_one_turn_the_release_pose_is_the_unturned_one():
+def test_by_default_the_release_pose_is_the_unturned_one():
     kin = FR3Kinematics()
     q = kin.ik(plan_grasp(np.array([0.55, 0.05, 0.55])).T_detach, Q_PARK).q
-    config = HarvestConfig(bin_yaws_deg=(0.0,))
+    config = HarvestConfig()
     T, _ = quickest_bin_pose(kin, LAYOUT, config, q)
     np.testing.assert_allclose(T, bin_pose(LAYOUT, config.bin_clearance))
