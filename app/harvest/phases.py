@@ -14,61 +14,39 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from concurrent.futures import Future, ThreadPoolExecutor
 
 import numpy as np
 
+from app.harvest.config import RELEASED, TWIST_DEG, HarvestConfig
 from app.harvest.layout import CellLayout
 from app.harvest.planning import PlanError, observation_views, plan_pick, straight_in
+from app.harvest.recovery import Recovery
+from app.harvest.release import bin_pose, quickest_bin_pose
 from app.harvest.states import Abort, NotSeen, Outcome, State
 from app.harvest.world import Sightings, attempt_world
 from localisation import geometry as g
 from localisation.association import rough_centre
 from localisation.detection.base import Detector
 from localisation.localisers import Localiser
-from localisation.observation import DEFAULT_RADIUS
 from localisation.obstacles import Obstacles
 from localisation.pipeline import FruitEstimate, perceive
-from robot.arm.base import ArmError
+from localisation.types import RGBDFrame
 from robot.cell import Cell
-from robot.gripper.base import HOLDING_MIN_WIDTH, Gripper, GripperError
+from robot.gripper.base import HOLDING_MIN_WIDTH, Gripper
 from robot.kinematics import FR3Kinematics
-from robot.planning.grasp import GraspPlan, approach_rotation
-from robot.planning.viewpoints import NoViewpoint
+from robot.planning.grasp import GraspPlan
+from robot.planning.viewpoints import NoViewpoint, Viewpoint
 from robot.safety.guarded import GuardedArm
 from robot.safety.limits import LimitError
 from robot.safety.world_model import WorldModel
 
 log = logging.getLogger(__name__)
 
-TWIST_DEG = 35.0  # wrist twist about the approach axis when a straight pull does not detach
-OPEN_WIDTH = 0.075  # m: a hand this wide (of 80 mm) clears a 70 mm orange; else open it first
-RELEASED = 0.006  # m wider than it held the fruit: the fingers have let go of it
+TREE_FRAME_MOVED = 0.05  # rad: an arm moved this far since the frame at the bin was taken
 
 
-@dataclass(frozen=True)
-class HarvestConfig:
-    grasp_force: float = 40.0  # N
-    transit_factor: float = 1.0  # franky dynamics factor for joint motions (FR3's limits)
-    carry_factor: float = 1.0  # joint motions with a fruit in the hand
-    approach_factor: float = 0.8  # for the straight motions near the tree
-    brushing_factor: float = 0.25  # for those of a plan that brushes another fruit: gently
-    target_gate: float = 0.06  # m: the eye-in-hand fruit must be this near the target
-    detach_tolerance: float = 0.01  # m the TCP may lag the pull target (else the stem held)
-    approach_tolerance: float = 0.02  # m the hand may stop short of G (else it was blocked)
-    grasp_ready: float = 0.002  # m from G: the hand closes, the arm still settling
-    # the arm camera's pose is read with its frame: each joint resting to under 10 mrad/s
-    # turns under 0.5 mrad in a 50 ms frame delay (0.2 mm at 0.4 m)
-    view_settle_rad: float = 3e-3
-    bin_clearance: float = 0.18  # m above the bin's rim for the release
-    radius: float = DEFAULT_RADIUS
-    observe: str = "approach"  # first view: "approach" (on the grasp axis) or "above"
-    max_views: int = 3  # views an attempt looks from before it gives the target up as unseen
-    max_width_ratio: float = 1.08  # a grasp wider than this × the nominal diameter holds more
-    defer_brushing: bool = True  # a fruit whose way in brushes another waits for the others
-
-
-class AttemptPhases:
+class AttemptPhases(Recovery):
     """See the module docstring. ``step(state)`` moves the controller to a state (raising
     :class:`~robot.arm.base.MotionStopped` when the cell is stopped), ``state()`` reads it."""
 
@@ -95,6 +73,13 @@ class AttemptPhases:
         self.last_plan: GraspPlan | None = None
         self.blocked: list[np.ndarray] = []  # approach axes blocked at this target
         self.may_defer = False  # this pick may put off a fruit whose way in brushes another
+        self.mark: Callable[[str], None] = lambda phase: None  # the attempt's (see look)
+        self.upcoming: list[np.ndarray] = []  # the last scan's targets, in picking order
+        self.target: np.ndarray | None = None  # the fruit looked for
+        self.next_view: tuple[np.ndarray, Viewpoint] | None = None  # (see _plan_next_view)
+        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="tree-frame")
+        # the fixed camera's frame taken at the bin, and where the arm was (see _tree_now)
+        self.tree_frame: tuple[Future[dict[str, RGBDFrame]], np.ndarray] | None = None
 
     @property
     def gripper(self) -> Gripper:
@@ -116,24 +101,19 @@ class AttemptPhases:
         :func:`observation_views` in turn (up to ``config.max_views``); returns the fruit and
         the views it took. ``mark(phase)`` adds the robot time since the last mark to a
         phase."""
-        views = observation_views(
-            self.kin,
-            target,
-            self.cell.calibration.T_flange_eih,
-            self.cell.calibration.T_base_fix[:3, 3],
-            side_view=side_view,
-            first=self.config.observe,
-        )[: self.config.max_views]
+        views, self.target = self._views(target, side_view), target
+        pre, self.next_view = self.next_view, None  # (planned during the last carry)
+        if pre is not None and (side_view or not np.allclose(pre[0], target)):
+            pre = None  # planned for another fruit than the one picked now
         # the tree as it is now, from where the arm is: at the bin or parked, out of the way
-        fix = self.cell.capture(cameras=("fix",))["fix"]
-        self.seen = Sightings(fix, self.arm.state().q)
+        self.seen = self._tree_now()
         self.set_world(target, target)  # the views are checked against the tree as seen so far
         unseen: Abort | None = None
         for n, plan_view in enumerate(views):
             if self.state() is not State.OBSERVING:  # (a view that cannot be planned stays)
                 self.step(State.OBSERVING)
             try:
-                vp = plan_view(self.arm.state().q)
+                vp = pre[1] if n == 0 and pre else plan_view(self.arm.state().q)
                 self.arm.keepout.check_configuration(vp.q, "observation pose refused")
                 # (the guard checks the whole robot on the way: a refused view, the next one)
                 self.arm.move_joints(vp.q, dynamics_factor=self.config.transit_factor)
@@ -154,6 +134,37 @@ class AttemptPhases:
                 mark("perceive")
             return fruit, n + 1
         raise unseen or Abort(Outcome.UNREACHABLE, "no observation pose reaches the target")
+
+    def _views(self, target: np.ndarray, side_view: bool) -> list[Callable]:
+        cal = self.cell.calibration
+        return observation_views(
+            self.kin,
+            target,
+            cal.T_flange_eih,
+            cal.T_base_fix[:3, 3],
+            side_view=side_view,
+            first=self.config.observe,
+        )[: self.config.max_views]
+
+    def scanned(self, frame: RGBDFrame, targets: list[np.ndarray]) -> None:
+        """A scan saw the tree in ``frame`` and found ``targets`` (in picking order)."""
+        self.scan_frame, self.upcoming = frame, list(targets)
+        self.forget_tree()  # (fruit may have been put back since the last place)
+
+    def _plan_next_view(self, q_at_bin: np.ndarray) -> None:
+        """The first view of the scan's next fruit after this one, from ``q_at_bin``: planned
+        while the arm carries this one to the bin (look() takes it if that fruit is next)."""
+        self.next_view = None
+        if self.target is None:
+            return
+        at = [i for i, t in enumerate(self.upcoming) if np.allclose(t, self.target)]
+        if not at or at[0] + 1 >= len(self.upcoming):
+            return
+        nxt = self.upcoming[at[0] + 1]
+        try:
+            self.next_view = (nxt, self._views(nxt, side_view=False)[0](q_at_bin))
+        except Exception as e:  # only a head start: look() plans it again, and the others
+            log.info("no first view of the next fruit from the bin: %s", e)
 
     def find_in_view(self, target: np.ndarray, method: str) -> FruitEstimate:
         """The target in the arm camera's view now, fused with the scan's fixed view."""
@@ -286,62 +297,44 @@ class AttemptPhases:
             log.info("the stem held (TCP %.0f mm behind the pull): twisting", lag * 1e3)
         raise Abort(Outcome.NOT_DETACHED, f"the stem held: the TCP lags {lag * 1e3:.0f} mm")
 
-    def bin_pose(self) -> np.ndarray:
-        b = self.layout.bin_centre
-        T = np.eye(4)
-        T[:3, :3] = approach_rotation(np.array([b[0], b[1], 0.0]) / np.hypot(*b))
-        T[:3, 3] = [b[0], b[1], self.layout.bin_top + self.config.bin_clearance]
-        return T
+    def bin_pose(self, yaw_deg: float = 0.0) -> np.ndarray:
+        return bin_pose(self.layout, self.config.bin_clearance, yaw_deg)
 
     def place(self) -> None:
-        self.arm.move_to_pose(self.bin_pose(), dynamics_factor=self.config.carry_factor)
+        T_bin, q_hint = quickest_bin_pose(self.kin, self.layout, self.config, self.arm.state().q)
+        q_bin = self.arm.move_to_pose(  # (checked by the guard as any pose: workspace, path)
+            T_bin, q_hint=q_hint, dynamics_factor=self.config.carry_factor, asynchronous=True
+        )
+        self._plan_next_view(np.atleast_2d(q_bin)[-1])  # (a detour's last waypoint) meanwhile
+        self.arm.finish()  # (a stop meanwhile raises here; a carry that hangs is halted)
+        self.mark("carry")
+        # out of the fixed camera's view from here: the next look's frame of the tree is
+        # taken while the arm settles and lets go (the tree changes no more this attempt)
+        frame = self._pool.submit(self.cell.capture, cameras=("fix",))
         # released while still swinging, a fruit can fly past the bin (seen on a loaded machine)
-        self.arm.wait_settled(tolerance_rad=0.02, timeout=2.0)
+        self.arm.wait_settled(tolerance_rad=self.config.release_settle_rad, timeout=2.0)
         held = self.gripper.width()
         if held < HOLDING_MIN_WIDTH:
             raise Abort(Outcome.DROPPED, "the hand was empty over the bin")
         self.gripper.open(until_width=held + RELEASED)  # the fruit falls; the hand opens on
         self.arm.checker.hold(None)
+        self.tree_frame = (frame, self.arm.state().q)
 
-    def open_hand(self) -> None:
-        if self.gripper.width() < OPEN_WIDTH:
-            self.gripper.open()
-        self.arm.checker.hold(None)
+    def _tree_now(self) -> Sightings:
+        """The tree as it is now, from the fixed camera, with where the arm is (at the bin or
+        parked, out of its view): the frame the last place took, when the arm has not moved
+        since (and no scan since: :meth:`forget_tree`), else a fresh one."""
+        q, taken, self.tree_frame = self.arm.state().q, self.tree_frame, None
+        if taken is not None and np.abs(q - taken[1]).max() < TREE_FRAME_MOVED:
+            try:
+                return Sightings(taken[0].result(timeout=5.0)["fix"], taken[1])
+            except Exception as e:  # (a camera that failed then: capture again)
+                log.warning("the fixed camera's frame at the bin failed (%s): again", e)
+        return Sightings(self.cell.capture(cameras=("fix",))["fix"], q)
 
-    # ------------------------------------------------------------------ recovery
-
-    def recover_reflex(self, plan: GraspPlan | None) -> None:
-        """After a reflex: the arm's automatic recovery, then back off (or, when that fails,
-        wait for the operator)."""
-        self.step(State.FAULT)
-        if not self.cell.arm.recover():
-            log.error("automatic error recovery failed; the operator must recover the arm")
-            return
-        self.back_off(plan)
-
-    def reconnect(self) -> None:
-        """The connection to the robot dropped (libfranka's 1 kHz link timed out): connect
-        again, so that the job goes on with the next fruit."""
-        self.step(State.FAULT)
-        try:
-            for part in (self.cell.arm, self.cell.gripper):
-                part.disconnect()
-                part.connect()
-        except Exception as e:
-            log.error("could not reconnect to the arm: %s", e)
-            raise
-
-    def back_off(self, plan: GraspPlan | None) -> None:
-        """After a failed attempt near the tree: open the hand, pull straight back out."""
-        try:
-            self.open_hand()
-            T = self.arm.state().T_base_tcp
-            if plan is not None and np.linalg.norm(T[:3, 3] - plan.G) < 0.2:
-                back = T.copy()
-                back[:3, 3] -= 0.12 * plan.axis
-                self.arm.move_linear(back, dynamics_factor=self.config.approach_factor)
-        except (LimitError, ArmError, GripperError) as e:
-            log.warning("backing off after a failed attempt: %s", e)
+    def forget_tree(self) -> None:
+        """The tree may have changed (a scan, fruit put back): the next look captures it."""
+        self.tree_frame = None
 
 
 def _near(p: np.ndarray, within: float):

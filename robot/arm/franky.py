@@ -20,7 +20,7 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Any, Self
+from typing import Any, Self
 
 import numpy as np
 
@@ -34,15 +34,14 @@ from robot.arm.base import (
     checked_waypoints,
     wait_for_rest,
 )
+from robot.arm.dynamics import apply_fr3_limits
 from robot.arm.franky_errors import arm_errors, checked_factor, hold_still
 from robot.franky_link import CONNECT_TIMEOUT_S, connect_franky
+from robot.kinematics import FR3Kinematics
 from robot.safety import limits
 from robot.safety.estop import StopLatch
 from robot.safety.motion_checks import check_linear_path, check_tcp_target
 from robot.safety.motion_checks import mm as _mm
-
-if TYPE_CHECKING:
-    from robot.kinematics import FR3Kinematics
 
 log = logging.getLogger(__name__)
 
@@ -78,8 +77,6 @@ class FrankyArm:
         latch: StopLatch | None = None,
     ):
         if kinematics is None:
-            from robot.kinematics import FR3Kinematics
-
             kinematics = FR3Kinematics()
         self.host = host
         self.dynamics_factor = checked_factor(dynamics_factor)
@@ -117,6 +114,7 @@ class FrankyArm:
         timeout = self.connect_timeout
         franky, robot = connect_franky("FR3", self.host, timeout, make, ArmConnectionError)
         robot.relative_dynamics_factor = 1.0  # each motion carries the absolute factor
+        apply_fr3_limits(robot)  # (franky starts with the Panda's)
         self._franky, self._robot = franky, robot
         if robot.has_errors:
             log.warning("the FR3 at %s has errors on connect; recovering", self.host)
@@ -159,11 +157,9 @@ class FrankyArm:
     def move_joints(
         self, q: np.ndarray, *, dynamics_factor: float | None = None, asynchronous: bool = False
     ) -> np.ndarray:
-        """Joint motion to ``q`` (7,), rad; returns the target commanded.
-
-        Unless ``asynchronous``, returns when franky reports the motion done, with up to
-        ~0.02 rad still to settle (see :meth:`wait_settled`).
-        """
+        """Joint motion to ``q`` (7,), rad; returns the target commanded. Unless
+        ``asynchronous``, returns when franky reports the motion done, with up to ~0.02 rad
+        still to settle (see :meth:`wait_settled`); else see :meth:`finish`."""
         robot = self._require()
         try:
             target = limits.check_joint_target(q)
@@ -242,10 +238,8 @@ class FrankyArm:
         return T
 
     def wait(self, timeout: float | None = None) -> bool:
-        """Wait for the motion to finish; False if ``timeout`` (s) passed first.
-
-        Raises the motion's failure: :class:`ReflexError`, :class:`MotionStopped`, ….
-        """
+        """Wait for the motion to finish; False if ``timeout`` (s) passed first. Raises the
+        motion's failure: :class:`ReflexError`, :class:`MotionStopped`, …."""
         robot, epoch = self._require(), self._motion_epoch
         try:
             with self._translate(self._motion_action, epoch):
@@ -335,11 +329,16 @@ class FrankyArm:
             with self._translate(action, epoch):
                 robot.move(motion, asynchronous=True)
             self._motion_epoch, self._motion_action = epoch, action
-        if not asynchronous and not self.wait(self.motion_timeout):
+        if not asynchronous:
+            self.finish()
+
+    def finish(self) -> None:
+        """Wait for the last motion to end as a blocking one does: its failure raised, and
+        one still running after ``motion_timeout`` halted (:class:`MotionTimeout`)."""
+        if not self.wait(self.motion_timeout):
             self._halt()
-            raise MotionTimeout(
-                f"{action} did not finish within {self.motion_timeout:.0f} s (blocked?); stopped"
-            )
+            action, s = self._motion_action, self.motion_timeout
+            raise MotionTimeout(f"{action} did not finish within {s:.0f} s (blocked?); stopped")
 
     def _translate(self, action: str, epoch: int | None = None):
         """franky's errors while ``action`` as the arm's (:func:`arm_errors`); with ``epoch``
