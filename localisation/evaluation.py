@@ -3,7 +3,9 @@
 The data are split 80/20 as in the paper, repeated over K seeded splits; learners are fitted
 on each training part, and every method is scored on the same test part: per-axis mean
 absolute error and the mean Euclidean distance (MED) to the motion-capture centre, in mm,
-then mean and spread across splits. The paper's MED is reported beside each row.
+then mean and spread across splits. The paper's MED is reported beside each row. A method whose
+G carries a covariance (``shape_fit``) is also scored on it: the fraction of test centres
+inside its 95 % region (``coverage_95``, over every split's test points).
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ import numpy as np
 from localisation.learners import LEARNERS, LearnedLocaliser
 from localisation.localisers import GEOMETRIC, Located
 from localisation.observation import Observation
+from localisation.uncertainty import inside_95
 
 log = logging.getLogger(__name__)
 
@@ -79,6 +82,7 @@ def evaluate(
     out = {"n_samples": n, "splits": splits, "test_fraction": 0.2, "methods": {}}
     for m, rows in per_split.items():
         meds = np.array([r["med_mm"] for r in rows])
+        inside = np.concatenate([r["inside_95"] for r in rows])
         out["methods"][m] = {
             "mae_mm": np.nanmean([r["mae_mm"] for r in rows], axis=0).round(3).tolist(),
             "med_mm": round(float(np.nanmean(meds)), 3),
@@ -87,6 +91,8 @@ def evaluate(
             "paper_med_mm": PAPER_MED_MM.get(m),
             "test_errors_mm": np.concatenate([r["errors_mm"] for r in rows]).round(3).tolist(),
         }
+        if len(inside):
+            out["methods"][m]["coverage_95"] = round(float(inside.mean()), 4)
     return out
 
 
@@ -105,11 +111,13 @@ def _score_split(
             loc = LearnedLocaliser(m, seed=split_seed).fit(
                 [observations[i] for i in train], g_true[train]
             )
-        errs, failures = [], 0
+        errs, inside, failures = [], [], 0
         for i in test:
             res = loc.locate(observations[i])
             if isinstance(res, Located):
                 errs.append(res.g - g_true[i])
+                if res.covariance is not None:
+                    inside.append(inside_95(errs[-1], res.covariance))
             else:
                 failures += 1
         e = np.abs(np.array(errs)) * 1e3 if errs else np.full((1, 3), np.nan)
@@ -118,6 +126,7 @@ def _score_split(
             "med_mm": float(np.linalg.norm(e, axis=1).mean()),
             "failures": failures,
             "errors_mm": np.linalg.norm(e, axis=1),
+            "inside_95": np.array(inside, dtype=bool),
         }
     return rows
 
@@ -141,6 +150,11 @@ def report_markdown(result: dict, title: str = "Localisation error") -> str:
             f"| {name} | {x:.2f} | {y:.2f} | {z:.2f} | {r['med_mm']:.2f} | {r['med_mm_sd']:.2f} "
             f"| {paper} | {r['failures']} |"
         )
+    for name, r in rows:
+        if "coverage_95" in r:
+            lines.append(
+                f"\n`{name}`: {r['coverage_95']:.1%} of the test centres inside its 95 % region."
+            )
     return "\n".join(lines) + "\n"
 
 

@@ -20,6 +20,9 @@ Methods here (names as used in every output):
 - ``sphere_fit`` / ``sphere_fit_free``: a robust (soft-L1) least-squares sphere fit to the fused
   point clouds of both cameras, radius fixed at the nominal one or free; started from
   ``analytical_ray``.
+- ``shape_fit``: the model the points justify (sphere of the nominal radius, sphere of a free
+  radius in the variety's range, or ellipsoid with the variety's prior), points off the fruit's
+  visible side set aside; its G carries a covariance (``localisation.shapefit``).
 
 Many observations at once: :func:`locate_batch` takes an
 :class:`~localisation.batch.ObservationBatch` and answers each row as ``locate`` answers it
@@ -35,6 +38,7 @@ import numpy as np
 
 from localisation.batch import ObservationBatch
 from localisation.observation import CAMERAS, Observation, check_observation
+from localisation.shapefit import FitOptions, ShapeFit, VarietyPrior, fit_shape
 from localisation.spherefit import fit_sphere
 
 
@@ -42,6 +46,7 @@ from localisation.spherefit import fit_sphere
 class Located:
     g: np.ndarray  # (3,) metres, base frame
     method: str
+    covariance: np.ndarray | None = None  # (3, 3) m², base frame, where the method has one
 
     def __bool__(self) -> bool:
         return True
@@ -251,7 +256,50 @@ class SphereFitFree(SphereFit):
     free_radius = True
 
 
+class ShapeFitLocaliser(GeometricLocaliser):
+    """:func:`localisation.shapefit.fit_shape` on both clouds, each with its own camera's
+    position (from its calibrated pose), from ``analytical_ray``; the prior is the variety's
+    nominal radius with :class:`VarietyPrior`'s spreads. ``Located.covariance`` is the 3×3
+    covariance of G; :meth:`fit` gives the whole fit (model, axes, arc, points)."""
+
+    name = "shape_fit"
+    options = FitOptions()
+
+    def fit(self, obs: Observation) -> ShapeFit | str:
+        why = check_observation(obs, self.cameras)
+        if why is not None:
+            return why
+        start = AnalyticalRay()._estimate(obs)
+        clouds = [(obs.cloud(cam), obs.pose(cam)[:3, 3]) for cam in self.cameras]
+        fit = fit_shape(clouds, start, VarietyPrior(obs.radius), self.options)
+        if isinstance(fit, str):
+            return fit
+        if not np.isfinite(fit.centre).all() or not np.isfinite(fit.covariance).all():
+            return "the estimate is not finite"
+        if np.linalg.norm(fit.centre - start) > 3 * obs.radius:
+            return "shape fit moved more than three radii from the analytical estimate"
+        return fit
+
+    def locate(self, obs: Observation) -> Result:
+        fit = self.fit(obs)
+        if isinstance(fit, str):
+            return NotLocated(fit, self.name)
+        return Located(fit.centre, self.name, fit.covariance)
+
+    def _estimate(self, obs: Observation) -> np.ndarray | str:
+        fit = self.fit(obs)
+        return fit if isinstance(fit, str) else fit.centre
+
+
 GEOMETRIC: dict[str, type[GeometricLocaliser]] = {
     cls.name: cls
-    for cls in (EyeInHand, EyeInHandRay, Analytical, AnalyticalRay, SphereFit, SphereFitFree)
+    for cls in (
+        EyeInHand,
+        EyeInHandRay,
+        Analytical,
+        AnalyticalRay,
+        SphereFit,
+        SphereFitFree,
+        ShapeFitLocaliser,
+    )
 }
