@@ -17,7 +17,8 @@ if TYPE_CHECKING:
 import numpy as np
 
 from app.commands.bench.detector import plot as plot_detector
-from app.commands.results.steps import CALIBRATIONS, SCENARIOS, Plan
+from app.commands.results.scenarios import figure as scenarios
+from app.commands.results.steps import CALIBRATIONS, Plan
 from app.experiments.trial import PAPER_SUCCESS
 from localisation.evaluation import METHODS, PAPER_MED_MM
 from localisation.files import write_atomic
@@ -79,12 +80,6 @@ def table1(plan: Plan) -> Path | None:
                 how = " (re-expressed)" if "re-expressed" in str(r.get("data")) else ""
                 runs[f"{_role(s, plan.seeds)}, {cal}{how}"] = r
     return _med_figure(plan, "table1", runs, "Table I on the default cell, MED (mm)")
-
-
-def scenarios(plan: Plan) -> Path | None:
-    """The harder shipped scenarios: MED per method, nominal mounting."""
-    runs = {n: r for n in SCENARIOS if (r := _load(plan.results / f"scenario-{n}.json"))}
-    return _med_figure(plan, "scenarios", runs, "Harder scenarios, nominal mounting, MED (mm)")
 
 
 def _med_figure(plan: Plan, name: str, runs: dict[str, dict], title: str) -> Path | None:

@@ -13,7 +13,8 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
-SCENARIOS = ("small_fruit", "large_fruit", "ellipsoid", "occluded")
+# every shipped scenario; the default one's data set and evaluation are the table's
+SCENARIOS = ("default", "small_fruit", "large_fruit", "ellipsoid", "occluded", "dense")
 CALIBRATIONS = ("nominal", "calibrated")
 
 
@@ -150,19 +151,35 @@ def detector(plan: Plan) -> list[Run]:
 
 
 def scenarios(plan: Plan) -> list[Run]:
+    """Each shipped scenario collected calibrated at the tuned-on seed and evaluated (the
+    default scenario's runs are the table's own, done once)."""
+    seed = plan.seeds[0]
     runs = []
     for name in SCENARIOS:
-        data = plan.data / f"{name}-nominal"
+        data = scenario_data(plan, name)
+        which = () if name == "default" else ("--scenario", name)
         runs.append(
             Run(
-                ("collect", *plan.rig(), "--scenario", name, "--poses", str(plan.scenario_poses))
-                + ("--out", str(data)),
+                ("collect", *plan.rig(), *which, "--seed", str(seed))
+                + ("--poses", str(plan.poses if name == "default" else plan.scenario_poses))
+                + ("--calibration", str(plan.calibration), "--out", str(data)),
                 data / "metadata.json",
                 data,
             )
         )
-        runs.append(_evaluate(data, plan.results / f"scenario-{name}"))
+        runs.append(_evaluate(data, scenario_result(plan, name)))
     return runs
+
+
+def scenario_data(plan: Plan, name: str) -> Path:
+    return plan.data / f"{name}-s{plan.seeds[0]}-calibrated"
+
+
+def scenario_result(plan: Plan, name: str) -> Path:
+    """The evaluation's outputs, less the suffix (``.json``, ``.md``, ``.png``)."""
+    if name == "default":
+        return plan.results / f"table-s{plan.seeds[0]}-calibrated"
+    return plan.results / f"scenario-{name}-calibrated"
 
 
 def performance(plan: Plan) -> list[Run]:
