@@ -71,7 +71,7 @@ def same(a, b) -> bool:
 @pytest.mark.parametrize("method", METHODS)
 def test_a_batch_answers_each_row_as_locate_does(registry, method):
     localiser = registry.get(method)
-    obs = observations(90, 3, clouds=method.startswith("sphere"))
+    obs = observations(90, 3, clouds=method.startswith(("sphere", "shape")))
     one_by_one = [localiser.locate(o) for o in obs]
     batch = locate_batch(localiser, ObservationBatch.from_observations(obs))
     assert len(batch) == len(obs) and batch.method == method

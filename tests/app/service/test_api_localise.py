@@ -44,7 +44,9 @@ def client(tmp_path_factory):
 @pytest.mark.parametrize("method", sorted(GEOMETRIC))
 def test_geometric_results_equal_direct_calls(client, method):
     rng = np.random.default_rng(7)
-    observations = [random_observation(rng, clouds=method.startswith("sphere")) for _ in range(5)]
+    observations = [
+        random_observation(rng, clouds=method.startswith(("sphere", "shape"))) for _ in range(5)
+    ]
     body = {"method": method, "observations": [as_json(o) for o in observations]}
     r = client.post(URL, json=body)
     assert r.status_code == 200, r.text
