@@ -46,6 +46,7 @@ def rows(plan: Plan) -> dict[str, dict]:
             "sd": {m: ms[m]["med_mm_sd"] for m in SHOWN if m in ms},
             "learned": learned,
             "learned_med": ms[learned]["med_mm"] if learned else None,
+            "learned_sd": ms[learned]["med_mm_sd"] if learned else 0.0,
             "best": best,
             "best_med": ms[best]["med_mm"],
             "coverage": ms.get("shape_fit", {}).get("coverage_95"),
@@ -64,6 +65,7 @@ def figure(plan: Plan) -> Path | None:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import FuncFormatter, LogLocator
 
     names = list(table)
     series = [*SHOWN, "best learned"]
@@ -72,7 +74,7 @@ def figure(plan: Plan) -> Path | None:
     for i, m in enumerate(series):
         if m == "best learned":
             med = [table[n]["learned_med"] or np.nan for n in names]
-            sd = [0.0] * len(names)
+            sd = [table[n]["learned_sd"] for n in names]
         else:
             med = [table[n]["med"].get(m, np.nan) for n in names]
             sd = [table[n]["sd"].get(m, 0.0) for n in names]
@@ -82,6 +84,9 @@ def figure(plan: Plan) -> Path | None:
         a1.plot([j - 0.45, j + 0.45], [t, t], "k--", lw=0.9)
     a1.set_xticks(x, [f"{n}\n(n={table[n]['n']})" for n in names])
     a1.set_yscale("log")
+    a1.yaxis.set_major_locator(LogLocator(subs=(1.0, 2.0, 5.0)))
+    a1.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+    a1.yaxis.set_minor_formatter(FuncFormatter(lambda v, _: ""))
     a1.set_ylabel("MED to the true centre (mm, log); -- target")
     a1.set_title("calibrated, 20 seeded 80/20 splits; learned: the scenario's best", fontsize=9)
     a1.legend(fontsize=7, ncol=3)
