@@ -100,7 +100,7 @@ def figure(plan: Plan) -> Path | None:
     a2.set_ylabel("true centres inside the 95 % region (%)")
     a2.set_title("shape_fit's uncertainty", fontsize=9)
     a2.legend(fontsize=7, loc="lower right")
-    fig.suptitle("Every shipped scenario, calibrated: MED per method", fontsize=10)
+    fig.suptitle("The shipped scenarios, calibrated: MED per method", fontsize=10)
     fig.tight_layout()
     plan.docs.mkdir(parents=True, exist_ok=True)
     png = plan.docs / "scenarios.png"
