@@ -93,11 +93,6 @@ def test_a_straight_path_is_checked_along_its_ik():
         c.empty.tcp_path([far], q)
 
 
-@pytest.fixture(scope="module")
-def kin():
-    return FR3Kinematics()
-
-
 def test_the_arm_is_not_its_own_obstacle(kin):
     links = [T[:3, 3] for T in kin.link_poses(Q_PARK).values()] + [kin.fk(Q_PARK)[:3, 3]]
     on_arm = np.array(links) + [0.0, 0.0, 0.05]

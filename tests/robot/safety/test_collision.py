@@ -15,10 +15,10 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from robot.kinematics import Q_HOME, Q_PARK, FR3Kinematics
+from robot.kinematics import Q_HOME, Q_PARK
 from robot.planning.grasp import plan_grasp
 from robot.safety import limits
-from robot.safety.clearance import hand_hits, shared_robot, sweep
+from robot.safety.clearance import hand_hits, sweep
 from robot.safety.collision import MARGIN, STEP, CollisionChecker
 from robot.safety.guarded import CollisionRefused, GuardedArm
 from robot.safety.keepout import Cylinder, KeepOut, KeepOutError
@@ -29,16 +29,6 @@ ROOT = Path(__file__).resolve().parents[3]
 DESCRIPTION = ROOT / "robot" / "description"
 G = np.array([0.55, 0.0, 0.5])
 ARM_LINKS = {f"fr3_link{i}" for i in range(8)}
-
-
-@pytest.fixture(scope="module")
-def robot():
-    return shared_robot()
-
-
-@pytest.fixture(scope="module")
-def kin():
-    return FR3Kinematics()
 
 
 def rod(a, b, n=30) -> np.ndarray:

@@ -7,27 +7,15 @@ from __future__ import annotations
 import coal
 import numpy as np
 import pinocchio as pin
-import pytest
 
-from robot.kinematics import Q_HOME, Q_PARK, FR3Kinematics
+from robot.kinematics import Q_HOME, Q_PARK
 from robot.safety import limits
-from robot.safety.clearance import shared_robot
 from robot.safety.collision import MARGIN, CollisionChecker
 from robot.safety.continuous import LEVELS, certify, coarse
 from robot.safety.keepout import Cylinder
 from robot.safety.world_model import WorldModel
 
 TRUNK = Cylinder("tree trunk", 0.55, 0.0, 0.05, 0.0, 0.5)
-
-
-@pytest.fixture(scope="module")
-def robot():
-    return shared_robot()
-
-
-@pytest.fixture(scope="module")
-def kin():
-    return FR3Kinematics()
 
 
 def ball(centre, radius: float) -> np.ndarray:

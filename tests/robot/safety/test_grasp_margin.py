@@ -6,9 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from robot.kinematics import Q_PARK, FR3Kinematics
+from robot.kinematics import Q_PARK
 from robot.planning.grasp import plan_grasp
-from robot.safety.clearance import shared_robot
 from robot.safety.collision import GRASP_MARGIN, MARGIN, CollisionChecker
 from robot.safety.guarded import CollisionRefused, GuardedArm
 from robot.safety.keepout import KeepOut
@@ -18,16 +17,6 @@ from tests.fixtures.fake_franky import fake_cell
 R = 0.035  # m, the fruit's radius
 # G 0.549 m out: the cells x ∈ [0.59, 0.60] m face the fruit's far side (0.584 m) 6 mm away
 G = np.array([0.549, 0.0, 0.5])
-
-
-@pytest.fixture(scope="module")
-def robot():
-    return shared_robot()
-
-
-@pytest.fixture(scope="module")
-def kin():
-    return FR3Kinematics()
 
 
 def across(centre, half: float = 0.1) -> np.ndarray:

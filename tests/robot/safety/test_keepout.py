@@ -6,16 +6,11 @@ import numpy as np
 import pytest
 
 from localisation import geometry as g
-from robot.kinematics import Q_HOME, FR3Kinematics
+from robot.kinematics import Q_HOME
 from robot.planning.grasp import plan_grasp
 from robot.safety.keepout import Cylinder, KeepOut, KeepOutError
 
 TRUNK = Cylinder("tree trunk", 0.85, 0.0, 0.075, 0.0, 1.1)
-
-
-@pytest.fixture(scope="module")
-def kin():
-    return FR3Kinematics()
 
 
 def test_cylinder_clearance_signs():
