@@ -47,6 +47,7 @@ def test_the_client_keeps_its_connection_and_opens_it_again_when_the_server_clos
     assert replies == [(200, b"1"), (200, b"2"), (200, b"3"), (200, b"4")]
 
 
+@pytest.mark.slow  # half a minute or more: CI runs it in `make test-slow`
 def test_the_baseline_service_runs_from_its_worktree_and_the_worktree_goes_after():
     head = subprocess.run(
         ["git", "-C", str(ROOT), "rev-parse", "HEAD"], capture_output=True, text=True, check=True

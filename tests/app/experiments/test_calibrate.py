@@ -21,6 +21,7 @@ from tests.fixtures.rig import TEST_RIG_HOST, TEST_RIG_PORT
 RIG = ["--host", TEST_RIG_HOST, "--port", str(TEST_RIG_PORT)]
 
 
+@pytest.mark.slow  # half a minute or more: CI runs it in `make test-slow`
 def test_calibrate_both_cameras_to_the_issue_targets(rig, tmp_path, capsys):
     eih_file, fix_file = tmp_path / "cal" / "eih.json", tmp_path / "cal" / "fixed.json"
     assert main(["calibrate", "eye-in-hand", "--poses", "10", "--out", str(eih_file), *RIG]) == 0

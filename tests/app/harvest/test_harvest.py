@@ -118,6 +118,7 @@ def test_unknown_or_untrained_methods_named(tmp_path):
         load_localisers(["adaboost"], tmp_path)
 
 
+@pytest.mark.slow  # half a minute or more: CI runs it in `make test-slow`
 def test_trial_command_end_to_end(tmp_path, capsys):
     out = tmp_path / "trial.json"
     args = ["trial", "--positions", "1", "--attempts", "1", "--methods", "analytical"]

@@ -62,6 +62,7 @@ def problems_with(client, text):
     return h["status"] == "degraded" and [p for p in h["problems"] if text in p]
 
 
+@pytest.mark.slow  # half a minute or more: CI runs it in `make test-slow`
 def test_a_failing_recorder_or_telemetry_thread_degrades_health_until_it_recovers(
     rig, tmp_path, monkeypatch
 ):

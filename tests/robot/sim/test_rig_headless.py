@@ -37,6 +37,7 @@ def _wait_for_hello(channel: RigChannel, proc: subprocess.Popen, timeout: float)
     pytest.fail(f"pickpoint sim did not answer within {timeout:.0f} s")
 
 
+@pytest.mark.slow  # half a minute or more: CI runs it in `make test-slow`
 def test_sim_by_itself_without_a_display_serves_camera_frames(tmp_path):
     host, port = "127.0.0.91", 1391
     log_path = tmp_path / "sim.log"
