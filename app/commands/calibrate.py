@@ -45,6 +45,7 @@ def run(args: argparse.Namespace) -> int:
     from app.experiments.calibration import run_eye_in_hand, run_fixed
     from robot.calibration.handeye import CalibrationError
     from robot.calibration.record import CalibrationFileError, latest_records, load_record
+    from robot.safety.limits import LimitError
     from robot.sim.process import sim_rig
     from robot.sim.scenario import ScenarioError
 
@@ -86,7 +87,7 @@ def run(args: argparse.Namespace) -> int:
                     record, truth = run_fixed(
                         rig, eih, placements=args.placements, views=args.views, progress=progress
                     )
-        except (ScenarioError, CalibrationError) as e:
+        except (ScenarioError, CalibrationError, LimitError) as e:  # LimitError: a move refused
             print(f"pickpoint calibrate: {e}")
             return 2
     path = record.save(args.out)

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from app.harvest.layout import CellLayout
 from localisation import geometry as g
 from robot.calibration.board import DEFAULT_BOARD, board_facing
 from robot.calibration.handeye import CalibrationError
@@ -26,6 +27,7 @@ from robot.calibration.routine import (
     calibrate_fixed,
 )
 from robot.cell import Cell
+from robot.safety.guarded import GuardedArm
 from robot.sim.client import Mocap
 from robot.sim.process import SimRig
 
@@ -93,9 +95,10 @@ def run_eye_in_hand(
     rig.channel.place_board(board_facing(EIH_BOARD_CENTRE, EIH_BOARD_FACING))
     try:
         with Cell.simulated(rig, nominal) as cell:
-            _view_board(cell, EIH_BOARD_CENTRE)
+            arm = CellLayout.from_scenario(rig.scenario).guard(cell.arm)
+            _view_board(cell, arm, EIH_BOARD_CENTRE)
             result, samples = calibrate_eye_in_hand(
-                cell.arm,
+                arm,
                 cell.cameras["eih"],
                 cell.kinematics,
                 nominal.T_flange_eih,
@@ -147,7 +150,7 @@ def run_fixed(
     try:
         with Cell.simulated(rig, cal) as cell:
             sol, done = calibrate_fixed(
-                cell.arm,
+                CellLayout.from_scenario(rig.scenario).guard(cell.arm),
                 cell.cameras["eih"],
                 cell.cameras["fix"],
                 cell.kinematics,
@@ -190,7 +193,7 @@ def run_fixed(
     return record, truth
 
 
-def _view_board(cell: Cell, centre: np.ndarray) -> None:
+def _view_board(cell: Cell, arm: GuardedArm, centre: np.ndarray) -> None:
     """Bring the arm camera to look at where the board was put (the operator's hint)."""
     from robot.planning.viewpoints import plan_viewpoint
 
@@ -198,12 +201,12 @@ def _view_board(cell: Cell, centre: np.ndarray) -> None:
         cell.kinematics,
         centre,
         cell.calibration.T_flange_eih,
-        cell.arm.state().q,
+        arm.state().q,
         distance=0.4,
         elevations=(20.0, 10.0, 30.0),
         rolls=(0.0, 90.0, -90.0),
     )
-    cell.arm.move_joints(vp.q)
+    arm.move_joints(vp.q)
 
 
 def _board_json() -> dict:

@@ -11,10 +11,12 @@ import pytest
 
 from app.cli import main
 from localisation import geometry as g
+from robot.arm.franky import FrankyArm
 from robot.calibration.board import BoardNotFound
 from robot.calibration.record import load_calibration, load_record
 from robot.calibration.routine import locate_board
 from robot.cell import Cell
+from robot.safety.keepout import KeepOut, KeepOutError
 from robot.sim.client import Mocap
 from tests.fixtures.rig import TEST_RIG_HOST, TEST_RIG_PORT
 
@@ -71,3 +73,24 @@ def test_board_out_of_view_is_a_clear_error(rig):
     rig.channel.place_board(None)
     with Cell.simulated(rig) as cell, pytest.raises(BoardNotFound, match="board not found"):
         locate_board(cell.arm, cell.cameras["eih"], cell.kinematics, np.eye(4))
+
+
+def test_calibration_moves_pass_the_guard(rig, tmp_path, monkeypatch, capsys):
+    """The first move (to view the board) goes through the guard: refused there, it is never
+    commanded and the calibration ends saying why."""
+    commanded = []
+    real_move = FrankyArm.move_joints
+
+    def refuse(self, q0, q1):
+        raise KeepOutError("the view crosses a keep-out zone (test)")
+
+    def move(self, q, **kw):
+        commanded.append(np.array(q))
+        return real_move(self, q, **kw)
+
+    monkeypatch.setattr(KeepOut, "check_joint_path", refuse)
+    monkeypatch.setattr(FrankyArm, "move_joints", move)
+    out = tmp_path / "eih.json"
+    assert main(["calibrate", "eye-in-hand", "--poses", "10", "--out", str(out), *RIG]) == 2
+    assert "keep-out zone (test)" in capsys.readouterr().out
+    assert commanded == [] and not out.exists()
