@@ -200,10 +200,12 @@ def test_the_cells_routes_never_fail_with_5xx_on_the_simulated_rig(cell_service)
     jobs = {"started": 0}
 
     def at_most_two_jobs(case):
-        """Give two job requests a method the cell has, so that the links are followed."""
+        """Give two job requests a method the cell has, so that the links are followed; only
+        those the operator sends (a viewer's gets its 403, and two of them left no 202)."""
         body = case.body
         is_job = case.method.upper() == "POST" and case.path.endswith("/harvest/jobs")
-        if is_job and isinstance(body, dict) and jobs["started"] < 2:
+        as_operator = roles[requests.count % len(roles)] == "operator"  # as stateful() sends
+        if is_job and as_operator and isinstance(body, dict) and jobs["started"] < 2:
             case.body = {"method": "analytical", "fruits": None}  # all it sees
             jobs["started"] += 1
 
