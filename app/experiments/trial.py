@@ -154,6 +154,7 @@ def _attempt(
     way in brushes another fruit) to pick the others first."""
     fruits_before = {f["id"]: f for f in mocap.fruits()}
     before = fruits_before[fruit_id]
+    planned_s = ctl.arm.planning_s
     tries = ctl.pick(target, method, may_defer=may_defer)
     if tries[-1].outcome is Outcome.DEFERRED:
         return None
@@ -189,6 +190,8 @@ def _attempt(
         "detail": final.detail,
         "knocked_off": knocked,  # other fruit whose stems broke during the attempt
         "contacts": contacts,  # robot–world pairs that touched, with their class
+        # the guard's planning of detours round what a straight joint move would touch
+        "detour_planning_ms": (ctl.arm.planning_s - planned_s) * 1e3,
     }
 
 

@@ -135,5 +135,6 @@ def test_trial_command_end_to_end(tmp_path, capsys):
     assert rec["outcome"] in {o.value for o in Outcome}, rec
     assert m["successes"] == int(rec["success"]) and m["success_rate"] == m["successes"]
     assert all(e < 20 for e in rec["localisation_error_mm"]), rec
+    assert 0.0 <= rec["detour_planning_ms"] < 2000.0, rec  # the guard's detours: ≤ 1 s each
     assert (tmp_path / "trial.png").stat().st_size > 10_000
     assert f"| analytical | {m['successes']}/1" in (tmp_path / "t.md").read_text()
