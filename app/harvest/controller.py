@@ -48,8 +48,6 @@ from robot.arm.base import MotionStopped
 from robot.cell import Cell
 from robot.gripper.base import GripperStopped
 from robot.kinematics import Q_PARK
-from robot.safety.guarded import GuardedArm
-from robot.safety.keepout import KeepOut
 from robot.safety.limits import LimitError
 
 log = logging.getLogger(__name__)
@@ -73,7 +71,7 @@ class HarvestController:
         self.cell, self.detector, self.localisers = cell, detector, localisers
         self.layout, self.config = layout, config or HarvestConfig()
         self.latch = cell.latch
-        self.arm = GuardedArm(cell.arm, KeepOut(layout.keep_out, cell.kinematics))
+        self.arm = layout.guard(cell.arm)
         self.gripper = cell.gripper
         self.on_event = on_event or (lambda kind, data: None)
         self._state = State.IDLE

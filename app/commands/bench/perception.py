@@ -80,14 +80,11 @@ def capture_frames(rig: SimRig, *, views: int = 3) -> dict[str, list[dict]]:
     from localisation.pipeline import perceive
     from robot.cell import Cell
     from robot.kinematics import Q_HOME
-    from robot.safety.guarded import GuardedArm
-    from robot.safety.keepout import KeepOut
 
     detector = default_detector()
     with Cell.simulated(rig) as cell:
         home = cell.capture(fresh=True)
-        keepout = KeepOut(CellLayout.from_scenario(rig.scenario).keep_out, cell.kinematics)
-        arm = GuardedArm(cell.arm, keepout)
+        arm = CellLayout.from_scenario(rig.scenario).guard(cell.arm)
         seen = []
         for fruit in perceive({"fix": home["fix"], "eih": None}, detector).fruits[:views]:
             s = fruit.fix.surface
