@@ -39,12 +39,12 @@ test: $(STAMP)
 	$(BIN)/deptry tests --exclude '^$$' --ignore DEP002,DEP004 --known-first-party tests \
 		--known-first-party app --known-first-party robot --known-first-party localisation \
 		--per-rule-ignores DEP001=pickpoint_client  # the client a test generates
-	MUJOCO_GL=egl $(BIN)/python -m pytest -q -m "not slow"
+	MUJOCO_GL=egl $(BIN)/python -m pytest -q -m "not slow" --durations=25
 
 # The long runs that break the cell on purpose (schemathesis with hundreds of examples per
 # operation, ...): CI runs them after `make test`.
 test-slow: $(STAMP)
-	MUJOCO_GL=egl $(BIN)/python -m pytest -q -m slow
+	MUJOCO_GL=egl $(BIN)/python -m pytest -q -m slow --durations=15
 
 # The lower bounds of pyproject.toml: the lowest versions that resolve, in a venv of their own,
 # through the tests that need no rig (scripts/lowest-bounds.sh; CI runs it last).

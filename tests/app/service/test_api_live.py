@@ -8,8 +8,10 @@ shared rig or a developer's.
 from __future__ import annotations
 
 import json
+import shutil
 import threading
 import time
+from pathlib import Path
 
 import cv2
 import httpx2 as httpx
@@ -32,6 +34,7 @@ from app.service.main import create_app
 from tests.fixtures.service import free_port, make_settings
 
 RIG_HOST, RIG_PORT = "127.0.0.88", 1388
+CALIBRATION = Path(__file__).parents[3] / "calibration"  # the default cell's, as committed
 
 
 @pytest.fixture(scope="module")
@@ -45,11 +48,12 @@ def rig(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def service(rig, tmp_path_factory):
-    """``(url, app)`` of a live service on the rig, once perception has finished a cycle."""
+    """``(url, app)`` of a live service on the rig, once perception has finished a cycle: a
+    calibrated cell, as a user's is after ``pickpoint calibrate`` (the repo's calibration/)."""
     port = free_port()
-    s = make_settings(
-        tmp_path_factory.mktemp("live"), rig="sim", rig_host=RIG_HOST, rig_port=RIG_PORT, port=port
-    )
+    tmp = tmp_path_factory.mktemp("live")
+    shutil.copytree(CALIBRATION, tmp / "calibration")
+    s = make_settings(tmp, rig="sim", rig_host=RIG_HOST, rig_port=RIG_PORT, port=port)
     app = create_app(s)
     server = uvicorn.Server(uvicorn.Config(app, port=port, log_level="warning"))
     thread = threading.Thread(target=server.run, daemon=True)
@@ -97,7 +101,7 @@ def test_health_and_state_show_the_robot_and_both_cameras(base):
     assert {"detect_fix", "surface_eih", "associate", "localise"} <= perception["timings_ms"].keys()
     assert state["telemetry_hz"] > 15
     calibration = get(base, "/calibration").json()
-    assert calibration["source"].startswith("scenario nominal")
+    assert "eih.json" in calibration["source"] and "fixed.json" in calibration["source"]
     assert np.asarray(calibration["T_base_fix"]).shape == (4, 4)
 
 
@@ -208,9 +212,9 @@ def test_a_harvest_job_picks_a_fruit_and_its_attempt_is_recorded(service, rig):
     fruits = get(base, "/fruits").json()["fruits"]
     seen = [f for f in fruits if f["c_fix"] is not None]
     fid = min(seen, key=lambda f: np.linalg.norm(np.subtract(f["c_fix"], truth)))["id"]
-    # sphere_fit: the trial's most reliable method (this cell is uncalibrated: analytical's G is
-    # about 11 mm off here, more than the open hand's 5 mm to spare either side of the fruit,
-    # and it missed this fruit in a CI run on a loaded machine)
+    # sphere_fit: the trial's most reliable method. (Uncalibrated, analytical's G was about 11 mm
+    # off, more than the open hand's 5 mm to spare either side, and sphere_fit's knocked this
+    # fruit off in a CI run: the test now runs the calibrated cell a user runs.)
     r = httpx.post(base + "/api/v1/harvest/jobs", json={"method": "sphere_fit", "fruits": [fid]})
     assert r.status_code == 202, r.text
     job = _wait_job(base, r.json()["id"])
@@ -218,7 +222,7 @@ def test_a_harvest_job_picks_a_fruit_and_its_attempt_is_recorded(service, rig):
     assert job["attempts"][-1]["outcome"] == "picked", [
         (a["outcome"], a["detail"].get("why")) for a in job["attempts"]
     ]
-    assert job["attempts"][-1]["error_mm"] < 10  # vs the mocap centre: uncalibrated
+    assert job["attempts"][-1]["error_mm"] < 5  # vs the mocap centre
     busy = httpx.post(base + "/api/v1/harvest/jobs", json={"method": "magic"})
     assert busy.status_code == 422 and "unknown method" in busy.text
     csv_text = get(base, "/harvests", params={"format": "csv"}).text
