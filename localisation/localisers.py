@@ -78,13 +78,18 @@ class BatchResult:
     method: str
     g: np.ndarray  # (N, 3) metres, base frame; NaN in the rows not located
     reasons: dict[int, str]  # row → why it was not located
+    # (N, 3, 3) m², base frame, NaN in the rows without one; None: the method gives none
+    covariance: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.g)
 
     def __getitem__(self, i: int) -> Result:
         why = self.reasons.get(i)
-        return Located(self.g[i], self.method) if why is None else NotLocated(why, self.method)
+        if why is not None:
+            return NotLocated(why, self.method)
+        cov = None if self.covariance is None else self.covariance[i]
+        return Located(self.g[i], self.method, None if cov is None or np.isnan(cov).any() else cov)
 
     def results(self) -> list[Result]:
         return [self[i] for i in range(len(self))]
@@ -122,14 +127,19 @@ def batch_result(
     if suspects is None:
         suspects = np.ones(n, dtype=bool)
     reasons = {int(i): not_finite for i in np.flatnonzero(~suspects & ~np.isfinite(g).all(axis=1))}
+    cov = None
     for i in np.flatnonzero(suspects).tolist():
         r = localiser.locate(batch.row(i))
         if isinstance(r, Located):
             g[i] = r.g
+            if r.covariance is not None:
+                if cov is None:
+                    cov = np.full((n, 3, 3), np.nan)
+                cov[i] = r.covariance
         else:
             reasons[i] = r.reason
     g[list(reasons)] = np.nan
-    return BatchResult(localiser.name, g, dict(sorted(reasons.items())))
+    return BatchResult(localiser.name, g, dict(sorted(reasons.items())), cov)
 
 
 class GeometricLocaliser:

@@ -99,3 +99,19 @@ def inside_95(error: np.ndarray, covariance: np.ndarray) -> bool:
 def sd_mm(covariance: np.ndarray) -> float:
     """The region's largest standard deviation, mm (its longest semi-axis over √χ²)."""
     return 1e3 * math.sqrt(max(float(np.linalg.eigvalsh(covariance).max()), 0.0))
+
+
+def region_95(covariance: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The 95 % region's ellipsoid: ``(semi_axes (3,) m, longest first, axes (3, 3))``, the
+    columns of ``axes`` the unit directions (a right-handed rotation) of the semi-axes."""
+    lam, vec = np.linalg.eigh(np.asarray(covariance, dtype=np.float64))
+    order = np.argsort(lam)[::-1]
+    lam, vec = lam[order], vec[:, order]
+    if np.linalg.det(vec) < 0:
+        vec[:, 2] = -vec[:, 2]
+    return np.sqrt(CHI2_3_95 * np.maximum(lam, 0.0)), vec
+
+
+def reach_95(covariance: np.ndarray) -> float:
+    """The 95 % region's longest semi-axis, m: how far off G the true centre may lie."""
+    return float(region_95(covariance)[0][0])

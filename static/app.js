@@ -166,7 +166,9 @@ function renderFruits() {
   if (thead.innerHTML !== head) thead.innerHTML = head;
   $("fruits").tBodies[0].innerHTML = fruits.map((f) => `<tr data-fruit-id="${f.id}"><td>#${f.id}</td><td>${mm(f.c_fix)}</td><td>${mm(f.c_eih)}</td>${methods.map((m) => {
     const e = (f.estimates || {})[m];
-    return e && e.g ? `<td>${mm(e.g)}</td>` : `<td class="muted" title="${esc(e ? e.error : "not run")}">–</td>`;
+    if (!(e && e.g)) return `<td class="muted" title="${esc(e ? e.error : "not run")}">–</td>`;
+    const reach = e.reach_95_mm == null ? "" : ` <span class="muted" title="95 % region's longest semi-axis, mm">±${e.reach_95_mm.toFixed(1)}</span>`;
+    return `<td>${mm(e.g)}${reach}</td>`;
   }).join("")}<td>${spread(f) ?? "–"}</td></tr>`).join("");
   const sel = $("fruit"), keep = sel.value;
   const ids = fruits.filter((f) => f.c_fix).map((f) => f.id);

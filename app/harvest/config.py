@@ -39,5 +39,9 @@ class HarvestConfig:
     radius: float = DEFAULT_RADIUS
     observe: str = "approach"  # first view: "approach" (on the grasp axis) or "above"
     max_views: int = 3  # views an attempt looks from before it gives the target up as unseen
+    # a G whose 95 % region reaches further than this (the open hand's margin either side of
+    # the fruit) gets another view; one still further after every view is not attempted
+    reach_another_view: float = 0.005  # m
+    reach_refused: float = 0.010  # m
     max_width_ratio: float = 1.08  # a grasp wider than this × the nominal diameter holds more
     defer_brushing: bool = True  # a fruit whose way in brushes another waits for the others

@@ -28,7 +28,7 @@ import numpy as np
 
 from app.harvest.layout import CellLayout
 from app.harvest.operator import OperatorCommands
-from app.harvest.phases import AttemptPhases, HarvestConfig
+from app.harvest.phases import AttemptPhases, HarvestConfig, reach_of
 from app.harvest.states import (
     ALWAYS_ALLOWED,
     RETRYABLE,
@@ -283,13 +283,14 @@ class HarvestController:
         phases, plan, unexpected = self.phases, None, None
         phases.mark = mark  # (place marks the carry)
         try:
-            fruit, a.extra["views"] = phases.look(target, method, side_view, mark)
+            fruit, result, a.extra["views"] = phases.look(target, method, side_view, mark)
             self._set(State.LOCALISING)
-            result = self.localisers[method].locate(fruit.observation)
             if isinstance(result, NotLocated):
                 raise Abort(Outcome.NOT_LOCATED, result.reason)
             G = np.asarray(result.g)
             a.g = G.tolist()
+            if (reach := reach_of(result)) is not None:
+                a.extra["reach_95_mm"] = round(reach * 1e3, 2)
             self._set(State.PLANNING)
             plan = phases.plan(G, rough_centre(fruit.eih.surface, self.config.radius))
             mark("plan")  # (with the localisation)

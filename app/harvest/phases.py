@@ -13,7 +13,7 @@ raises :class:`Abort` with the attempt's outcome.
 from __future__ import annotations
 
 import logging
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from concurrent.futures import Future, ThreadPoolExecutor
 
 import numpy as np
@@ -28,10 +28,11 @@ from app.harvest.world import Sightings, attempt_world
 from localisation import geometry as g
 from localisation.association import rough_centre
 from localisation.detection.base import Detector
-from localisation.localisers import Localiser
+from localisation.localisers import Localiser, Located, Result
 from localisation.obstacles import Obstacles
 from localisation.pipeline import FruitEstimate, perceive
 from localisation.types import RGBDFrame
+from localisation.uncertainty import reach_95
 from robot.cell import Cell
 from robot.gripper.base import HOLDING_MIN_WIDTH, Gripper
 from robot.kinematics import FR3Kinematics
@@ -44,6 +45,14 @@ from robot.safety.world_model import WorldModel
 log = logging.getLogger(__name__)
 
 TREE_FRAME_MOVED = 0.05  # rad: an arm moved this far since the frame at the bin was taken
+
+
+def reach_of(result: Result) -> float | None:
+    """How far off (m) a located G's true centre may be (its 95 % region's longest
+    semi-axis); None for a method that gives no covariance, or no G."""
+    if isinstance(result, Located) and result.covariance is not None:
+        return reach_95(result.covariance)
+    return None
 
 
 class AttemptPhases(Recovery):
@@ -96,12 +105,49 @@ class AttemptPhases(Recovery):
 
     def look(
         self, target: np.ndarray, method: str, side_view: bool, mark: Callable[[str], None]
-    ) -> tuple[FruitEstimate, int]:
-        """Observe and perceive until the arm camera sees the target: from each of
-        :func:`observation_views` in turn (up to ``config.max_views``); returns the fruit and
-        the views it took. ``mark(phase)`` adds the robot time since the last mark to a
-        phase."""
+    ) -> tuple[FruitEstimate, Result, int]:
+        """Observe, perceive and locate until the arm camera sees the target and ``method``
+        locates it surely enough: from each of :func:`observation_views` in turn (up to
+        ``config.max_views``). Returns the fruit, its G (or why not) and the views it took.
+
+        A G whose 95 % region reaches further than ``config.reach_another_view`` (the open
+        hand's margin either side of the fruit) is looked at again from the next view; after
+        the last, the surest G seen is the one returned. ``mark(phase)`` adds the robot time
+        since the last mark to a phase."""
+        unsure: tuple[float, FruitEstimate, Result, int, tuple[float, float] | None] | None = None
+        taken = 0
+        for fruit, n in self._sightings(target, method, side_view, mark):
+            taken = n
+            result = self.localisers[method].locate(fruit.observation)
+            reach = reach_of(result)
+            if reach is None or reach <= self.config.reach_another_view:
+                return fruit, result, n
+            log.info(
+                "view %d: %s's G may be %.1f mm off (95 %%): looking again",
+                n,
+                method,
+                reach * 1e3,
+            )
+            if unsure is None or reach < unsure[0]:
+                unsure = (reach, fruit, result, n, self.view_approach)
+        assert unsure is not None  # (_sightings raises when it saw the target from no view)
+        reach, fruit, result, n, self.view_approach = unsure  # (the grasp axis of that view)
+        if reach > self.config.reach_refused:
+            raise Abort(
+                Outcome.NOT_LOCATED,
+                f"{method}'s G may be {reach * 1e3:.1f} mm off (95 %) from every view: "
+                f"over the {self.config.reach_refused * 1e3:.0f} mm an attempt may risk",
+            )
+        log.info("the surest G of the views is view %d's (%.1f mm, 95 %%)", n, reach * 1e3)
+        return fruit, result, taken
+
+    def _sightings(
+        self, target: np.ndarray, method: str, side_view: bool, mark: Callable[[str], None]
+    ) -> Iterator[tuple[FruitEstimate, int]]:
+        """The target as the arm camera sees it from each view that reaches it, with the view's
+        number (1-based); raises (unseen, unreachable) when no view has seen it by the end."""
         views, self.target = self._views(target, side_view), target
+        seen_any = False
         pre, self.next_view = self.next_view, None  # (planned during the last carry)
         if pre is not None and (side_view or not np.allclose(pre[0], target)):
             pre = None  # planned for another fruit than the one picked now
@@ -132,8 +178,10 @@ class AttemptPhases(Recovery):
                 continue
             finally:
                 mark("perceive")
-            return fruit, n + 1
-        raise unseen or Abort(Outcome.UNREACHABLE, "no observation pose reaches the target")
+            seen_any = True
+            yield fruit, n + 1
+        if not seen_any:
+            raise unseen or Abort(Outcome.UNREACHABLE, "no observation pose reaches the target")
 
     def _views(self, target: np.ndarray, side_view: bool) -> list[Callable]:
         cal = self.cell.calibration

@@ -27,6 +27,7 @@ from localisation.localisers import Localiser, Located, Result
 from localisation.observation import DEFAULT_RADIUS
 from localisation.pipeline import CameraSight, FruitEstimate, Perception, perceive
 from localisation.types import Detection, RGBDFrame
+from localisation.uncertainty import reach_95
 from robot.arm.base import ArmError
 from robot.cameras import CameraError
 
@@ -37,13 +38,28 @@ RATE_WINDOW_S = 5.0
 
 
 def estimate_view(result: Result) -> dict:
-    """A localiser's result as the API shows it: ``{"g": [x, y, z]}`` or ``{"error": why}``."""
-    return {"g": result.g.tolist()} if isinstance(result, Located) else {"error": result.reason}
+    """A localiser's result as the API shows it: ``{"g": [x, y, z]}`` or ``{"error": why}``;
+    a G with a covariance also has it (``covariance_mm2``) and its 95 % region's semi-axes."""
+    if not isinstance(result, Located):
+        return {"error": result.reason}
+    return {"g": result.g.tolist(), **uncertainty_view(result.covariance)}
+
+
+def uncertainty_view(covariance: np.ndarray | None) -> dict:
+    """``{"covariance_mm2": 3×3, "reach_95_mm": r}`` for a covariance (m²), ``{}`` for None:
+    ``reach_95_mm`` is the 95 % region's longest semi-axis."""
+    if covariance is None:
+        return {}
+    cov = np.asarray(covariance, dtype=np.float64)
+    return {
+        "covariance_mm2": np.round(cov * 1e6, 6).tolist(),
+        "reach_95_mm": round(reach_95(cov) * 1e3, 3),
+    }
 
 
 def fruit_view(k: int, fruit: FruitEstimate) -> dict:
     """One fruit as the API and telemetry show it: surface points (m, base frame), scores,
-    boxes (pixels) and per method either ``{"g": [x, y, z]}`` or ``{"error": reason}``."""
+    boxes (pixels) and per method :func:`estimate_view`'s G (with its uncertainty) or reason."""
 
     def sight(
         s: CameraSight | None,

@@ -12,6 +12,7 @@ Paths follow the transform tree, so a child moves with its parent::
     world/fruits/<id>/surface_{fix,eih} surface points C_fix, C_eih (base frame)
     world/fruits/<id>/cloud_{fix,eih}   the fruit's partial point clouds
     world/fruits/<id>/G/<method>        the picking point per localisation method
+    world/fruits/<id>/G/<method>/region_95   its 95 % region, where the method gives one
     world/fruits/<id>/truth             the simulator's motion-capture centre (sim only)
     world/fruits/<id>/label             the fruit's id, as a text label
     world/gripper/pregrasp, grasp, tcp  planned pre-grasp and grasp poses; the current TCP
@@ -91,6 +92,11 @@ def fruit_cloud(fruit_id: int, key: str) -> str:
 
 def fruit_g(fruit_id: int, method: str) -> str:
     return f"{fruit(fruit_id)}/G/{method}"
+
+
+def fruit_g_region(fruit_id: int, method: str) -> str:
+    """The 95 % region (an ellipsoid) of a method's G."""
+    return f"{fruit_g(fruit_id, method)}/region_95"
 
 
 def fruit_truth(fruit_id: int) -> str:

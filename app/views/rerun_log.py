@@ -27,6 +27,7 @@ import numpy as np
 
 from app.views import names as N
 from app.views.snapshot import CameraView, FruitView
+from localisation.geometry import matrix_to_quat
 
 if TYPE_CHECKING:  # imported where it runs
     import rerun.blueprint as rrb
@@ -232,6 +233,22 @@ class Recorder:
                 paths.add(path)
                 colour = N.method_colour(m, methods)
                 self.rec.log(path, rr.Points3D([g], radii=0.005, colors=[colour], labels=[m]))
+                region = f.region_95(m)
+                if region is not None:
+                    path = N.fruit_g_region(f.id, m)
+                    paths.add(path)
+                    half, axes = region
+                    self.rec.log(
+                        path,
+                        rr.Ellipsoids3D(
+                            centers=[g],
+                            half_sizes=[half],
+                            quaternions=[rr.Quaternion(xyzw=np.roll(matrix_to_quat(axes), -1))],
+                            colors=[colour],
+                            fill_mode="MajorWireframe",
+                            labels=[f"{m} 95 % ({half[0] * 1e3:.1f} mm)"],
+                        ),
+                    )
             for gone in self._g_paths.get(f.id, set()) - paths:
                 self.rec.log(gone, rr.Clear(recursive=False))
             self._g_paths[f.id] = paths

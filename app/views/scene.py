@@ -24,6 +24,7 @@ from app.service.perception import PerceptionSnapshot, RateMeter
 from app.service.supervisor import ErrorLog, Supervised
 from app.views import names as N
 from app.views.snapshot import SceneSources, cameras_of, fruits_of, match_truth
+from localisation.geometry import matrix_to_quat
 from robot.visual import arm_poses
 
 if TYPE_CHECKING:  # pinocchio: the scene is given its kinematics
@@ -252,6 +253,14 @@ class Scene3D:
                     {"radius": 0.005, "color": colour, "position": g},
                     {"position": g},
                 )
+                region = f.region_95(m)
+                if region is not None:  # a unit sphere scaled to the semi-axes
+                    at = {"position": g, "wxyz": matrix_to_quat(region[1]), "scale": region[0]}
+                    wanted[N.fruit_g_region(f.id, m)] = (
+                        s.add_icosphere,
+                        {"radius": 1.0, "color": colour, "wireframe": True, **at},
+                        at,
+                    )
             if f.id in truth:
                 t = truth[f.id]
                 wanted[N.fruit_truth(f.id)] = (
@@ -277,8 +286,9 @@ class Scene3D:
     ) -> None:
         """Update the fruit's nodes that exist, add the new ones, and remove those no longer
         wanted (e.g. a method that stopped locating it)."""
-        for path in [p for p in nodes if p != "frame" and p not in wanted]:
-            nodes.pop(path).remove()
+        gone = [p for p in nodes if p != "frame" and p not in wanted]
+        for path in sorted(gone, key=len, reverse=True):  # a child before its parent, which
+            nodes.pop(path).remove()  # takes its children with it
         for path, (add, kwargs, update) in wanted.items():
             handle = nodes.get(path)
             if handle is None:

@@ -1,6 +1,6 @@
 """What the 3D scene and the recording show, taken out of a perception snapshot as plain arrays
 (metres, base frame): the cameras (pose, intrinsics, images, boxes) and the fruits (surface
-points, clouds, G per method), and the simulator's truth matched to them.
+points, clouds, G per method and its 95 % region), and the simulator's truth matched to them.
 
 Both :mod:`app.views.scene` (viser) and :mod:`app.views.rerun_log` (rerun) read these, so the two
 show the same thing.
@@ -19,6 +19,7 @@ import numpy as np
 
 from localisation.localisers import Located
 from localisation.types import Intrinsics
+from localisation.uncertainty import region_95
 
 if TYPE_CHECKING:  # for annotations: the perception loop's module loads the detector
     from app.service.perception import PerceptionSnapshot
@@ -46,6 +47,13 @@ class FruitView:
     surface: dict[str, np.ndarray] = field(default_factory=dict)  # camera key → C (3,)
     clouds: dict[str, np.ndarray] = field(default_factory=dict)  # camera key → (N, 3)
     g: dict[str, np.ndarray] = field(default_factory=dict)  # method → G (3,)
+    # method → G's covariance (3, 3) m², for the methods that give one
+    covariance: dict[str, np.ndarray] = field(default_factory=dict)
+
+    def region_95(self, method: str) -> tuple[np.ndarray, np.ndarray] | None:
+        """The 95 % region of ``method``'s G: ``(semi_axes (3,) m, axes (3, 3))``, or None."""
+        cov = self.covariance.get(method)
+        return None if cov is None else region_95(cov)
 
     @property
     def centre(self) -> np.ndarray | None:
@@ -91,12 +99,10 @@ def fruits_of(snap: PerceptionSnapshot) -> list[FruitView]:
             cloud = getattr(s, "cloud_base", None)
             if cloud is not None and len(cloud):
                 clouds[key] = np.asarray(cloud, dtype=np.float64).reshape(-1, 3)
-        g = {
-            name: np.asarray(r.g, dtype=np.float64)
-            for name, r in f.estimates.items()
-            if isinstance(r, Located)
-        }
-        out.append(FruitView(k, surface, clouds, g))
+        located = {name: r for name, r in f.estimates.items() if isinstance(r, Located)}
+        g = {name: np.asarray(r.g, dtype=np.float64) for name, r in located.items()}
+        cov = {name: r.covariance for name, r in located.items() if r.covariance is not None}
+        out.append(FruitView(k, surface, clouds, g, cov))
     return out
 
 

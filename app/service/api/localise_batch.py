@@ -34,7 +34,7 @@ from app.service.api.schemas import (
     MethodName,
     ObservationIn,
 )
-from app.service.perception import estimate_view
+from app.service.perception import estimate_view, uncertainty_view
 from localisation.batch import FIELDS, POSES, ObservationBatch, empty_batch
 from localisation.localisers import BatchResult, locate_batch
 from localisation.observation import CAMERAS, DEFAULT_RADIUS, Observation
@@ -92,6 +92,10 @@ def answer(
 def _views(result: BatchResult) -> list[dict]:
     """Each row as :func:`~app.service.perception.estimate_view` shows a result."""
     views: list[dict] = [{"g": g} for g in result.g.tolist()]
+    if result.covariance is not None:
+        for i, cov in enumerate(result.covariance):
+            if not np.isnan(cov).any():
+                views[i].update(uncertainty_view(cov))
     for i, why in result.reasons.items():
         views[i] = {"error": why}
     return views

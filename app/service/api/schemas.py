@@ -124,6 +124,12 @@ class State(BaseModel):
 
 class G(BaseModel):
     g: list[float] = Field(description="picking point, m, base frame")
+    covariance_mm2: list[list[float]] | None = Field(
+        None, description="G's 3×3 covariance, mm², base frame (methods that give one)"
+    )
+    reach_95_mm: float | None = Field(
+        None, description="the 95 % region's longest semi-axis: how far off the centre may be"
+    )
 
 
 class Failed(BaseModel):

@@ -32,7 +32,16 @@ def as_json(o: Observation) -> dict:
 
 def expected(localiser, o: Observation) -> dict:
     r = localiser.locate(o)
-    return {"g": r.g.tolist()} if isinstance(r, Located) else {"error": r.reason}
+    if not isinstance(r, Located):
+        return {"error": r.reason}
+    if r.covariance is None:
+        return {"g": r.g.tolist()}
+    longest = np.sqrt(7.814727903251178 * np.linalg.eigvalsh(r.covariance).max())  # χ²₃(95 %)
+    return {
+        "g": r.g.tolist(),
+        "covariance_mm2": np.round(r.covariance * 1e6, 6).tolist(),
+        "reach_95_mm": round(float(longest) * 1e3, 3),
+    }
 
 
 @pytest.fixture(scope="module")
@@ -55,6 +64,22 @@ def test_geometric_results_equal_direct_calls(client, method):
     want = [expected(GEOMETRIC[method](), o) for o in observations]
     assert body["results"] == want  # JSON carries float64 exactly
     assert all("g" in x for x in body["results"])
+
+
+@pytest.mark.parametrize("n", [1, 2, 5])  # one by one (up to two), and as a batch
+def test_shape_fit_gives_each_g_its_covariance_and_95_percent_reach(client, n):
+    rng = np.random.default_rng(11)
+    observations = [random_observation(rng, clouds=True) for _ in range(n)]
+    r = client.post(
+        URL, json={"method": "shape_fit", "observations": [as_json(o) for o in observations]}
+    )
+    assert r.status_code == 200, r.text
+    for got in r.json()["results"]:
+        cov = np.asarray(got["covariance_mm2"])
+        assert cov.shape == (3, 3) and np.allclose(cov, cov.T)
+        assert np.linalg.eigvalsh(cov).min() > 0
+        # mm, not m: a G from 150 points a cloud is known to a millimetre or so, not to 1e-3 mm
+        assert 0.1 < got["reach_95_mm"] < 20
 
 
 def test_a_batch_of_100_with_an_unusable_observation_in_the_middle(client):

@@ -11,6 +11,7 @@ The rig runs on its own loopback address (127.0.0.89:1389), apart from every oth
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -163,7 +164,14 @@ def test_the_dashboard_shows_both_cameras_live_and_the_fruit(service, browser, s
     assert fruit_id is not None and text.startswith(f"#{fruit_id}")
     assert "," in text  # C_fix as x, y, z in mm
     header = d.find_element("css selector", "#fruits thead").text
-    assert "G sphere_fit" in header and "spread" in header
+    assert "G sphere_fit" in header and "G shape_fit" in header and "spread" in header
+    # shape_fit's G comes with how far off it may be: its 95 % region's longest semi-axis
+    rows = wait_for(
+        lambda: [t for _, t in d.execute_script(ROWS_JS, "#fruits", "fruitId") if "±" in t],
+        20,
+        "a G with its 95 % reach",
+    )
+    assert re.search(r"±\d+\.\d", rows[0]), rows[0]
     port = httpx.get(service[0] + "/api/v1/scene").json()["port"]
     assert d.find_element("id", "scene").get_attribute("src").endswith(f":{port}/")
     assert "ok" in d.find_element("id", "health").text

@@ -19,11 +19,11 @@ from robot.kinematics import FR3Kinematics
 from tests.fixtures import scene_fakes
 from tests.fixtures.recordings import contents, verify
 
-METHODS = ["analytical", "sphere_fit"]
+METHODS = ["analytical", "sphere_fit", "shape_fit"]
 
 
 def record_session(path: Path, *, close: bool = True) -> SessionRecording:
-    state = {"snap": scene_fakes.snapshot(1), "t": 0.0}
+    state = {"snap": scene_fakes.snapshot(1, METHODS), "t": 0.0}
     sources = SceneSources(
         robot=lambda: {"q": scene_fakes.Q + 0.1 * np.sin(state["t"]), "time_s": state["t"]},
         snapshot=lambda: state["snap"],
@@ -33,7 +33,7 @@ def record_session(path: Path, *, close: bool = True) -> SessionRecording:
     s = SessionRecording(Recorder(path), FR3Kinematics(), sources, image_hz=100, depth_hz=100)
     for i in range(5):
         state["t"] = 0.04 * (i + 1)
-        state["snap"] = scene_fakes.snapshot(i + 1, fruits=2 if i < 3 else 1)
+        state["snap"] = scene_fakes.snapshot(i + 1, METHODS, fruits=2 if i < 3 else 1)
         if i == 1:
             s.on_event("harvest.state", {"state": "planning"})
             T = np.eye(4).tolist()
@@ -87,10 +87,12 @@ def test_a_recorded_session_verifies_and_reads_back_with_every_path(tmp_path):
             N.fruit_cloud(f, "fix"),
             N.fruit_truth(f),
             *(N.fruit_g(f, m) for m in METHODS),
+            N.fruit_g_region(f, "shape_fit"),  # the one method with a covariance
         }
     missing = want - entities
     assert not missing, sorted(missing)
     assert N.fruit_g(0, "eye_in_hand") not in entities  # it did not locate the fruit
+    assert N.fruit_g_region(0, "sphere_fit") not in entities  # it gives no covariance
 
 
 def test_the_file_carries_the_blueprint_with_the_3d_and_both_camera_views(tmp_path):

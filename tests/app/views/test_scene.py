@@ -13,16 +13,17 @@ import pytest
 from app.views import names as N
 from app.views.scene import Scene3D
 from app.views.snapshot import SceneSources, TruthFeed
+from localisation.geometry import quat_to_matrix
 from robot.kinematics import FR3Kinematics
 from tests.fixtures import scene_fakes
 from tests.fixtures.viser_client import count_updates, scene_nodes
 
-METHODS = ["analytical", "sphere_fit"]
+METHODS = ["analytical", "sphere_fit", "shape_fit"]
 
 
 @pytest.fixture
 def scene():
-    state = {"snap": scene_fakes.snapshot(1), "q": scene_fakes.Q, "width": 0.03}
+    state = {"snap": scene_fakes.snapshot(1, METHODS), "q": scene_fakes.Q, "width": 0.03}
     sources = SceneSources(
         robot=lambda: {
             "q": state["q"],
@@ -69,6 +70,7 @@ def test_a_client_gets_every_node_of_the_scheme(scene):
             N.fruit_truth(f),
             N.fruit_label(f),
             *(N.fruit_g(f, m) for m in METHODS),
+            N.fruit_g_region(f, "shape_fit"),
         )
     missing = want - nodes.keys()
     assert not missing, sorted(missing)
@@ -76,6 +78,17 @@ def test_a_client_gets_every_node_of_the_scheme(scene):
     assert nodes[N.viser_name(N.fruit_cloud(0, "fix"))] == "PointCloudMessage"
     # a method that did not locate the fruit has no G node
     assert N.viser_name(N.fruit_g(0, "eye_in_hand")) not in nodes
+    assert N.viser_name(N.fruit_g_region(0, "sphere_fit")) not in nodes  # no covariance
+
+
+def test_a_g_with_a_covariance_is_drawn_with_its_95_percent_region(scene):
+    time.sleep(0.5)
+    node = scene._fruit_nodes[0][N.fruit_g_region(0, "shape_fit")]
+    # the semi-axes √χ²₃(95 %) × (2, 1, 0.5) mm, longest first, along x, y, z
+    assert np.allclose(node.scale, np.sqrt(7.8147) * np.array([2e-3, 1e-3, 0.5e-3]), rtol=1e-4)
+    R = quat_to_matrix(np.asarray(node.wxyz))
+    assert np.allclose(np.abs(R), np.eye(3), atol=1e-6)
+    assert np.allclose(node.position, scene._fruit_nodes[0][N.fruit_g(0, "shape_fit")].position)
 
 
 def test_the_robot_follows_the_joints(scene):
