@@ -1,12 +1,12 @@
 import numpy as np
 import pytest
 
-from localisation.learners import LEARNERS, LearnedLocaliser
+from localisation.learners import LearnedLocaliser
 from localisation.localisers import Located, NotLocated
-from tests.fixtures.observations import dataset, make_obs
+from tests.fixtures.observations import LEARNER_PARAMS, dataset, make_obs
 
 
-@pytest.mark.parametrize("name", LEARNERS)
+@pytest.mark.parametrize("name", LEARNER_PARAMS)
 def test_learners_fit_and_locate(name):
     train, g_train = dataset(80, 0)
     test, g_test = dataset(20, 1)

@@ -23,6 +23,7 @@ def test_the_cycle_is_timed_in_turn_and_side_by_side_with_every_stage():
     assert "sphere_fit" in out["methods"]
 
 
+@pytest.mark.slow  # CI runs it in `make test-slow`: the default suite must stay well under 15 min
 def test_the_baseline_runs_in_its_own_tree_interleaved_with_this_code(tmp_path):
     frames = {
         "views": [{cam: frame(cam) for cam in ("fix", "eih")}, {"fix": frame("fix"), "eih": None}]
@@ -41,6 +42,7 @@ def test_the_baseline_runs_in_its_own_tree_interleaved_with_this_code(tmp_path):
     assert (tmp_path / "perception.png").stat().st_size > 10_000
 
 
+@pytest.mark.slow  # CI runs it in `make test-slow`: the default suite must stay well under 15 min
 def test_a_child_that_cannot_start_is_an_error_that_says_where(tmp_path):
     frames = {"views": [{cam: frame(cam) for cam in ("fix", "eih")}]}
     with pytest.raises(RuntimeError, match="perception child"):

@@ -179,6 +179,7 @@ def test_the_dashboard_shows_both_cameras_live_and_the_fruit(service, browser, s
     snap(d, shots, "1-dashboard")
 
 
+@pytest.mark.slow  # half a minute or more: CI runs it in `make test-slow`
 def test_a_harvest_started_in_the_dashboard_shows_its_outcome_and_the_ui_keeps_up(
     service, rig, browser, shots
 ):
@@ -309,6 +310,7 @@ def test_a_viser_client_finds_the_live_scene(service, shots):
         d.quit()
 
 
+@pytest.mark.slow  # the harvest's record: with the test before it, in `make test-slow`
 def test_the_session_recording_verifies_and_holds_the_harvest(service, browser):
     from rerun.chunk import RrdReader
 
@@ -331,6 +333,7 @@ def test_the_session_recording_verifies_and_holds_the_harvest(service, browser):
     assert {N.camera_rgb("fix"), N.camera_rgb("eih"), N.camera_depth("fix"), N.TCP} <= entities
     assert {N.robot_link("link4"), N.PREGRASP, N.joint_series(3)} <= entities
     assert [e for e in entities if e.endswith("/G/sphere_fit")]
+    assert [e for e in entities if e.endswith("/G/shape_fit/region_95")]  # its uncertainty
     assert [e for e in entities if e.endswith("/truth")]
     text = " ".join(logs)
     assert "attempt with analytical" in text and "EMERGENCY STOP" in text

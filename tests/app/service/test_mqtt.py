@@ -135,6 +135,7 @@ def test_a_rolled_back_attempt_is_not_published(tmp_path, mosquitto):
         heard.close()
 
 
+@pytest.mark.slow  # CI runs it in `make test-slow`: the default suite must stay well under 15 min
 def test_a_broker_down_for_30_s_loses_no_attempt_and_keeps_their_order(tmp_path):
     """The broker is stopped (SIGTERM, as ``systemctl stop``) for 30 s while attempts are
     stored, then started again. The farm's subscriber keeps a persistent session

@@ -94,6 +94,7 @@ def _nothing_listens(host: str, port: int) -> bool:
         return s.connect_ex((host, port)) == errno.ECONNREFUSED
 
 
+@pytest.mark.slow  # half a minute or more: CI runs it in `make test-slow`
 def test_serve_on_a_real_cell_without_the_simulator_stops_at_the_missing_robot(
     no_sim_env, tmp_path
 ):

@@ -103,6 +103,7 @@ def test_a_failing_recorder_or_telemetry_thread_degrades_health_until_it_recover
     assert r.returncode == 0, r.stdout + r.stderr
 
 
+@pytest.mark.slow  # half a minute or more: CI runs it in `make test-slow`
 def test_a_small_disk_stops_the_recording_and_the_service_goes_on(rig, tmp_path, monkeypatch):
     with small_disk(tmp_path / "disk", 16, monkeypatch) as (folder, kind):
         with service(

@@ -2,12 +2,12 @@ import numpy as np
 import pytest
 
 from localisation import geometry as g
-from localisation.learners import LEARNERS, LearnedLocaliser, axis_features
+from localisation.learners import LearnedLocaliser, axis_features
 from localisation.localisers import NotLocated
 from localisation.observation import Observation
 from localisation.onnx.serving import OnnxLearner, load_learner, save_learner
 from localisation.onnx.trees import split_points
-from tests.fixtures.observations import dataset, make_obs
+from tests.fixtures.observations import LEARNER_PARAMS, dataset, make_obs
 
 
 def random_observations(train, n, seed):
@@ -34,7 +34,7 @@ def random_observations(train, n, seed):
     ]
 
 
-@pytest.mark.parametrize("name", LEARNERS)
+@pytest.mark.parametrize("name", LEARNER_PARAMS)
 def test_saved_learner_predicts_like_the_fitted_one(tmp_path, name):
     train, g = dataset(60, 0)
     test = random_observations(train, 300, 1)

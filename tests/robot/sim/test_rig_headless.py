@@ -64,6 +64,7 @@ def test_sim_by_itself_without_a_display_serves_camera_frames(tmp_path):
     assert "rendering with EGL" in log and "rig ready" in log, log[-2000:]
 
 
+@pytest.mark.slow  # half a minute or more: CI runs it in `make test-slow`
 def test_a_rig_whose_cameras_cannot_start_fails_at_start_saying_why(tmp_path, monkeypatch):
     # GLFW without a display: MuJoCo imports, the camera process cannot make a context
     for k, v in _headless_env(MUJOCO_GL="glfw").items():

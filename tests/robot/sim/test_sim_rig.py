@@ -158,6 +158,7 @@ def test_surface_points_from_rig_frames_lie_on_the_fruit(rig):
     assert checked >= 2
 
 
+@pytest.mark.slow  # CI runs it in `make test-slow`: the default suite must stay well under 15 min
 def test_a_rig_ends_with_the_command_that_started_it():
     """A command killed outright (no clean-up runs) must not leave its rig holding the address."""
     import os
