@@ -133,6 +133,18 @@ def browser(service):
     driver.quit()
 
 
+# Keeps the first fruit-table row text with a "± reach" that the table ever showed (rows come
+# and go at the table's 5 Hz redraw, as the arm camera looks at a fruit and away).
+REACH_WATCH_JS = """
+window.reachSeen = null;
+const body = document.querySelector('#fruits tbody');
+new MutationObserver(() => {
+  const row = [...body.rows].find((r) => r.textContent.includes('±'));
+  if (row && !window.reachSeen) window.reachSeen = row.textContent;
+}).observe(body, {childList: true, subtree: true, characterData: true});
+"""
+
+
 def wait_for(predicate, timeout: float, what: str, period: float = 0.25):
     end = time.monotonic() + timeout
     while time.monotonic() < end:
@@ -165,13 +177,6 @@ def test_the_dashboard_shows_both_cameras_live_and_the_fruit(service, browser, s
     assert "," in text  # C_fix as x, y, z in mm
     header = d.find_element("css selector", "#fruits thead").text
     assert "G sphere_fit" in header and "G shape_fit" in header and "spread" in header
-    # shape_fit's G comes with how far off it may be: its 95 % region's longest semi-axis
-    rows = wait_for(
-        lambda: [t for _, t in d.execute_script(ROWS_JS, "#fruits", "fruitId") if "±" in t],
-        20,
-        "a G with its 95 % reach",
-    )
-    assert re.search(r"±\d+\.\d", rows[0]), rows[0]
     port = httpx.get(service[0] + "/api/v1/scene").json()["port"]
     assert d.find_element("id", "scene").get_attribute("src").endswith(f":{port}/")
     assert "ok" in d.find_element("id", "health").text
@@ -204,6 +209,8 @@ def test_a_harvest_started_in_the_dashboard_shows_its_outcome_and_the_ui_keeps_u
     )
     Select(d.find_element("id", "method")).select_by_value("analytical")  # see test_harvest
     Select(d.find_element("id", "fruit")).select_by_value(str(fid))
+    # (from home the arm camera sees no fruit, so no G: the table shows them during the job)
+    d.execute_script(REACH_WATCH_JS)
     d.find_element("id", "start").click()
     wait_for(lambda: app.state.runtime.jobs.running, 10, "the job to start")
 
@@ -253,6 +260,9 @@ def test_a_harvest_started_in_the_dashboard_shows_its_outcome_and_the_ui_keeps_u
     )[0]
     assert outcome in {o.value for o in Outcome}
     print(f"\nattempt outcome shown: {outcome} ({text})")
+    # shape_fit's G came with how far off it may be: its 95 % region's longest semi-axis
+    reach = d.execute_script("return window.reachSeen")
+    assert reach and re.search(r"±\d+\.\d", reach), reach
     wait_for(lambda: not app.state.runtime.jobs.running, 120, "the job to end", period=1.0)
     wait_for(
         lambda: d.find_element("id", "job").get_attribute("data-status") == "done", 10, "job done"
