@@ -15,6 +15,7 @@ from app import __version__
 from app.commands import (
     bench,
     calibrate,
+    calibration_error,
     collect,
     detect,
     detector,
@@ -33,6 +34,7 @@ COMMANDS = (
     calibrate,
     collect,
     evaluate,
+    calibration_error,
     train,
     trial,
     detect,
