@@ -31,6 +31,7 @@ alone; the geometric methods but the sphere fits compute over the whole batch as
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import ClassVar, Protocol, runtime_checkable
 
@@ -276,11 +277,20 @@ class ShapeFitLocaliser(GeometricLocaliser):
     options = FitOptions()
 
     def fit(self, obs: Observation) -> ShapeFit | str:
-        why = check_observation(obs, self.cameras)
-        if why is not None:
-            return why
+        return self.fit_views([obs])
+
+    def fit_views(self, views: Sequence[Observation]) -> ShapeFit | str:
+        """One fit of the fruit as several arm-camera views saw it (the harvest loop's, in
+        order), with the fixed camera's cloud of the last: each cloud with its own camera's
+        position. The analytical start is the last view's."""
+        for obs in views:
+            why = check_observation(obs, self.cameras)
+            if why is not None:
+                return why
+        obs = views[-1]
         start = AnalyticalRay()._estimate(obs)
-        clouds = [(obs.cloud(cam), obs.pose(cam)[:3, 3]) for cam in self.cameras]
+        clouds = [(obs.cloud("fix"), obs.pose("fix")[:3, 3])]
+        clouds += [(o.cloud("eih"), o.pose("eih")[:3, 3]) for o in views]
         fit = fit_shape(clouds, start, VarietyPrior(obs.radius), self.options)
         if isinstance(fit, str):
             return fit
@@ -291,7 +301,11 @@ class ShapeFitLocaliser(GeometricLocaliser):
         return fit
 
     def locate(self, obs: Observation) -> Result:
-        fit = self.fit(obs)
+        return self.locate_views([obs])
+
+    def locate_views(self, views: Sequence[Observation]) -> Result:
+        """G from every view at once (:meth:`fit_views`)."""
+        fit = self.fit_views(views)
         if isinstance(fit, str):
             return NotLocated(fit, self.name)
         return Located(fit.centre, self.name, fit.covariance)

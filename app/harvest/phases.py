@@ -111,14 +111,18 @@ class AttemptPhases(Recovery):
         ``config.max_views``). Returns the fruit, its G (or why not) and the views it took.
 
         A G whose 95 % region reaches further than ``config.reach_another_view`` (the open
-        hand's margin either side of the fruit) is looked at again from the next view; after
-        the last, the surest G seen is the one returned. ``mark(phase)`` adds the robot time
+        hand's margin either side of the fruit) is looked at again from the next view, and a
+        method that can (``locate_views``) then fits every view so far at once; after the
+        last, the surest G seen is the one returned. ``mark(phase)`` adds the robot time
         since the last mark to a phase."""
         unsure: tuple[float, FruitEstimate, Result, int, tuple[float, float] | None] | None = None
-        taken = 0
+        taken, seen = 0, []
+        localiser = self.localisers[method]
+        fuse = getattr(localiser, "locate_views", None)  # one fit of every view (shape_fit)
         for fruit, n in self._sightings(target, method, side_view, mark):
             taken = n
-            result = self.localisers[method].locate(fruit.observation)
+            seen.append(fruit.observation)
+            result = fuse(seen) if fuse and len(seen) > 1 else localiser.locate(seen[-1])
             reach = reach_of(result)
             if reach is None or reach <= self.config.reach_another_view:
                 return fruit, result, n

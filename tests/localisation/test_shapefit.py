@@ -151,3 +151,32 @@ def test_the_localiser_carries_a_covariance_and_evaluate_scores_its_coverage():
     assert m["shape_fit"]["med_mm"] < m["sphere_fit"]["med_mm"]
     empty = Observation(obs[0].c_fix, obs[0].c_eih, obs[0].T_base_fix, obs[0].T_base_eih)
     assert isinstance(GEOMETRIC["shape_fit"]().locate(empty), NotLocated)
+
+
+def test_a_second_arm_view_fitted_with_the_first_narrows_the_region():
+    """A fruit both cameras see from nearly the same side, over a narrow arc: the arm camera's
+    second view, from another side, fitted together with the first, pins the centre down
+    where the first cannot (cameras placed exactly: no floor)."""
+    rng = np.random.default_rng(8)
+    c = np.array([0.55, 0.0, 0.5])
+    cam_fix, eih_1, eih_2 = CAMS[0], np.array([0.15, 0.1, 0.55]), np.array([0.5, -0.45, 0.55])
+    cams = {"fix": cam_fix, "a": eih_1, "b": eih_2}
+    cloud = {
+        k: view(rng, c, np.full(3, R0), np.eye(3), p, math.radians(30), 300)
+        for k, p in cams.items()
+    }
+
+    def seen(key):
+        T_fix, T_eih = g.look_at(cam_fix, c), g.look_at(cams[key], c)
+        s_fix, s_eih = c - R0 * T_fix[:3, 2], c - R0 * T_eih[:3, 2]
+        return Observation(
+            s_fix, s_eih, T_fix, T_eih, cloud_fix=cloud["fix"], cloud_eih=cloud[key], radius=R0
+        )
+
+    shape_fit = GEOMETRIC["shape_fit"]()
+    shape_fit.options = EXACT
+    one, both = shape_fit.locate(seen("a")), shape_fit.locate_views([seen("a"), seen("b")])
+    assert isinstance(one, Located) and isinstance(both, Located)
+    assert u.reach_95(both.covariance) < 0.7 * u.reach_95(one.covariance)
+    assert np.linalg.norm(both.g - c) < 1e-3
+    assert shape_fit.fit_views([seen("a")]).centre.tolist() == one.g.tolist()

@@ -125,6 +125,28 @@ def test_after_every_view_the_surest_g_seen_is_used():
     assert phases.view_approach == (0.1, 0.0)
 
 
+class _Fusing(_Localiser):
+    """A method that fits every view at once: its G from views i, j, … is that of the last with
+    the reach it gives for the views together."""
+
+    def __init__(self, reaches, together):
+        super().__init__(reaches)
+        self.together, self.calls = together, []
+
+    def locate_views(self, views):
+        self.calls.append(list(views))
+        return Located(TARGET, "m", np.eye(3) * sd_for_reach(self.together[tuple(views)]) ** 2)
+
+
+def test_a_method_that_can_fits_the_views_together():
+    phases, _ = phases_seeing([0.008, 0.008, 0.008])
+    fusing = _Fusing([0.008, 0.008, 0.008], {(0, 1): 0.004})
+    phases.localisers = {"m": fusing}
+    _, result, views = look(phases)
+    assert fusing.calls == [[0, 1]]  # the first view alone, then both at once
+    assert views == 2 and np.allclose(result.g, TARGET)
+
+
 def test_a_view_that_does_not_see_the_fruit_is_passed_over():
     phases, _ = phases_seeing([0.008, 0.001, 0.001], unseen=frozenset({1}))
     _, result, views = look(phases)
