@@ -27,6 +27,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="comma-separated localisation methods",
     )
     p.add_argument("--models", type=Path, help="trained learners (default: the shipped ones)")
+    p.add_argument(
+        "--observe",
+        choices=["approach", "above"],
+        default="approach",
+        help="the arm camera's first view: on the grasp axis (default) or from above at "
+        "20-60°, the paper's kind of view (for its eye_in_hand baseline)",
+    )
     add_calibration_arg(p)
     p.add_argument("--json", type=Path, required=True, metavar="OUT", help="results (JSON)")
     p.add_argument("--report", type=Path, metavar="OUT.md", help="also a Markdown table")
@@ -63,6 +70,7 @@ def run(args: argparse.Namespace) -> int:
                 calibration_dir=args.calibration,
                 host=args.host,
                 port=args.port,
+                observe=args.observe,
                 progress=progress,
                 checkpoint=lambda partial: write_atomic(args.json, json.dumps(partial, indent=1)),
             )

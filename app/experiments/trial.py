@@ -17,6 +17,7 @@ the Markdown and the plot are app/experiments/trial_report.py's.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import logging
 import statistics
 import time
@@ -45,6 +46,11 @@ MATCH_GATE = 0.05  # m: a fixed-camera target is this near a true fruit centre t
 SETTLE_S = 0.6  # s of robot time for a released fruit to land
 
 
+def _config(config: HarvestConfig | None, radius: float, observe: str | None) -> HarvestConfig:
+    config = config or HarvestConfig(radius=radius)
+    return config if observe is None else dataclasses.replace(config, observe=observe)
+
+
 def run_trial(
     *,
     methods: Sequence[str],
@@ -57,11 +63,13 @@ def run_trial(
     host: str | None = None,
     port: int | None = None,
     config: HarvestConfig | None = None,
+    observe: str | None = None,
     progress: Callable[[str], None] | None = None,
     checkpoint: Callable[[dict], None] | None = None,
 ) -> dict:
     """Run the trial; ``checkpoint(result)`` gets the results so far after every attempt (the
-    command writes them, so that a crash loses nothing done)."""
+    command writes them, so that a crash loses nothing done). ``observe`` overrides the
+    config's first view (``approach`` or ``above``)."""
     localisers = load_localisers(methods, models_dir)
     detector = default_detector()
     records: dict[str, list[dict]] = {m: [] for m in methods}
@@ -84,7 +92,7 @@ def run_trial(
                     detector,
                     localisers,
                     CellLayout.from_scenario(rig.scenario),
-                    config=config or HarvestConfig(radius=rig.scenario.nominal_radius),
+                    config=_config(config, rig.scenario.nominal_radius, observe),
                 )
                 picks = _positions(ctl.scan(), mocap.fruits())[: positions - found]
                 found += len(picks)
@@ -126,7 +134,8 @@ def run_trial(
         if world > positions:
             raise RuntimeError(f"only {found} fruit positions found in {world} worlds")
     result = summarise(records, positions, attempts, dict(refusals))
-    return {**result, "rig_physics": physics, "complete": True}
+    first_view = observe or (config.observe if config else "approach")
+    return {**result, "observe": first_view, "rig_physics": physics, "complete": True}
 
 
 def _positions(targets: Sequence[np.ndarray], truth: list[dict]) -> list[tuple[np.ndarray, int]]:
@@ -184,6 +193,17 @@ def _attempt(
         "outcome": str(final.outcome),
         "tries": [str(a.outcome) for a in tries],
         "localisation_error_mm": errors,
+        # the last G's error by base axis (x, y, z), as the paper's Table reports them
+        "error_xyz_mm": next(
+            (
+                (np.abs(np.subtract(a.g, before["centre"])) * 1e3).round(2).tolist()
+                for a in reversed(tries)
+                if a.g is not None
+            ),
+            None,
+        ),
+        "views": final.extra.get("views"),  # the arm camera's views the attempt took
+        "reach_95_mm": final.extra.get("reach_95_mm"),  # its G's 95 % reach, where known
         "cycle_time_s": final.cycle_time_s,
         "wall_time_s": final.wall_time_s,
         "timings_s": final.timings_s,

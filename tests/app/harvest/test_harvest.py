@@ -122,6 +122,7 @@ def test_unknown_or_untrained_methods_named(tmp_path):
 def test_trial_command_end_to_end(tmp_path, capsys):
     out = tmp_path / "trial.json"
     args = ["trial", "--positions", "1", "--attempts", "1", "--methods", "analytical"]
+    args += ["--observe", "above"]  # the paper's kind of first view
     rig = ["--host", "127.0.0.78", "--port", "1378"]  # its own rig (one world per seed)
     assert main([*args, "--json", str(out), "--report", str(tmp_path / "t.md"), *rig]) == 0
     result = json.loads(out.read_text())
@@ -136,5 +137,9 @@ def test_trial_command_end_to_end(tmp_path, capsys):
     assert m["successes"] == int(rec["success"]) and m["success_rate"] == m["successes"]
     assert all(e < 20 for e in rec["localisation_error_mm"]), rec
     assert 0.0 <= rec["detour_planning_ms"] < 2000.0, rec  # the guard's detours: ≤ 1 s each
+    assert result["observe"] == "above" and rec["views"] >= 1, rec
+    if rec["localisation_error_mm"]:  # the last G's error, by axis and whole
+        error = np.linalg.norm(rec["error_xyz_mm"])
+        assert abs(error - rec["localisation_error_mm"][-1]) < 0.02, rec
     assert (tmp_path / "trial.png").stat().st_size > 10_000
     assert f"| analytical | {m['successes']}/1" in (tmp_path / "t.md").read_text()
