@@ -259,6 +259,7 @@ def summarise(
             "knocked_off": sum(len(r["knocked_off"]) for r in recs),
             "deferred": sum(1 for r in recs if r.get("deferred")),  # picked after the others
             "contacts": contact_summary(recs),
+            **_per_attempt(recs),
             "records": recs,
         }
     return {
@@ -266,4 +267,20 @@ def summarise(
         "attempts_per_position": attempts,
         "refusals": refusals,
         "methods": out,
+    }
+
+
+def _per_attempt(recs: list[dict]) -> dict:
+    """Medians over the attempts of what each records: the guard's detour planning (and its
+    95th percentile), the views, and the last G's error by axis."""
+    plans = sorted(r["detour_planning_ms"] for r in recs if r.get("detour_planning_ms") is not None)
+    views = [r["views"] for r in recs if r.get("views") is not None]
+    xyz = [r["error_xyz_mm"] for r in recs if r.get("error_xyz_mm") is not None]
+    return {
+        "detour_planning_ms_median": statistics.median(plans) if plans else None,
+        "detour_planning_ms_p95": plans[min(len(plans) - 1, int(0.95 * len(plans)))]
+        if plans
+        else None,
+        "views_mean": statistics.fmean(views) if views else None,
+        "error_xyz_mm_median": np.median(xyz, axis=0).round(2).tolist() if xyz else None,
     }

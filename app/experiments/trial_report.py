@@ -72,6 +72,7 @@ def report_markdown(result: dict) -> str:
             f"| {name} | {m['successes']}/{m['attempts']} ({m['success_rate']:.1%}) | {paper} "
             f"| {cyc} | {wall} | {err_s} | {outcomes} |"
         )
+    lines += ["", *_attempt_table(result)]
     lines += ["", f"Refused motions (planner): {result['refusals'] or 'none'}", ""]
     lines += [
         f"{name}: {m['knocked_off']} other fruit knocked off; {m.get('deferred', 0)} picked "
@@ -86,6 +87,30 @@ def report_markdown(result: dict) -> str:
         )
         lines += ["", f"Rig physics loop (1 kHz wanted; contact log on): {rates}"]
     return "\n".join(lines) + "\n"
+
+
+def _attempt_table(result: dict) -> list[str]:
+    """Per method: the guard's detour planning per attempt, the views, the error by axis."""
+
+    def num(v: float | None, fmt: str = "{:.1f}") -> str:
+        return "–" if v is None else fmt.format(v)
+
+    lines = [
+        f"First view: {result.get('observe', 'approach')}",
+        "",
+        "| method | detour planning ms (median / p95) | views per attempt | G error x / y / z mm "
+        "(median) |",
+        "|---|---|---|---|",
+    ]
+    for name, m in result["methods"].items():
+        xyz = m.get("error_xyz_mm_median")
+        lines.append(
+            f"| {name} | {num(m.get('detour_planning_ms_median'))} / "
+            f"{num(m.get('detour_planning_ms_p95'))} | {num(m.get('views_mean'), '{:.2f}')} | "
+            + ("–" if xyz is None else " / ".join(f"{v:.1f}" for v in xyz))
+            + " |"
+        )
+    return lines
 
 
 def _contact_table(result: dict) -> list[str]:

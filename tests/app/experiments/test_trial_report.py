@@ -104,3 +104,21 @@ def test_markdown_states_the_rigs_physics_rate():
     result = summarise({"sphere_fit": [_record(0, [])]}, 1, 1, Counter())
     result["rig_physics"] = [{"world": 0, "physics_hz": 999.4, "overruns": 0}]
     assert "world 0: 999 Hz, 0 overruns" in report_markdown(result)
+
+
+def test_the_attempts_planning_views_and_error_by_axis_are_summarised_and_shown():
+    recs = []
+    for k, (ms, views, xyz) in enumerate(
+        [(5.0, 1, [1, 2, 3]), (15.0, 2, [3, 4, 5]), (400.0, 3, [5, 0, 1])]
+    ):
+        recs.append(
+            {**_record(k, []), "detour_planning_ms": ms, "views": views, "error_xyz_mm": xyz}
+        )
+    old = _record(3, [])  # a record from before these fields: counted out, not as zero
+    result = {**summarise({"shape_fit": [*recs, old]}, 4, 1, Counter()), "observe": "above"}
+    m = result["methods"]["shape_fit"]
+    assert m["detour_planning_ms_median"] == 15.0 and m["detour_planning_ms_p95"] == 400.0
+    assert m["views_mean"] == 2.0 and m["error_xyz_mm_median"] == [3.0, 2.0, 3.0]
+    md = report_markdown(result)
+    assert "First view: above" in md
+    assert "| shape_fit | 15.0 / 400.0 | 2.00 | 3.0 / 2.0 / 3.0 |" in md
