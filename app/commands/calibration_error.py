@@ -9,16 +9,12 @@ import argparse
 import json
 from pathlib import Path
 
+from app.commands.arg_types import comma_separated
+
 TARGET_MM = 2.0  # the bar for the shipped scenarios
 
 
-def _floats(text: str) -> tuple[float, ...]:
-    try:
-        return tuple(float(x) for x in text.split(",") if x)
-    except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"expected comma-separated numbers, got {text!r}"
-        ) from None
+_floats = comma_separated(float, "numbers")
 
 
 def register(sub: argparse._SubParsersAction) -> None:

@@ -20,17 +20,11 @@ import sys
 import time
 from pathlib import Path
 
+from app.commands.arg_types import comma_separated
 from app.commands.results.figures import FIGURES
 from app.commands.results.steps import STEPS, Plan, Run
 
-
-def _ints(text: str) -> tuple[int, ...]:
-    try:
-        return tuple(int(x) for x in text.split(",") if x)
-    except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"expected comma-separated integers, got {text!r}"
-        ) from None
+_ints = comma_separated(int, "integers")
 
 
 def register(sub: argparse._SubParsersAction) -> None:

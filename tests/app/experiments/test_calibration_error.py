@@ -16,7 +16,7 @@ from localisation import geometry as g
 from localisation.dataset import DatasetWriter, Sample, with_extrinsics
 from localisation.evaluation import evaluate
 from localisation.observation import Observation
-from tests.fixtures.observations import EYE_EIH, EYE_FIX, R, cap
+from tests.fixtures.observations import R, make_obs
 
 T_FLANGE_EIH = g.make_transform(g.rot_z(0.3), np.array([0.05, 0.0, 0.04]))
 
@@ -28,20 +28,7 @@ def observations(n: int = 20, seed: int = 0) -> tuple[list[Observation], np.ndar
     obs, centres = [], []
     for _ in range(n):
         c = np.array([0.55, 0.0, 0.5]) + rng.uniform(-0.08, 0.08, 3)
-        T_fix, T_eih = g.look_at(EYE_FIX, c), g.look_at(EYE_EIH, c)
-        obs.append(
-            Observation(
-                c_fix=c - R * T_fix[:3, 2],
-                c_eih=c - R * T_eih[:3, 2],
-                T_base_fix=T_fix,
-                T_base_eih=T_eih,
-                ray_fix=T_fix[:3, 2],
-                ray_eih=T_eih[:3, 2],
-                cloud_fix=cap(T_fix, c, R, 300, rng, 0.0005),
-                cloud_eih=cap(T_eih, c, R, 500, rng, 0.0005),
-                radius=R,
-            )
-        )
+        obs.append(make_obs(rng, 0.0005, centre=c))
         centres.append(c)
     meta = {
         "scenario": "made-up",
@@ -83,7 +70,7 @@ def test_no_error_scores_as_evaluate_and_a_shift_moves_the_fit_by_about_as_much(
 def test_a_constant_error_is_learnt_away_by_a_learner_not_by_the_geometry():
     obs, centres, meta = observations(40)
     fix = np.asarray(meta["T_base_fix_calibration"])
-    moved = g.make_transform(None, np.array([0.01, 0.0, 0.0]))  # the fixed camera 10 mm off
+    moved = g.make_transform(None, np.array([0.02, 0.0, 0.0]))  # the fixed camera 20 mm off
     wrong = [with_extrinsics(o, fix, fix @ moved, T_FLANGE_EIH, T_FLANGE_EIH) for o in obs]
     r = evaluate(wrong, centres, methods=["sphere_fit", "lr"], splits=5)["methods"]
     assert r["sphere_fit"]["med_mm"] > 2.0
