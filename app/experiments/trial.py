@@ -38,6 +38,7 @@ from robot.calibration.record import load_calibration
 from robot.cell import Cell
 from robot.sim.client import Mocap
 from robot.sim.process import sim_rig
+from robot.sim.scenario import Scenario, load_scenario
 
 log = logging.getLogger(__name__)
 
@@ -46,8 +47,13 @@ MATCH_GATE = 0.05  # m: a fixed-camera target is this near a true fruit centre t
 SETTLE_S = 0.6  # s of robot time for a released fruit to land
 
 
-def _config(config: HarvestConfig | None, radius: float, observe: str | None) -> HarvestConfig:
-    config = config or HarvestConfig(radius=radius)
+def _config(config: HarvestConfig | None, scenario: Scenario, observe: str | None) -> HarvestConfig:
+    """The given config, or one for the scenario's variety: its nominal radius, and a grasp as
+    wide as its largest fruit (with a 2 mm margin) still taken for the fruit alone."""
+    if config is None:
+        widest = (scenario.largest_radius + 0.002) / scenario.nominal_radius
+        ratio = max(HarvestConfig.max_width_ratio, widest)
+        config = HarvestConfig(radius=scenario.nominal_radius, max_width_ratio=ratio)
     return config if observe is None else dataclasses.replace(config, observe=observe)
 
 
@@ -76,7 +82,6 @@ def run_trial(
     refusals: Counter = Counter()
     physics: list[dict] = []
     world, found = 0, 0
-    from robot.sim.scenario import load_scenario
 
     base_seed = load_scenario(scenario, seed=seed).seed
     total = len(methods) * positions * attempts
@@ -92,7 +97,7 @@ def run_trial(
                     detector,
                     localisers,
                     CellLayout.from_scenario(rig.scenario),
-                    config=_config(config, rig.scenario.nominal_radius, observe),
+                    config=_config(config, rig.scenario, observe),
                 )
                 picks = _positions(ctl.scan(), mocap.fruits())[: positions - found]
                 found += len(picks)

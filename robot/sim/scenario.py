@@ -287,6 +287,13 @@ class Scenario(_Strict):
         like the paper's 35 mm for its oranges), never one fruit's own."""
         return float(self.fruit.radius_mean)
 
+    @property
+    def largest_radius(self) -> float:
+        """The variety's largest fruit's largest semi-axis, m: two standard deviations up
+        (within ``radius_max``), times the shape's spread (what a grower would say of it)."""
+        f = self.fruit
+        return min(f.radius_max, f.radius_mean + 2 * f.radius_sd) * (1 + f.axis_spread)
+
 
 def load_scenario(name_or_path: str | Path | None = None, *, seed: int | None = None) -> Scenario:
     """Load and validate a scenario by shipped name (``default``) or path; ``seed`` overrides."""
