@@ -17,6 +17,7 @@ if TYPE_CHECKING:
 import numpy as np
 
 from app.commands.bench.detector import plot as plot_detector
+from app.commands.results import calibration_error
 from app.commands.results.scenarios import figure as scenarios
 from app.commands.results.steps import CALIBRATIONS, Plan
 from app.experiments.trial import PAPER_SUCCESS
@@ -337,5 +338,6 @@ FIGURES: dict[str, Callable[[Plan], Path | None]] = {
     "trial": trial,
     "detector": detector,
     "scenarios": scenarios,
+    "calibration-error": calibration_error.figure,
     "performance": performance,
 }

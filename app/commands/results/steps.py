@@ -209,6 +209,15 @@ def _evaluate(data: Path, out: Path, extra: tuple[str, ...] = ()) -> Run:
     )
 
 
+def calibration_error(plan: Plan) -> list[Run]:
+    """The table's calibrated collection at the tuned-on seed (skipped when there), then the
+    sweep of calibration errors over it."""
+    data = plan.data / f"default-s{plan.seeds[0]}-calibrated"
+    out = plan.results / "calibration-error.json"
+    collect = [r for r in table(plan) if r.output == data / "metadata.json"]
+    return [*collect, Run(("calibration-error", "--data", str(data), "--json", str(out)), out)]
+
+
 # In the order they run: the calibration first (the calibrated runs use it), then the
 # project's priorities.
 STEPS = {
@@ -217,5 +226,6 @@ STEPS = {
     "trial": trial,
     "detector": detector,
     "scenarios": scenarios,
+    "calibration-error": calibration_error,
     "performance": performance,
 }
