@@ -7,12 +7,16 @@ from __future__ import annotations
 import json
 import logging
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from app.commands.results.steps import SCENARIOS, Plan, scenario_result
 from localisation.files import write_atomic
 from localisation.learners import LEARNERS
+
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
 
 log = logging.getLogger(__name__)
 
@@ -27,12 +31,20 @@ def best_learned(result: dict) -> str | None:
     return min(learned, key=lambda m: result["methods"][m]["med_mm"]) if learned else None
 
 
-def rows(plan: Plan) -> dict[str, dict]:
-    """Per scenario with results: the MED of each shown method, the best learned one, the
-    best method overall and ``shape_fit``'s coverage."""
+def seed_label(plan: Plan, seed: int) -> str:
+    """How the figures name a seed: the first of ``plan.seeds`` is the one tuned on."""
+    if seed == plan.seeds[0]:
+        return f"seed {seed} (tuned on)"
+    return f"seed {seed} (unseen, never looked at)"
+
+
+def rows(plan: Plan, seed: int | None = None) -> dict[str, dict]:
+    """Per scenario with results at ``seed`` (default: the tuned-on one): the MED of each
+    shown method, the best learned one, the best method overall and ``shape_fit``'s
+    coverage."""
     out = {}
     for name in SCENARIOS:
-        path = scenario_result(plan, name).with_suffix(".json")
+        path = scenario_result(plan, name, seed).with_suffix(".json")
         if not path.is_file():
             continue
         r = json.loads(path.read_text())
@@ -55,10 +67,17 @@ def rows(plan: Plan) -> dict[str, dict]:
     return out
 
 
+def tables(plan: Plan) -> dict[int, dict[str, dict]]:
+    """:func:`rows` for each seed of ``plan.seeds`` that has any, the tuned-on seed first."""
+    return {seed: t for seed in plan.seeds if (t := rows(plan, seed))}
+
+
 def figure(plan: Plan) -> Path | None:
-    """``docs/results/scenarios.png`` and ``.md``; None (and a warning) with no results."""
-    table = rows(plan)
-    if not table:
+    """``docs/results/scenarios.png`` and ``.md``: one MED panel per seed with results (the
+    tuned-on seed's, then the unseen ones', on one axis) and the coverage of both; None (and a
+    warning) with no results."""
+    by_seed = tables(plan)
+    if not by_seed:
         log.warning("scenarios: no results yet")
         return None
     import matplotlib
@@ -67,47 +86,92 @@ def figure(plan: Plan) -> Path | None:
     import matplotlib.pyplot as plt
     from matplotlib.ticker import FuncFormatter, LogLocator
 
-    names = list(table)
-    series = [*SHOWN, "best learned"]
-    fig, (a1, a2) = plt.subplots(1, 2, figsize=(13, 4.6), gridspec_kw={"width_ratios": [4, 1.3]})
-    x, w = np.arange(len(names)), 0.8 / len(series)
-    for i, m in enumerate(series):
-        if m == "best learned":
-            med = [table[n]["learned_med"] or np.nan for n in names]
-            sd = [table[n]["learned_sd"] for n in names]
-        else:
-            med = [table[n]["med"].get(m, np.nan) for n in names]
-            sd = [table[n]["sd"].get(m, 0.0) for n in names]
-        a1.bar(x - 0.4 + (i + 0.5) * w, med, w, yerr=sd, capsize=2, label=m)
-    for j, n in enumerate(names):
-        t = TARGET_MM.get(n, OTHER_TARGET_MM)
-        a1.plot([j - 0.45, j + 0.45], [t, t], "k--", lw=0.9)
-    a1.set_xticks(x, [f"{n}\n(n={table[n]['n']})" for n in names])
-    a1.set_yscale("log")
-    a1.yaxis.set_major_locator(LogLocator(subs=(1.0, 2.0, 5.0)))
-    a1.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
-    a1.yaxis.set_minor_formatter(FuncFormatter(lambda v, _: ""))
-    a1.set_ylabel("MED to the true centre (mm, log); -- target")
-    a1.set_title("calibrated, 20 seeded 80/20 splits; learned: the scenario's best", fontsize=9)
-    a1.legend(fontsize=7, ncol=3)
-    a1.grid(axis="y", alpha=0.3)
-    cov = [100 * (table[n]["coverage"] or np.nan) for n in names]
-    a2.bar(x, cov, 0.6, color="#009e73")
-    a2.axhspan(90, 98, color="0.85", zorder=0, label="target 90–98 %")
-    a2.axhline(95, color="k", lw=0.8)
-    a2.set_xticks(x, names, rotation=40, ha="right")
-    a2.set_ylim(0, 100)
-    a2.set_ylabel("true centres inside the 95 % region (%)")
-    a2.set_title("shape_fit's uncertainty", fontsize=9)
-    a2.legend(fontsize=7, loc="lower right")
-    fig.suptitle("The shipped scenarios, calibrated: MED per method", fontsize=10)
+    names = [n for n in SCENARIOS if any(n in t for t in by_seed.values())]
+    x = np.arange(len(names))
+    k = len(by_seed)
+    fig, axes = plt.subplots(
+        1,
+        k + 1,
+        figsize=(7.5 * k + 2.5, 4.8),
+        gridspec_kw={"width_ratios": [4] * k + [1.4]},
+    )
+    meds = axes[:k]
+    for ax, (seed, table) in zip(meds, by_seed.items(), strict=True):
+        _med_panel(ax, names, table)
+        ax.set_title(seed_label(plan, seed), fontsize=10)
+    lo = min(a.get_ylim()[0] for a in meds)
+    hi = max(a.get_ylim()[1] for a in meds)
+    for ax in meds:
+        ax.set_ylim(lo, hi)
+        ax.yaxis.set_major_locator(LogLocator(subs=(1.0, 2.0, 5.0)))
+        ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+        ax.yaxis.set_minor_formatter(FuncFormatter(lambda v, _: ""))
+        ax.grid(axis="y", alpha=0.3)
+    meds[0].set_ylabel("MED to the true centre (mm, log); -- target")
+    meds[0].legend(fontsize=7, ncol=3)
+    cov_ax = axes[k]
+    w = 0.8 / k
+    for i, (seed, table) in enumerate(by_seed.items()):
+        cov = [100 * (table[n]["coverage"] or np.nan) if n in table else np.nan for n in names]
+        hatch = None if seed == plan.seeds[0] else "//"
+        cov_ax.bar(
+            x - 0.4 + (i + 0.5) * w,
+            cov,
+            w,
+            color="#009e73",
+            alpha=1.0 if hatch is None else 0.55,
+            hatch=hatch,
+            edgecolor="k",
+            lw=0.4,
+            label=seed_label(plan, seed),
+        )
+    cov_ax.axhspan(90, 98, color="0.85", zorder=0, label="target 90–98 %")
+    cov_ax.axhline(95, color="k", lw=0.8)
+    cov_ax.set_xticks(x, names, rotation=40, ha="right")
+    cov_ax.set_ylim(0, 100)
+    cov_ax.set_ylabel("true centres inside the 95 % region (%)")
+    cov_ax.set_title("shape_fit's uncertainty", fontsize=9)
+    cov_ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.3))
+    fig.suptitle(
+        "The shipped scenarios, calibrated: MED per method over 20 seeded 80/20 splits "
+        "(learned: the scenario's best)",
+        fontsize=10,
+    )
     fig.tight_layout()
     plan.docs.mkdir(parents=True, exist_ok=True)
     png = plan.docs / "scenarios.png"
-    fig.savefig(png, dpi=90)
+    fig.savefig(png, dpi=80, bbox_inches="tight")
     plt.close(fig)
-    write_atomic(plan.docs / "scenarios.md", markdown(table))
+    write_atomic(plan.docs / "scenarios.md", document(plan, by_seed))
     return png
+
+
+def _med_panel(ax: Axes, names: list[str], table: dict[str, dict]) -> None:
+    series = [*SHOWN, "best learned"]
+    x, w = np.arange(len(names)), 0.8 / len(series)
+    for i, m in enumerate(series):
+        if m == "best learned":
+            med = [(table[n]["learned_med"] or np.nan) if n in table else np.nan for n in names]
+            sd = [table[n]["learned_sd"] if n in table else 0.0 for n in names]
+        else:
+            med = [table[n]["med"].get(m, np.nan) if n in table else np.nan for n in names]
+            sd = [table[n]["sd"].get(m, 0.0) if n in table else 0.0 for n in names]
+        ax.bar(x - 0.4 + (i + 0.5) * w, med, w, yerr=sd, capsize=2, label=m)
+    for j, n in enumerate(names):
+        t = TARGET_MM.get(n, OTHER_TARGET_MM)
+        ax.plot([j - 0.45, j + 0.45], [t, t], "k--", lw=0.9)
+        if n not in table:
+            ax.text(j, 1.0, "not run", ha="center", fontsize=7, color="0.4")
+    ax.set_xticks(x, [f"{n}\n(n={table[n]['n']})" if n in table else n for n in names])
+    ax.set_yscale("log")
+
+
+def document(plan: Plan, by_seed: dict[int, dict[str, dict]]) -> str:
+    """One table per seed, each under its seed's name (tuned on, or unseen)."""
+    parts = []
+    for seed, table in by_seed.items():
+        parts.append(f"**{seed_label(plan, seed)}**\n\n{markdown(table)}")
+    return "\n".join(parts)
 
 
 def markdown(table: dict[str, dict]) -> str:

@@ -151,35 +151,42 @@ def detector(plan: Plan) -> list[Run]:
 
 
 def scenarios(plan: Plan) -> list[Run]:
-    """Each shipped scenario collected calibrated at the tuned-on seed and evaluated (the
-    default scenario's runs are the table's own, done once)."""
-    seed = plan.seeds[0]
+    """Each shipped scenario collected calibrated and evaluated at every seed of
+    ``plan.seeds``: the tuned-on seed's first, then the unseen ones (the default scenario's
+    runs are the table's own, done once)."""
     runs = []
-    for name in SCENARIOS:
-        data = scenario_data(plan, name)
-        which = () if name == "default" else ("--scenario", name)
-        runs.append(
-            Run(
-                ("collect", *plan.rig(), *which, "--seed", str(seed))
-                + ("--poses", str(plan.poses if name == "default" else plan.scenario_poses))
-                + ("--calibration", str(plan.calibration), "--out", str(data)),
-                data / "metadata.json",
-                data,
+    for seed in plan.seeds:
+        for name in SCENARIOS:
+            data = scenario_data(plan, name, seed)
+            which = () if name == "default" else ("--scenario", name)
+            runs.append(
+                Run(
+                    ("collect", *plan.rig(), *which, "--seed", str(seed))
+                    + ("--poses", str(plan.poses if name == "default" else plan.scenario_poses))
+                    + ("--calibration", str(plan.calibration), "--out", str(data)),
+                    data / "metadata.json",
+                    data,
+                )
             )
-        )
-        runs.append(_evaluate(data, scenario_result(plan, name)))
+            runs.append(_evaluate(data, scenario_result(plan, name, seed)))
     return runs
 
 
-def scenario_data(plan: Plan, name: str) -> Path:
-    return plan.data / f"{name}-s{plan.seeds[0]}-calibrated"
+def scenario_data(plan: Plan, name: str, seed: int | None = None) -> Path:
+    """A scenario's calibrated data set at ``seed`` (default: the tuned-on seed)."""
+    seed = plan.seeds[0] if seed is None else seed
+    return plan.data / f"{name}-s{seed}-calibrated"
 
 
-def scenario_result(plan: Plan, name: str) -> Path:
-    """The evaluation's outputs, less the suffix (``.json``, ``.md``, ``.png``)."""
+def scenario_result(plan: Plan, name: str, seed: int | None = None) -> Path:
+    """The evaluation's outputs, less the suffix (``.json``, ``.md``, ``.png``); the default
+    scenario's are the table's, and the tuned-on seed's keep their unsuffixed names."""
+    seed = plan.seeds[0] if seed is None else seed
     if name == "default":
-        return plan.results / f"table-s{plan.seeds[0]}-calibrated"
-    return plan.results / f"scenario-{name}-calibrated"
+        return plan.results / f"table-s{seed}-calibrated"
+    if seed == plan.seeds[0]:
+        return plan.results / f"scenario-{name}-calibrated"
+    return plan.results / f"scenario-{name}-s{seed}-calibrated"
 
 
 def performance(plan: Plan) -> list[Run]:

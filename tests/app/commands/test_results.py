@@ -36,7 +36,7 @@ def test_dry_run_lists_every_figure_s_commands_in_order(tmp_path, capsys):
     trials = [x for x in run if x.startswith("trial")]
     assert len(trials) == 2 and all("--attempts 1" in x for x in trials)
     assert any("--seed 9001" in x for x in trials) and any("--seed 0 " in x for x in trials)
-    assert sum(x.startswith("collect") and "--scenario" in x for x in run) == 5
+    assert sum(x.startswith("collect") and "--scenario" in x for x in run) == 5 * 2, "per seed"
     assert all("--host 127.0.0.61" in x for x in run if x.startswith(("collect", "trial")))
     assert not (tmp_path / "results").exists(), "a dry run runs nothing"
 
