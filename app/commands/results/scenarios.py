@@ -99,8 +99,9 @@ def figure(plan: Plan) -> Path | None:
     for ax, (seed, table) in zip(meds, by_seed.items(), strict=True):
         _med_panel(ax, names, table)
         ax.set_title(seed_label(plan, seed), fontsize=10)
-    lo = min(a.get_ylim()[0] for a in meds)
-    hi = max(a.get_ylim()[1] for a in meds)
+    # one log axis for every seed, from the bars (a wide error bar does not stretch it)
+    shown = [v for t in by_seed.values() for r in t.values() for v in _bars(r) if v > 0]
+    lo, hi = 0.6 * min(shown), 1.6 * max(shown)
     for ax in meds:
         ax.set_ylim(lo, hi)
         ax.yaxis.set_major_locator(LogLocator(subs=(1.0, 2.0, 5.0)))
@@ -128,7 +129,8 @@ def figure(plan: Plan) -> Path | None:
     cov_ax.axhspan(90, 98, color="0.85", zorder=0, label="target 90–98 %")
     cov_ax.axhline(95, color="k", lw=0.8)
     cov_ax.set_xticks(x, names, rotation=40, ha="right")
-    cov_ax.set_ylim(0, 100)
+    covs = [100 * r["coverage"] for t in by_seed.values() for r in t.values() if r["coverage"]]
+    cov_ax.set_ylim(min([50.0, *covs]) - 5, 101)
     cov_ax.set_ylabel("true centres inside the 95 % region (%)")
     cov_ax.set_title("shape_fit's uncertainty", fontsize=9)
     cov_ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.3))
@@ -164,6 +166,10 @@ def _med_panel(ax: Axes, names: list[str], table: dict[str, dict]) -> None:
             ax.text(j, 1.0, "not run", ha="center", fontsize=7, color="0.4")
     ax.set_xticks(x, [f"{n}\n(n={table[n]['n']})" if n in table else n for n in names])
     ax.set_yscale("log")
+
+
+def _bars(r: dict) -> list[float]:
+    return [*r["med"].values(), *([r["learned_med"]] if r["learned_med"] else [])]
 
 
 def document(plan: Plan, by_seed: dict[int, dict[str, dict]]) -> str:
