@@ -124,16 +124,15 @@ def figure(plan: Plan) -> Path | None:
             hatch=hatch,
             edgecolor="k",
             lw=0.4,
-            label=seed_label(plan, seed),
         )
-    cov_ax.axhspan(90, 98, color="0.85", zorder=0, label="target 90–98 %")
+    cov_ax.axhspan(90, 98, color="0.85", zorder=0)
     cov_ax.axhline(95, color="k", lw=0.8)
     cov_ax.set_xticks(x, names, rotation=40, ha="right")
     covs = [100 * r["coverage"] for t in by_seed.values() for r in t.values() if r["coverage"]]
     cov_ax.set_ylim(min([50.0, *covs]) - 5, 101)
     cov_ax.set_ylabel("true centres inside the 95 % region (%)")
-    cov_ax.set_title("shape_fit's uncertainty", fontsize=9)
-    cov_ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.3))
+    unseen = "; hatched: unseen seed" if k > 1 else ""
+    cov_ax.set_title(f"shape_fit's uncertainty\n(grey: target 90–98 %{unseen})", fontsize=9)
     fig.suptitle(
         "The shipped scenarios, calibrated: MED per method over 20 seeded 80/20 splits "
         "(learned: the scenario's best)",
@@ -159,11 +158,12 @@ def _med_panel(ax: Axes, names: list[str], table: dict[str, dict]) -> None:
             med = [table[n]["med"].get(m, np.nan) if n in table else np.nan for n in names]
             sd = [table[n]["sd"].get(m, 0.0) if n in table else 0.0 for n in names]
         ax.bar(x - 0.4 + (i + 0.5) * w, med, w, yerr=sd, capsize=2, label=m)
+    xt = ax.get_xaxis_transform()  # x in data, y in the axes' fraction
     for j, n in enumerate(names):
         t = TARGET_MM.get(n, OTHER_TARGET_MM)
         ax.plot([j - 0.45, j + 0.45], [t, t], "k--", lw=0.9)
         if n not in table:
-            ax.text(j, 1.0, "not run", ha="center", fontsize=7, color="0.4")
+            ax.text(j, 0.5, "not run", ha="center", fontsize=7, color="0.4", transform=xt)
     ax.set_xticks(x, [f"{n}\n(n={table[n]['n']})" if n in table else n for n in names])
     ax.set_yscale("log")
 
