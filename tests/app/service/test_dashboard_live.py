@@ -324,8 +324,11 @@ def test_a_viser_client_finds_the_live_scene(service, shots):
 def test_the_session_recording_verifies_and_holds_the_harvest(service, browser):
     from rerun.chunk import RrdReader
 
-    _, app, server, thread = service
+    url, app, server, thread = service
     path = app.state.runtime.recording.path
+    # a stop of its own (the space-bar test before it is not in `make test-slow`'s selection)
+    assert httpx.post(url + "/api/v1/stop", timeout=30).status_code == 200
+    time.sleep(1.0)  # the recorder takes the event
     browser.get("about:blank")  # its streams and WebSocket end
     server.should_exit = True  # the service's end closes the recording
     thread.join(60)
