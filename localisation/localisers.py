@@ -89,8 +89,12 @@ class BatchResult:
         why = self.reasons.get(i)
         if why is not None:
             return NotLocated(why, self.method)
+        return Located(self.g[i], self.method, self.covariance_of(i))
+
+    def covariance_of(self, i: int) -> np.ndarray | None:
+        """Row ``i``'s covariance, or None where it has none."""
         cov = None if self.covariance is None else self.covariance[i]
-        return Located(self.g[i], self.method, None if cov is None or np.isnan(cov).any() else cov)
+        return None if cov is None or np.isnan(cov).any() else cov
 
     def results(self) -> list[Result]:
         return [self[i] for i in range(len(self))]

@@ -88,7 +88,7 @@ def run(args: argparse.Namespace) -> int:
 def markdown(result: dict, target_mm: float = TARGET_MM) -> str:
     """Each method's MED (mean of the draws, worst draw in brackets) per error, and the
     largest rotation and shift that keep its worst draw within ``target_mm``."""
-    from app.experiments.calibration_error import tolerance
+    from app.experiments.calibration_error import sweep_rows, tolerance
 
     methods = list(result["levels"][0]["med_mm"])
     head = ["calibration error"] + [f"`{m}`" for m in methods]
@@ -99,8 +99,8 @@ def markdown(result: dict, target_mm: float = TARGET_MM) -> str:
         cells = [f"{sum(v) / len(v):.2f} ({max(v):.2f})" for v in row["med_mm"].values()]
         lines.append(f"| {what} | " + " | ".join(cells) + " |")
     for sweep, unit in (("rotation", "°"), ("translation", " mm")):
-        key = "rotation_deg" if sweep == "rotation" else "translation_mm"
-        tried = sorted(r[key] for r in result["levels"] if r[key] > 0)
+        key, rows = sweep_rows(result, sweep)
+        tried = [r[key] for r in rows if r[key] > 0]
         cells = []
         for m in methods:
             tol = tolerance(result, m, sweep, target_mm)
@@ -119,20 +119,22 @@ def plot(result: dict, path: Path, target_mm: float = TARGET_MM) -> None:
     and the band from the best draw to the worst."""
     import matplotlib
 
+    from app.experiments.calibration_error import sweep_rows
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), dpi=110, sharey=True)
     methods = list(result["levels"][0]["med_mm"])
-    for ax, (key, other, label) in zip(
+    for ax, (sweep, label) in zip(
         axes,
         (
-            ("rotation_deg", "translation_mm", "rotation error of each camera (deg)"),
-            ("translation_mm", "rotation_deg", "position error of each camera (mm)"),
+            ("rotation", "rotation error of each camera (deg)"),
+            ("translation", "position error of each camera (mm)"),
         ),
         strict=True,
     ):
-        rows = sorted((r for r in result["levels"] if r[other] == 0), key=lambda r: r[key])
+        key, rows = sweep_rows(result, sweep)
         x = [r[key] for r in rows]
         for m in methods:
             v = [r["med_mm"][m] for r in rows]

@@ -43,6 +43,19 @@ class Level:
     translation_mm: float
 
 
+CALIBRATED = Level(0.0, 0.0)  # the data as collected: drawn once
+SWEEPS = {  # a sweep's key, and the key held at zero
+    "rotation": ("rotation_deg", "translation_mm"),
+    "translation": ("translation_mm", "rotation_deg"),
+}
+
+
+def sweep_rows(result: dict, sweep: str) -> tuple[str, list[dict]]:
+    """``sweep``'s key and the result's rows along it (the other error at zero), in order."""
+    key, other = SWEEPS[sweep]
+    return key, sorted((r for r in result["levels"] if r[other] == 0), key=lambda r: r[key])
+
+
 def error_transform(
     rotation_deg: float, translation_mm: float, rng: np.random.Generator
 ) -> np.ndarray:
@@ -71,7 +84,7 @@ def levels(
     translations_mm: Sequence[float] = TRANSLATIONS_MM,
 ) -> list[Level]:
     """The two sweeps, sharing the zero-error level."""
-    out = [Level(0.0, 0.0)]
+    out = [CALIBRATED]
     out += [Level(float(r), 0.0) for r in rotations_deg if r > 0]
     out += [Level(0.0, float(t)) for t in translations_mm if t > 0]
     return out
@@ -92,10 +105,11 @@ def sensitivity(
     """Per level, each method's MED (mm) for each draw of the error (see the module
     docstring): ``{"levels": [{"rotation_deg", "translation_mm", "med_mm": {m: [...]}}]}``."""
     sweep = levels() if sweep is None else list(sweep)
-    rows, total, k = [], sum(1 if lv == Level(0, 0) else draws for lv in sweep), 0
+    n_draws = [1 if level == CALIBRATED else draws for level in sweep]
+    rows, total, k = [], sum(n_draws), 0
     for i, level in enumerate(sweep):
         meds: dict[str, list[float]] = {m: [] for m in methods}
-        for d in range(1 if level == Level(0.0, 0.0) else draws):
+        for d in range(n_draws[i]):
             rng = np.random.default_rng([seed, i, d])
             obs = miscalibrated(observations, meta, level, rng)
             result = evaluate(obs, g_true, methods=methods, splits=splits, seed=seed)
@@ -125,10 +139,9 @@ def tolerance(result: dict, method: str, sweep: str, target_mm: float) -> float 
     """The largest error of ``sweep`` ("rotation", deg, or "translation", mm) at which
     ``method``'s worst draw stays within ``target_mm``, going up from zero; None if even the
     calibrated data does not."""
-    key = "rotation_deg" if sweep == "rotation" else "translation_mm"
-    other = "translation_mm" if sweep == "rotation" else "rotation_deg"
+    key, rows = sweep_rows(result, sweep)
     best = None
-    for row in sorted((r for r in result["levels"] if r[other] == 0), key=lambda r: r[key]):
+    for row in rows:
         if max(row["med_mm"][method]) > target_mm:
             break
         best = row[key]

@@ -8,7 +8,7 @@ import json
 from pathlib import Path
 
 from app.commands.calibration_error import markdown, plot
-from app.commands.results.steps import Plan
+from app.commands.results.steps import Plan, calibration_error_result, scenario_data
 from localisation.files import write_atomic
 
 NAME = "calibration_error"
@@ -16,8 +16,7 @@ NAME = "calibration_error"
 
 def figure(plan: Plan) -> Path | None:
     """``docs/results/calibration_error.png`` and ``.md`` from the sweep's JSON."""
-    data = plan.data / f"default-s{plan.seeds[0]}-calibrated"
-    out = plan.results / "calibration-error.json"
+    data, out = scenario_data(plan, "default"), calibration_error_result(plan)
     if not out.is_file():
         return None
     result = json.loads(out.read_text())

@@ -219,10 +219,14 @@ def _evaluate(data: Path, out: Path, extra: tuple[str, ...] = ()) -> Run:
 def calibration_error(plan: Plan) -> list[Run]:
     """The table's calibrated collection at the tuned-on seed (skipped when there), then the
     sweep of calibration errors over it."""
-    data = plan.data / f"default-s{plan.seeds[0]}-calibrated"
-    out = plan.results / "calibration-error.json"
+    data, out = scenario_data(plan, "default"), calibration_error_result(plan)
     collect = [r for r in table(plan) if r.output == data / "metadata.json"]
     return [*collect, Run(("calibration-error", "--data", str(data), "--json", str(out)), out)]
+
+
+def calibration_error_result(plan: Plan) -> Path:
+    """The calibration-error sweep's JSON."""
+    return plan.results / "calibration-error.json"
 
 
 # In the order they run: the calibration first (the calibrated runs use it), then the

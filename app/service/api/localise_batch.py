@@ -93,9 +93,8 @@ def _views(result: BatchResult) -> list[dict]:
     """Each row as :func:`~app.service.perception.estimate_view` shows a result."""
     views: list[dict] = [{"g": g} for g in result.g.tolist()]
     if result.covariance is not None:
-        for i, cov in enumerate(result.covariance):
-            if not np.isnan(cov).any():
-                views[i].update(uncertainty_view(cov))
+        for i, view in enumerate(views):
+            view.update(uncertainty_view(result.covariance_of(i)))
     for i, why in result.reasons.items():
         views[i] = {"error": why}
     return views
