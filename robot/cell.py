@@ -150,13 +150,11 @@ class Cell:
     def capture(
         self, *, fresh: bool = True, timeout: float = 5.0, cameras: tuple[str, ...] = ("fix", "eih")
     ) -> dict[str, RGBDFrame]:
-        """A frame from each camera (keys ``"fix"``, ``"eih"``). With ``fresh``, the frame is
-        one whose rendering started after this call (the arm should be at rest). ``cameras``
-        limits the capture to some of them."""
+        """A frame from each camera (keys ``"fix"``, ``"eih"``). With ``fresh``, each frame
+        was exposed after this call (:meth:`~robot.cameras.base.CameraBase.read_fresh`: the
+        arm at rest now is at rest in it). ``cameras`` limits the capture to some of them."""
         frames = {}
         for key in cameras:
             cam = self.cameras[key]
-            if fresh:
-                cam.read(timeout=timeout)  # may have been exposed before the call
-            frames[key] = cam.read(timeout=timeout)
+            frames[key] = cam.read_fresh(timeout=timeout) if fresh else cam.read(timeout=timeout)
         return frames

@@ -126,8 +126,7 @@ class NotSettled(RuntimeError):
 def _look(arm: Arm, camera: Camera, kin: FR3Kinematics, spec: BoardSpec) -> BoardSample:
     if not (arm.wait_settled() or arm.wait_settled(timeout=5.0)):
         raise NotSettled("the arm did not come to rest; pose skipped")
-    camera.read(timeout=5.0)  # may have been exposed while the arm still moved
-    frame = camera.read(timeout=5.0)
+    frame = camera.read_fresh(timeout=5.0)  # exposed at rest, as the joints read below are
     q = arm.state().q
     view = detect_board(frame.color, frame.intrinsics, spec)
     return BoardSample(q, kin.fk(q, "flange"), view)
@@ -220,7 +219,7 @@ def _fixed_view(
     """Corner ids seen in every one of ``frames`` fixed-camera frames, their mean pixels (the
     board is still: averaging removes sensor noise), and one frame's board pose."""
     views = []
-    camera.read(timeout=5.0)
+    camera.read_fresh(timeout=5.0)  # the board has been placed
     for _ in range(frames):
         f = camera.read(timeout=5.0)
         views.append(detect_board(f.color, f.intrinsics, spec))

@@ -12,6 +12,7 @@ z forward), metres.
 from __future__ import annotations
 
 import logging
+import time
 from collections.abc import Callable
 from types import TracebackType
 from typing import Protocol, Self, runtime_checkable
@@ -169,6 +170,11 @@ class Camera(Protocol):
         """
         ...
 
+    def read_fresh(self, timeout: float = 1.0) -> RGBDFrame:
+        """A frame exposed after this call: what is at rest now is at rest in it, so the pose
+        read with it belongs to it (see :meth:`CameraBase.read_fresh`)."""
+        ...
+
     def __enter__(self) -> Self: ...
 
     def __exit__(
@@ -204,6 +210,36 @@ class CameraBase:
 
     def disconnect(self) -> None:
         raise NotImplementedError
+
+    def clock(self) -> float | None:
+        """Now, in the clock of this camera's frame stamps; ``None`` where the backend cannot
+        say (then :meth:`read_fresh` can only skip a frame)."""
+        return None
+
+    def read_fresh(self, timeout: float = 1.0) -> RGBDFrame:
+        """The first frame exposed after this call, waiting up to ``timeout`` seconds.
+
+        Skipping the frame in hand is not enough: a frame arrives a pipeline's length after
+        its exposure (the simulated cameras render from a snapshot of the physics, 85–400 ms
+        before the frame arrives on a loaded machine), so the next frame may still show the
+        arm settling while the pose read with it is the one at rest, an eye-in-hand cloud off
+        by millimetres. Where :meth:`clock` tells the time in the stamps' clock, frames are
+        read until one was exposed after the call.
+        """
+        now = self.clock()
+        deadline = time.monotonic() + timeout
+        if now is None:
+            self.read(timeout=timeout)  # may have been exposed before the call
+            return self.read(timeout=max(0.0, deadline - time.monotonic()))
+        while True:
+            frame = self.read(timeout=max(0.0, deadline - time.monotonic()))
+            if frame.stamp >= now:
+                return frame
+            if time.monotonic() >= deadline:
+                raise CameraTimeout(
+                    f"camera {self.name!r}: no frame exposed after the call within {timeout} s"
+                    f" (newest exposed {now - frame.stamp:.3f} s before it)"
+                )
 
     def _require_connected(self) -> None:
         if not self.is_connected:

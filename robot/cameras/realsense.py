@@ -96,6 +96,7 @@ class RealSenseCamera(CameraBase):
         self._playback: Any = None
         self._intrinsics: Intrinsics | None = None
         self._depth_scale = 0.0
+        self._global_time = False  # the last frame's stamp was in the host's clock
 
     # ------------------------------------------------------------------ properties
 
@@ -193,6 +194,12 @@ class RealSenseCamera(CameraBase):
 
     # ------------------------------------------------------------------ reading
 
+    def clock(self) -> float | None:
+        """The host's time, where the device stamps its frames in librealsense's global time
+        domain (the host's clock, the default for D400 cameras); otherwise (a recording, or
+        the device's own clock) ``None``, and :meth:`read_fresh` skips one frame instead."""
+        return time.time() if self._global_time and self._playback is None else None
+
     def read(self, timeout: float = 1.0) -> RGBDFrame:
         """The newest aligned frame, waiting up to ``timeout`` seconds.
 
@@ -224,6 +231,8 @@ class RealSenseCamera(CameraBase):
             if time.monotonic() >= deadline:
                 raise CameraTimeout(f"camera {self.name!r}: no complete frameset in {timeout} s")
 
+        domain = color_frame.get_frame_timestamp_domain()
+        self._global_time = domain == rs.timestamp_domain.global_time
         intr = self.intrinsics
         color = self._to_rgb(color_frame)
         depth = np.asanyarray(depth_frame.get_data()).astype(np.float32)
@@ -242,7 +251,7 @@ class RealSenseCamera(CameraBase):
             camera=self.name,
             meta={
                 "frame_number": int(color_frame.get_frame_number()),
-                "timestamp_domain": str(color_frame.get_frame_timestamp_domain()),
+                "timestamp_domain": str(domain),
                 "depth_stamp": float(depth_frame.get_timestamp()) / 1000.0,
             },
         )

@@ -63,6 +63,15 @@ class SimCamera(CameraBase):
     def disconnect(self) -> None:
         self._intrinsics = None
 
+    def clock(self) -> float:
+        """The rig's simulated time now: the clock of the frames' stamps (the time of the
+        physics snapshot each frame was rendered from)."""
+        self._require_connected()
+        try:
+            return float(self._channel.joints()["sim_time"])
+        except RigUnavailable as e:
+            raise CameraError(f"camera {self.name!r}: {e}") from e
+
     def read(self, timeout: float = 1.0) -> RGBDFrame:
         """The next frame newer than the last one read, waiting up to ``timeout`` seconds."""
         self._require_connected()

@@ -8,13 +8,14 @@ of the pyrealsense2 API it uses (pipeline, config, align, frames, playback).
 import dataclasses
 import importlib.util
 import sys
+import time
 import types
 
 import numpy as np
 import pytest
 
 from localisation import geometry as g
-from localisation.types import RGBDFrame
+from localisation.types import Intrinsics, RGBDFrame
 from robot.cameras import (
     CAMERA_KINDS,
     Camera,
@@ -29,6 +30,7 @@ from robot.cameras import (
     SimCameraConfig,
     make_camera,
 )
+from robot.cameras.base import CameraBase
 from robot.cameras.realsense import RealSenseCamera
 from robot.kinematics import Q_HOME, FR3Kinematics
 
@@ -139,6 +141,58 @@ def test_realsense_names_the_extra_when_the_import_fails(monkeypatch):
         RealSenseCamera("fixed", mount=FixedMount(T_FIX)).connect()
 
 
+# ----------------------------------------------------------------------------- fresh frames
+
+
+class _Pipelined(CameraBase):
+    """Frames that arrive a pipeline's length after their exposure: stamps as scripted, the
+    clock at ``now`` (``None``: a backend that cannot tell the time)."""
+
+    def __init__(self, stamps: list[float], now: float | None):
+        super().__init__("eih", mount=FixedMount(T_FIX))
+        self.stamps, self.now, self.reads = list(stamps), now, 0
+
+    is_connected = True
+
+    def clock(self) -> float | None:
+        return self.now
+
+    def read(self, timeout: float = 1.0) -> RGBDFrame:
+        if not self.stamps:
+            raise CameraTimeout("no frame")
+        time.sleep(0.005)  # a frame period
+        self.reads += 1
+        return RGBDFrame(
+            color=np.zeros((2, 2, 3), np.uint8),
+            depth=np.zeros((2, 2), np.float32),
+            intrinsics=Intrinsics(2, 2, 1.0, 1.0, 0.5, 0.5),
+            T_base_cam=T_FIX,
+            stamp=self.stamps.pop(0),
+            camera=self.name,
+        )
+
+
+def test_a_fresh_frame_was_exposed_after_the_call_not_merely_the_next_one():
+    # 10.0 is now; the two frames in the pipe were exposed 0.4 and 0.1 s before: skipping one
+    # (what capture did) would have returned one exposed while the arm still settled
+    cam = _Pipelined([9.6, 9.9, 10.03, 10.06], now=10.0)
+    frame = cam.read_fresh(timeout=1.0)
+    assert frame.stamp == 10.03 and cam.reads == 3
+
+
+def test_a_camera_without_a_clock_skips_the_frame_in_hand():
+    cam = _Pipelined([9.6, 9.9, 10.03], now=None)
+    assert cam.read_fresh(timeout=1.0).stamp == 9.9 and cam.reads == 2
+
+
+def test_no_fresh_frame_in_time_is_a_timeout_that_says_how_stale():
+    cam = _Pipelined([9.0] * 1000, now=10.0)
+    with pytest.raises(
+        CameraTimeout, match=r"exposed after the call within 0.05 s .*1\.000 s before"
+    ):
+        cam.read_fresh(timeout=0.05)
+
+
 # ----------------------------------------------------------------------------- a stand-in SDK
 
 
@@ -148,13 +202,20 @@ class _Enum:
             setattr(self, n, f"{type(self).__name__}.{n}")
 
 
-def fake_rs(n_frames: int, color_format: str = "rgb8", w: int = 64, h: int = 48):
+def fake_rs(
+    n_frames: int,
+    color_format: str = "rgb8",
+    w: int = 64,
+    h: int = 48,
+    domain: str = "global_time",
+):
     """A module imitating the pyrealsense2 calls the backend makes; frames carry depth 1000
-    units (1.0 m at the D415's 0.001 m/unit) and a colour ramp."""
+    units (1.0 m at the D415's 0.001 m/unit) and a colour ramp, stamped in ``domain``."""
     rs = types.ModuleType("pyrealsense2")
     rs.stream = _Enum("depth", "color")
     rs.format = _Enum("z16", "rgb8", "bgr8", "rgba8", "bgra8", "yuyv")
     rs.playback_status = _Enum("playing", "stopped")
+    rs.timestamp_domain = _Enum("hardware_clock", "system_time", "global_time")
     log: dict = {"started": 0, "stopped": 0, "streams": [], "file": None}
     rgb = np.zeros((h, w, 3), np.uint8)
     rgb[..., 0] = 200
@@ -180,7 +241,7 @@ def fake_rs(n_frames: int, color_format: str = "rgb8", w: int = 64, h: int = 48)
             return self.k
 
         def get_frame_timestamp_domain(self):
-            return "timestamp_domain.global_time"
+            return getattr(rs.timestamp_domain, domain)
 
     class Frameset:
         def __init__(self, k):
@@ -279,6 +340,27 @@ def test_realsense_live_frames_are_aligned_metric_and_stamped(monkeypatch):
         with pytest.raises(CameraTimeout):
             cam.read(timeout=0.01)
     assert not cam.is_connected and log["stopped"] == 1
+
+
+@pytest.mark.parametrize(
+    ("domain", "bag", "has_clock"),
+    [("global_time", False, True), ("hardware_clock", False, False), ("global_time", True, False)],
+)
+def test_realsense_tells_the_time_only_in_the_hosts_clock(
+    monkeypatch, tmp_path, domain, bag, has_clock
+):
+    rs, _ = fake_rs(n_frames=4, domain=domain)
+    monkeypatch.setitem(sys.modules, "pyrealsense2", rs)
+    path = tmp_path / "s.bag"
+    path.write_bytes(b"")
+    source = {"bag": path} if bag else {"serial": "0042", "warmup_frames": 0}
+    with RealSenseCamera("eih", mount=FixedMount(T_FIX), **source) as cam:
+        assert cam.clock() is None  # nothing read yet: the domain is not known
+        cam.read()
+        now = cam.clock()
+        assert (now is not None) == has_clock
+        if has_clock:
+            assert now == pytest.approx(time.time(), abs=1.0)
 
 
 def test_realsense_replays_a_bag_in_order_and_converts_bgr(monkeypatch, tmp_path):
