@@ -25,8 +25,9 @@ class HarvestConfig:
     detach_tolerance: float = 0.01  # m the TCP may lag the pull target (else the stem held)
     approach_tolerance: float = 0.02  # m the hand may stop short of G (else it was blocked)
     grasp_ready: float = 0.002  # m from G: the hand closes, the arm still settling
-    # the arm camera's pose is read with its frame: each joint resting to under 10 mrad/s
-    # turns under 0.5 mrad in a 50 ms frame delay (0.2 mm at 0.4 m)
+    # the arm rests to about this before a view is captured; the capture then waits for a
+    # frame exposed after it with the camera still to 0.2 mm while the frame came in
+    # (robot/cameras/base.py, read_fresh)
     view_settle_rad: float = 3e-3
     release_settle_rad: float = 0.02  # the arm rests to about this before the hand lets go
     # the hand's turns over the bin (deg about the vertical) the carry chooses the quickest of

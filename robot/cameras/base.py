@@ -19,7 +19,7 @@ from typing import Protocol, Self, runtime_checkable
 
 import numpy as np
 
-from localisation.geometry import is_rigid
+from localisation.geometry import is_rigid, rotation_error
 from localisation.types import Intrinsics, RGBDFrame
 
 log = logging.getLogger(__name__)
@@ -132,6 +132,18 @@ class EyeInHandMount:
 
 # ----------------------------------------------------------------------------- camera
 
+STILL_M = 2e-4  # m: a mount that moved less than this while a frame was taken stood still
+_LEVER_M = 0.4  # m in front of the camera, where a turn of the mount is measured
+
+
+def pose_change(T_a: np.ndarray, T_b: np.ndarray) -> float:
+    """How far a point ``_LEVER_M`` in front of a camera moves from pose ``T_a`` to ``T_b``,
+    at most (the translation plus the lever times the turn), m."""
+    return float(
+        np.linalg.norm(T_b[:3, 3] - T_a[:3, 3])
+        + _LEVER_M * rotation_error(T_a[:3, :3], T_b[:3, :3])
+    )
+
 
 class Camera(Protocol):
     """An RGB-D camera: connect, read the newest frame, disconnect.
@@ -170,9 +182,9 @@ class Camera(Protocol):
         """
         ...
 
-    def read_fresh(self, timeout: float = 1.0) -> RGBDFrame:
-        """A frame exposed after this call: what is at rest now is at rest in it, so the pose
-        read with it belongs to it (see :meth:`CameraBase.read_fresh`)."""
+    def read_fresh(self, timeout: float = 1.0, *, still: float = ...) -> RGBDFrame:
+        """A frame exposed after this call, the mount still from the call to its arrival: the
+        pose read with it belongs to it (see :meth:`CameraBase.read_fresh`)."""
         ...
 
     def __enter__(self) -> Self: ...
@@ -216,30 +228,41 @@ class CameraBase:
         say (then :meth:`read_fresh` can only skip a frame)."""
         return None
 
-    def read_fresh(self, timeout: float = 1.0) -> RGBDFrame:
-        """The first frame exposed after this call, waiting up to ``timeout`` seconds.
+    def read_fresh(self, timeout: float = 1.0, *, still: float = STILL_M) -> RGBDFrame:
+        """The first frame exposed after this call during which the mount stood still,
+        waiting up to ``timeout`` seconds.
 
         Skipping the frame in hand is not enough: a frame arrives a pipeline's length after
         its exposure (the simulated cameras render from a snapshot of the physics, 85–400 ms
         before the frame arrives on a loaded machine), so the next frame may still show the
         arm settling while the pose read with it is the one at rest, an eye-in-hand cloud off
         by millimetres. Where :meth:`clock` tells the time in the stamps' clock, frames are
-        read until one was exposed after the call.
+        read until one was exposed after the call. The pose is read when the frame arrives;
+        the mount must not have moved more than ``still`` (m, at a point 0.4 m in front)
+        between the call and then, or the frame is read again (an arm still settling).
         """
-        now = self.clock()
         deadline = time.monotonic() + timeout
-        if now is None:
-            self.read(timeout=timeout)  # may have been exposed before the call
-            return self.read(timeout=max(0.0, deadline - time.monotonic()))
         while True:
+            now, before = self.clock(), self._pose()
+            if now is None:
+                self.read(timeout=timeout)  # may have been exposed before the call
             frame = self.read(timeout=max(0.0, deadline - time.monotonic()))
-            if frame.stamp >= now:
+            while now is not None and frame.stamp < now:
+                if time.monotonic() >= deadline:
+                    raise CameraTimeout(
+                        f"camera {self.name!r}: no frame exposed after the call within "
+                        f"{timeout} s (newest exposed {now - frame.stamp:.3f} s before it)"
+                    )
+                frame = self.read(timeout=max(0.0, deadline - time.monotonic()))
+            moved = pose_change(before, frame.T_base_cam)
+            if moved <= still:
                 return frame
             if time.monotonic() >= deadline:
                 raise CameraTimeout(
-                    f"camera {self.name!r}: no frame exposed after the call within {timeout} s"
-                    f" (newest exposed {now - frame.stamp:.3f} s before it)"
+                    f"camera {self.name!r}: its mount kept moving ({moved * 1e3:.2f} mm in a "
+                    f"frame's time, {still * 1e3:.2f} allowed) for {timeout} s"
                 )
+            log.debug("camera %r moved %.2f mm while its frame was taken", self.name, moved * 1e3)
 
     def _require_connected(self) -> None:
         if not self.is_connected:

@@ -148,8 +148,8 @@ class _Pipelined(CameraBase):
     """Frames that arrive a pipeline's length after their exposure: stamps as scripted, the
     clock at ``now`` (``None``: a backend that cannot tell the time)."""
 
-    def __init__(self, stamps: list[float], now: float | None):
-        super().__init__("eih", mount=FixedMount(T_FIX))
+    def __init__(self, stamps: list[float], now: float | None, mount=None):
+        super().__init__("eih", mount=mount or FixedMount(T_FIX))
         self.stamps, self.now, self.reads = list(stamps), now, 0
 
     is_connected = True
@@ -166,7 +166,7 @@ class _Pipelined(CameraBase):
             color=np.zeros((2, 2, 3), np.uint8),
             depth=np.zeros((2, 2), np.float32),
             intrinsics=Intrinsics(2, 2, 1.0, 1.0, 0.5, 0.5),
-            T_base_cam=T_FIX,
+            T_base_cam=self._pose(),
             stamp=self.stamps.pop(0),
             camera=self.name,
         )
@@ -183,6 +183,31 @@ def test_a_fresh_frame_was_exposed_after_the_call_not_merely_the_next_one():
 def test_a_camera_without_a_clock_skips_the_frame_in_hand():
     cam = _Pipelined([9.6, 9.9, 10.03], now=None)
     assert cam.read_fresh(timeout=1.0).stamp == 9.9 and cam.reads == 2
+
+
+class _Settling:
+    """A mount that is read at these x offsets (m) in turn, then stays at the last."""
+
+    def __init__(self, xs: list[float]):
+        self.xs = list(xs)
+
+    def pose(self) -> np.ndarray:
+        T = T_FIX.copy()
+        T[0, 3] += self.xs.pop(0) if len(self.xs) > 1 else self.xs[0]
+        return T
+
+
+def test_a_frame_taken_while_the_mount_moved_is_read_again():
+    # read at the call, then with the frame: 1 mm apart (settling), then 0.05 mm, then still
+    cam = _Pipelined([10.1] * 5, now=10.0, mount=_Settling([0.0, 0.001, 0.00105, 0.00105]))
+    frame = cam.read_fresh(timeout=1.0)
+    assert cam.reads == 2 and frame.T_base_cam[0, 3] == pytest.approx(T_FIX[0, 3] + 0.00105)
+
+
+def test_a_mount_that_never_stands_still_is_a_timeout_that_says_so():
+    cam = _Pipelined([10.1] * 1000, now=10.0, mount=_Settling([i * 1e-3 for i in range(1000)]))
+    with pytest.raises(CameraTimeout, match=r"kept moving \(1\.00 mm in a frame's time"):
+        cam.read_fresh(timeout=0.05)
 
 
 def test_no_fresh_frame_in_time_is_a_timeout_that_says_how_stale():
