@@ -48,12 +48,10 @@ SETTLE_S = 0.6  # s of robot time for a released fruit to land
 
 
 def _config(config: HarvestConfig | None, scenario: Scenario, observe: str | None) -> HarvestConfig:
-    """The given config, or one for the scenario's variety: its nominal radius, and a grasp as
-    wide as its largest fruit (with a 2 mm margin) still taken for the fruit alone."""
+    """The given config, or the one for the scenario's variety (its nominal and largest
+    radius: :meth:`HarvestConfig.for_variety`)."""
     if config is None:
-        widest = (scenario.largest_radius + 0.002) / scenario.nominal_radius
-        ratio = max(HarvestConfig.max_width_ratio, widest)
-        config = HarvestConfig(radius=scenario.nominal_radius, max_width_ratio=ratio)
+        config = HarvestConfig.for_variety(scenario.nominal_radius, scenario.largest_radius)
     return config if observe is None else dataclasses.replace(config, observe=observe)
 
 

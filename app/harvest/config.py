@@ -10,6 +10,7 @@ from localisation.observation import DEFAULT_RADIUS
 TWIST_DEG = 35.0  # wrist twist about the approach axis when a straight pull does not detach
 OPEN_WIDTH = 0.075  # m: a hand this wide (of 80 mm) clears a 70 mm orange; else open it first
 RELEASED = 0.006  # m wider than it held the fruit: the fingers have let go of it
+WIDTH_MARGIN = 0.002  # m a grasp of the variety's largest fruit may be wider than it
 
 
 @dataclass(frozen=True)
@@ -46,3 +47,14 @@ class HarvestConfig:
     reach_refused: float = 0.010  # m
     max_width_ratio: float = 1.08  # a grasp wider than this × the nominal diameter holds more
     defer_brushing: bool = True  # a fruit whose way in brushes another waits for the others
+
+    @classmethod
+    def for_variety(cls, radius: float, largest: float | None = None) -> HarvestConfig:
+        """The defaults for a variety of nominal ``radius`` (m) whose largest fruit's largest
+        semi-axis is ``largest`` (m): a grasp that wide, with a 2 mm margin, is still that
+        fruit alone, not a leaf or a second fruit between the fingers (never narrower than
+        the default ``max_width_ratio``)."""
+        ratio = cls.max_width_ratio
+        if largest is not None:
+            ratio = max(ratio, (largest + WIDTH_MARGIN) / radius)
+        return cls(radius=radius, max_width_ratio=ratio)

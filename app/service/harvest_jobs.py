@@ -65,7 +65,7 @@ class JobManager:
         session_id: int,
         layout: CellLayout,
         detector: Detector,
-        radius: float,
+        config: HarvestConfig,
         latest: Callable[[], PerceptionSnapshot | None],
         truth: Callable[[], list[dict]] | None = None,
     ):
@@ -77,7 +77,7 @@ class JobManager:
             detector,
             _LazyLocalisers(methods),
             layout,
-            config=HarvestConfig(radius=radius),
+            config=config,
             on_event=self._on_event,
         )
         self._thread: threading.Thread | None = None

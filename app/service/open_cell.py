@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from app.harvest.config import HarvestConfig
 from app.harvest.layout import CellLayout
 from app.service.settings import Settings
 from localisation.observation import DEFAULT_RADIUS
@@ -55,6 +56,8 @@ class CellSite:
     Attributes:
         scenario, seed: the simulated world (None on a real cell), for the session's record.
         radius: the fruit's nominal radius, m.
+        largest_radius: the variety's largest fruit's largest semi-axis, m (None: the
+            harvest's default width limit).
         layout: the bin and the keep-out zones; None when there is no bin (harvest jobs off).
         home_q: where ``POST /home`` goes.
         truth: the simulator's motion-capture fruit (evaluation only); None on a real cell.
@@ -64,10 +67,16 @@ class CellSite:
     scenario: str | None = None
     seed: int | None = None
     radius: float = DEFAULT_RADIUS
+    largest_radius: float | None = None
     layout: CellLayout | None = None
     home_q: np.ndarray = field(default_factory=Q_HOME.copy)
     truth: Callable[[], list[dict]] | None = None
     process: subprocess.Popen | None = None
+
+    @property
+    def harvest_config(self) -> HarvestConfig:
+        """The harvest loop's settings for this site's variety."""
+        return HarvestConfig.for_variety(self.radius, self.largest_radius)
 
     @classmethod
     def of(cls, settings: Settings, rig: SimRig | None = None) -> CellSite:
@@ -77,6 +86,7 @@ class CellSite:
         if rig is None:
             return cls(
                 radius=DEFAULT_RADIUS if s.fruit_radius is None else s.fruit_radius,
+                largest_radius=s.fruit_radius_max,
                 layout=_settings_layout(s),
                 home_q=Q_HOME.copy() if home is None else home,
             )
@@ -90,6 +100,7 @@ class CellSite:
             scenario=sc.name,
             seed=sc.seed,
             radius=sc.nominal_radius if s.fruit_radius is None else s.fruit_radius,
+            largest_radius=sc.largest_radius if s.fruit_radius_max is None else s.fruit_radius_max,
             layout=CellLayout.from_scenario(sc),
             home_q=start if home is None else home,
             truth=mocap.fruits,

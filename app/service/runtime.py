@@ -183,7 +183,7 @@ class Runtime:
                 session_id=self.session_id,
                 layout=layout,
                 detector=detector,
-                radius=self.radius,
+                config=self.site.harvest_config,
                 latest=lambda: self.perception.latest,
                 truth=self.site.truth,
             )

@@ -122,6 +122,14 @@ class Settings(BaseSettings):
         description="the variety's nominal fruit radius the geometric methods assume, m; "
         "default: the scenario's mean on the simulated rig, 0.035 (the paper's) on a real cell",
     )
+    fruit_radius_max: float | None = Field(
+        None,
+        gt=0.005,
+        le=0.08,
+        description="the variety's largest fruit's largest semi-axis, m: a grasp that wide "
+        "(plus 2 mm) is still one fruit, not a leaf or a second fruit between the fingers; "
+        "default: the scenario's on the simulated rig, 1.08 × the nominal radius on a real cell",
+    )
     detector_model: Path = DEFAULT_MODEL
     detector_score: float = Field(0.25, ge=0.0, le=1.0)
     perception_max_hz: float = Field(15.0, gt=0.0, le=100.0)
@@ -285,6 +293,19 @@ class Settings(BaseSettings):
                     "PICKPOINT_MQTT_PASSWORD (the URL is stored with the session's settings)"
                 )
         return url
+
+    @model_validator(mode="after")
+    def _largest_fruit_is_no_smaller(self) -> Settings:
+        if (
+            self.fruit_radius_max is not None
+            and self.fruit_radius is not None
+            and self.fruit_radius_max < self.fruit_radius
+        ):
+            raise ValueError(
+                f"PICKPOINT_FRUIT_RADIUS_MAX ({self.fruit_radius_max} m) is smaller than "
+                f"PICKPOINT_FRUIT_RADIUS ({self.fruit_radius} m): it is the largest fruit's"
+            )
+        return self
 
     @model_validator(mode="after")
     def _real_needs_hardware(self) -> Settings:

@@ -12,6 +12,7 @@ import threading
 import time
 from types import SimpleNamespace
 
+from app.harvest.config import HarvestConfig
 from app.service.events import EventBus
 from app.service.harvest_jobs import JobManager
 from app.service.mqtt.link import MqttLink
@@ -51,7 +52,7 @@ def harvesting(tmp_path, broker):
         session_id=service.session_id,
         layout=scripted_controller(cell, None).layout,
         detector=None,
-        radius=0.035,
+        config=HarvestConfig(radius=0.035),
         latest=lambda: None,
     )
     jm.controller = scripted_controller(cell, jm._on_event)

@@ -15,6 +15,7 @@ from types import SimpleNamespace
 
 import pytest
 
+from app.harvest.config import HarvestConfig
 from app.service.events import EventBus
 from app.service.harvest_jobs import JobManager, StoreUnavailable
 from app.service.store import AttemptFilter, Store
@@ -42,7 +43,7 @@ def _manager(db_path):
         **vars(runtime),
         layout=scripted_controller(cell, None).layout,
         detector=None,
-        radius=0.035,
+        config=HarvestConfig(radius=0.035),
         latest=lambda: None,
     )
     jm.controller = scripted_controller(cell, jm._on_event)
