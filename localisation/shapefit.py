@@ -83,9 +83,13 @@ class FitOptions:
     min_points_ellipsoid: int = 200
     evidence_cap: int = 400  # points counted as independent evidence, at most
     # m², isotropic, added to every covariance: what the points cannot show, each camera's
-    # placement error shared by all its points (0.35 mm a side, from a calibrated default
-    # cell's data set, seed 0)
-    floor: float = 0.00035**2
+    # placement error shared by all its points, and the mocap's own 0.2 mm the truth carries.
+    # 0.25 mm a side: in 0.05 mm steps, the first that puts 90-98 % of the true centres inside
+    # the 95 % region of the data set it was set on (default scenario, seed 0, calibrated on
+    # 2026-12-18 with frames exposed at rest: 93.8 %; 0.20 mm gives 89.6 %, 0.30 mm 100 %). It
+    # was 0.35 mm while the hand-eye calibration was 1.35 mm off (frames taken as the arm
+    # settled).
+    floor: float = 0.00025**2
 
 
 @dataclass(frozen=True)
