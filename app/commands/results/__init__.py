@@ -86,15 +86,23 @@ def run(args: argparse.Namespace) -> int:
     for name in args.steps or list(STEPS):
         if not args.figures_only:
             for r in STEPS[name](plan):
-                if r.done():
-                    print(f"results: done already ({r.output}): {r.line()}", flush=True)
-                    continue
-                print(f"$ {r.line()}", flush=True)
-                if r.folder is not None and r.folder.exists() and not args.dry_run:
-                    aside = r.folder.with_name(f"{r.folder.name}.unfinished-{int(time.time())}")
-                    r.folder.rename(aside)
-                    print(f"results: an unfinished run's {r.folder} moved to {aside}", flush=True)
-                if not args.dry_run and not _execute(r, plan, args.lock):
+                # whether it is done is asked with the lock held: another run of this command
+                # in the same folder may be making the output (or the folder) right now
+                with _locked(None if args.dry_run else args.lock):
+                    if r.done():
+                        print(f"results: done already ({r.output}): {r.line()}", flush=True)
+                        continue
+                    print(f"$ {r.line()}", flush=True)
+                    if args.dry_run:
+                        continue
+                    if r.folder is not None and r.folder.exists():
+                        aside = r.folder.with_name(f"{r.folder.name}.unfinished-{int(time.time())}")
+                        r.folder.rename(aside)
+                        print(
+                            f"results: an unfinished run's {r.folder} moved to {aside}", flush=True
+                        )
+                    ok = _execute(r, plan)
+                if not ok:
                     failed.append(r.line())
                     break  # this figure's later runs need this one
         if not args.dry_run:
@@ -105,13 +113,12 @@ def run(args: argparse.Namespace) -> int:
     return 1 if failed else 0
 
 
-def _execute(r: Run, plan: Plan, lock: Path | None) -> bool:
+def _execute(r: Run, plan: Plan) -> bool:
     plan.results.mkdir(parents=True, exist_ok=True)
     env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
-    with _locked(lock):
-        t0 = time.monotonic()
-        rc = subprocess.call([sys.executable, "-m", "app.cli", *r.argv], env=env)
-        seconds = round(time.monotonic() - t0, 1)
+    t0 = time.monotonic()
+    rc = subprocess.call([sys.executable, "-m", "app.cli", *r.argv], env=env)
+    seconds = round(time.monotonic() - t0, 1)
     entry = {
         "command": r.line(),
         "rc": rc,

@@ -165,3 +165,33 @@ def test_reexpressed_seeds_score_the_calibrated_collection_as_nominal(tmp_path, 
     ], "seed 9001 is collected once, calibrated"
     assert run[-1].startswith(f"evaluate --data {tmp_path}/data/default-s9001-calibrated ")
     assert "--as-calibrated nominal" in run[-1] and "table-s9001-nominal.json" in run[-1]
+
+
+def test_a_run_made_by_another_results_run_while_this_one_waited_is_not_run_again(tmp_path):
+    """Two ``results`` runs in one folder (a second started while the first collects): the
+    second asks whether a command is done only once it holds the lock, so what the first made
+    meanwhile is skipped, neither run twice nor set aside half-written."""
+    import fcntl
+    import io
+    import threading
+    from contextlib import redirect_stdout
+
+    lock, out = tmp_path / "heavy.lock", io.StringIO()
+    args = ["results", "calibration", "--lock", str(lock), "--data", str(tmp_path / "data")]
+    args += ["--results", str(tmp_path / "results"), "--docs", str(tmp_path / "docs")]
+    with open(lock, "a") as held:
+        fcntl.flock(held, fcntl.LOCK_EX)  # the first run is busy with its command
+        with redirect_stdout(out):
+            second = threading.Thread(target=main, args=(args,), daemon=True)
+            second.start()
+            second.join(0.5)
+            assert second.is_alive(), "it waits for the lock before deciding anything"
+            calibration = tmp_path / "data" / "calibration"
+            calibration.mkdir(parents=True)
+            for name in ("eih.json", "fixed.json"):  # what the first run made meanwhile
+                (calibration / name).write_text("{}")
+            fcntl.flock(held, fcntl.LOCK_UN)
+            second.join(30)
+    assert not second.is_alive()
+    lines = [x for x in out.getvalue().splitlines() if x.startswith(("$", "results: done"))]
+    assert len(lines) == 2 and all(x.startswith("results: done already") for x in lines), lines
