@@ -64,8 +64,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--lock",
         type=Path,
         metavar="FILE",
-        help="hold an exclusive lock on FILE while each command runs (flock(1)'s kind), on a "
-        "machine whose heavy jobs take turns",
+        help="hold an exclusive lock on FILE (flock(1)'s kind) while each command is checked "
+        "for being done and runs: on a machine whose heavy jobs take turns, and for two runs "
+        "in one folder",
     )
     p.set_defaults(func=run)
 
