@@ -242,22 +242,26 @@ class CameraBase:
         between the call and then, or the frame is read again (an arm still settling).
         """
         deadline = time.monotonic() + timeout
+
+        def left() -> float:
+            return max(0.0, deadline - time.monotonic())
+
         while True:
             now, before = self.clock(), self._pose()
             if now is None:
-                self.read(timeout=timeout)  # may have been exposed before the call
-            frame = self.read(timeout=max(0.0, deadline - time.monotonic()))
+                self.read(timeout=left())  # may have been exposed before the call
+            frame = self.read(timeout=left())
             while now is not None and frame.stamp < now:
-                if time.monotonic() >= deadline:
+                if not left():
                     raise CameraTimeout(
                         f"camera {self.name!r}: no frame exposed after the call within "
                         f"{timeout} s (newest exposed {now - frame.stamp:.3f} s before it)"
                     )
-                frame = self.read(timeout=max(0.0, deadline - time.monotonic()))
+                frame = self.read(timeout=left())
             moved = pose_change(before, frame.T_base_cam)
             if moved <= still:
                 return frame
-            if time.monotonic() >= deadline:
+            if not left():
                 raise CameraTimeout(
                     f"camera {self.name!r}: its mount kept moving ({moved * 1e3:.2f} mm in a "
                     f"frame's time, {still * 1e3:.2f} allowed) for {timeout} s"

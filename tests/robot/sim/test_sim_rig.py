@@ -18,16 +18,18 @@ from robot.sim.client import Mocap
 @pytest.fixture(scope="module", autouse=True)
 def _scene_as_the_scenario_has_it(rig):
     """These tests look at the scene through both cameras: every fruit back on its stem and
-    the arm where the rig starts it, whatever the session's earlier tests left; then two fresh
-    frames (the cameras render behind the physics)."""
+    the arm where the rig starts it, whatever the session's earlier tests left; then a frame
+    rendered from after that (the cameras render behind the physics: the frame after the one in
+    hand may still be from before)."""
     rig.channel.reset_fruit()
     with FrankyArm(rig.robot_host) as arm:
         with contextlib.suppress(ArmError):
             arm.recover()
         arm.move_joints(np.array(rig.scenario.robot.initial_q))  # where the rig starts it
         assert arm.wait_settled(timeout=8.0)
-    for _ in range(2):
-        rig.channel.frame("fixed", timeout=5)
+    now, seq = rig.channel.joints()["sim_time"], 0
+    while (header := rig.channel.frame("fixed", after=seq, timeout=5)[0])["stamp"] < now:
+        seq = int(header["seq"])
 
 
 def _true_pose(rig, camera: str, mocap: Mocap) -> np.ndarray:
