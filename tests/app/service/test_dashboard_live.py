@@ -29,7 +29,7 @@ from app.harvest.states import Outcome
 from app.service.main import create_app
 from app.views import names as N
 from tests.fixtures.service import free_port, make_settings
-from tests.fixtures.viser_client import count_updates, scene_nodes
+from tests.fixtures.viser_client import count_updates, first_nodes, scene_nodes
 
 RIG_HOST, RIG_PORT = "127.0.0.89", 1389
 CHROMIUM, DRIVER = shutil.which("chromium"), shutil.which("chromedriver")
@@ -211,11 +211,22 @@ def test_a_harvest_started_in_the_dashboard_shows_its_outcome_and_the_ui_keeps_u
     Select(d.find_element("id", "fruit")).select_by_value(str(fid))
     # (from home the arm camera sees no fruit, so no G: the table shows them during the job)
     d.execute_script(REACH_WATCH_JS)
+    # a viser client connected from before the start sees each fruit's G per method, drawn
+    # while the arm camera looks at the fruit (a moment, on a loaded machine)
+    scene = app.state.runtime.scene
+    g_nodes: list[list[str]] = []
+    watching = threading.Event()
+    watcher = threading.Thread(
+        target=lambda: g_nodes.append(
+            first_nodes(scene.port, "/G/sphere_fit", seconds=120, ready=watching)
+        )
+    )
+    watcher.start()
+    assert watching.wait(10), "the scene's client got no backlog"
     d.find_element("id", "start").click()
     wait_for(lambda: app.state.runtime.jobs.running, 10, "the job to start")
 
     # while the job runs: what the browser receives, what a viser client receives
-    scene = app.state.runtime.scene
     viser_updates: list[int] = []
     counter = threading.Thread(
         target=lambda: viser_updates.append(
@@ -242,14 +253,9 @@ def test_a_harvest_started_in_the_dashboard_shows_its_outcome_and_the_ui_keeps_u
     # below 10 on a machine running the whole suite with two rigs, so here only "it is live"
     assert scene_hz >= 5 and viser_hz >= 4, (scene_hz, viser_hz)
     snap(d, shots, "2-harvesting")
-    # while the eye-in-hand camera looks at the fruit, a viser client sees its G per method
-    g_nodes = wait_for(
-        lambda: [n for n in scene_nodes(scene.port, seconds=1.5) if n.endswith("/G/sphere_fit")],
-        120,
-        "a fruit's G by sphere_fit in the 3D scene",
-        period=0.0,
-    )
-    print(f"\n3D scene during the job: {g_nodes}")
+    watcher.join(130)
+    assert g_nodes and g_nodes[0], "no fruit's G by sphere_fit reached the 3D scene's client"
+    print(f"\n3D scene during the job: {g_nodes[0]}")
 
     def ended_attempts():  # an attempt is listed "started" from before its first motion
         rows = d.execute_script(ROWS_JS, "#attempts", "outcome")
