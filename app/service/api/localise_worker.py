@@ -31,6 +31,7 @@ import logging
 import multiprocessing
 import os
 import threading
+import time
 from concurrent.futures import Future, ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
@@ -45,6 +46,7 @@ log = logging.getLogger(__name__)
 LOOP_MAX_BYTES = 8 * 1024  # ~10 observations without clouds: ~0.1 ms, on the event loop
 INLINE_MAX_BYTES = 64 * 1024  # ~75 observations without clouds: a few ms, done in a thread
 WORKER_NICE = 5  # the worker's CPU priority below the service's (the stop's) own
+PARENT_CHECK_S = 0.5  # how often the worker looks for the service that started it
 
 
 _registry: MethodRegistry | None = None  # the worker process's own
@@ -53,7 +55,22 @@ _registry: MethodRegistry | None = None  # the worker process's own
 def _start_worker(models_dir: Path, methods: list[str]) -> None:
     global _registry
     os.nice(WORKER_NICE)
+    _watch_parent(os.getppid())
     _registry = MethodRegistry(models_dir, methods)
+
+
+def _watch_parent(parent: int, period: float = PARENT_CHECK_S) -> None:
+    """End this worker when the service that started it is gone. A service killed outright
+    (``kill -9``, the out-of-memory killer) never closes the pool, and the worker, which holds
+    both ends of its call queue, would wait on it for ever: one orphan of some 300 MB per
+    restart (seen after the test suite's killed services)."""
+
+    def watch() -> None:  # (a daemon thread: it ends with the process)
+        while os.getppid() == parent:
+            time.sleep(period)
+        os._exit(0)  # nothing of the worker's is worth keeping; its parent is not there to ask
+
+    threading.Thread(target=watch, name="parent-watch", daemon=True).start()
 
 
 def _in_worker(raw: bytes) -> Reply:

@@ -96,3 +96,43 @@ def test_a_worker_killed_mid_batch_answers_503_and_the_next_batch_works(served):
     assert r.status_code == 503 and "died while computing this batch" in r.json()["detail"]
     again = client.post("/api/v1/localise", json=body)
     assert again.status_code == 200 and len(again.json()["results"]) == 1000
+
+
+ORPHAN = """
+import sys, time
+from app.service.api.localise_worker import LocaliseWorker
+from localisation.registry import MethodRegistry
+worker = LocaliseWorker(MethodRegistry(sys.argv[1], ["analytical_ray"]))
+print(worker.warm().result(timeout=60), flush=True)
+time.sleep(600)
+"""
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except FileNotFoundError:
+        return False
+    return state != "Z"  # (a zombie has ended; init reaps it)
+
+
+def test_the_worker_of_a_service_killed_outright_ends_with_it(tmp_path):
+    """``kill -9`` closes no pool: the worker must see its parent gone and end by itself."""
+    import subprocess
+    import sys
+
+    parent = subprocess.Popen(
+        [sys.executable, "-c", ORPHAN, str(tmp_path)], stdout=subprocess.PIPE, text=True
+    )
+    try:
+        worker_pid = int(parent.stdout.readline())
+        assert _alive(worker_pid)
+        parent.send_signal(signal.SIGKILL)
+        parent.wait(10)
+        end = time.monotonic() + 10
+        while _alive(worker_pid) and time.monotonic() < end:
+            time.sleep(0.1)
+        assert not _alive(worker_pid), f"worker {worker_pid} outlived its service"
+    finally:
+        parent.kill()
+        parent.wait(10)
