@@ -2,7 +2,8 @@
 service (or a command) already has, so recording never slows the loops.
 
 - :class:`SessionRecording` (the service, and any command with a cell): joints and link poses at
-  ``hz`` from the telemetry's robot view, each new perception snapshot (camera poses, colour and
+  ``hz`` from the telemetry's robot view while the arm moves (at rest, once a second:
+  :class:`~app.views.snapshot.RobotDeadband`), each new perception snapshot (camera poses, colour and
   boxes and the fruit clouds at most ``image_hz``, depth at most ``depth_hz``, fruits, G,
   truth, timings), and every event (harvest state, plans, attempts, stops) as it happens.
   Flushed every second; the disk rules of :mod:`app.views.quota` hold (a cap per file, a cap
@@ -27,7 +28,7 @@ from app.service.supervisor import ErrorLog, Supervised, describe
 from app.views import names as N
 from app.views.quota import Quota, free_bytes, low_disk, prune
 from app.views.rerun_log import Recorder
-from app.views.snapshot import SceneSources, cameras_of, fruits_of, match_truth
+from app.views.snapshot import RobotDeadband, SceneSources, cameras_of, fruits_of, match_truth
 from robot.visual import arm_poses
 
 if TYPE_CHECKING:  # for annotations: the perception loop loads the detector, kinematics pinocchio
@@ -100,6 +101,7 @@ class SessionRecording:
         self.failures = ErrorLog(log, "recording a sample failed")
         self.stopped: str | None = None  # why the recording stopped before the session ended
         self._robot_t: float | None = None
+        self._robot_moved = RobotDeadband()
         self._seq: int | None = None
         self._reset_rates()
         self._pruned_at = time.monotonic()
@@ -225,11 +227,11 @@ class SessionRecording:
         robot = self.sources.robot()
         if robot is not None and robot.get("time_s") != self._robot_t:
             self._robot_t = robot.get("time_s")
-            q = np.asarray(robot["q"], dtype=np.float64)
-            rec.at(time.time(), robot_time=self._robot_t)
-            poses = arm_poses(self.kin, q, robot.get("gripper_width"))
-            rec.robot(poses, q, self.kin.fk(q, "tcp"))
-            self.samples += 1
+            q, width = np.asarray(robot["q"], dtype=np.float64), robot.get("gripper_width")
+            if self._robot_moved.moved(q, width):  # an arm at rest: once a second
+                rec.at(time.time(), robot_time=self._robot_t)
+                rec.robot(arm_poses(self.kin, q, width), q, self.kin.fk(q, "tcp"))
+                self.samples += 1
         snap = self.sources.snapshot()
         if snap is not None and snap.seq != self._seq:
             self._seq = snap.seq

@@ -4,7 +4,7 @@ enabled method in the method's colour, the simulator's truth where the rig is si
 planned pre-grasp and grasp poses and the current TCP.
 
 A thread of its own redraws it at ``hz`` from what the service already has (the telemetry's
-joints, the perception loop's newest snapshot, ``harvest.plan`` events): it reads, never
+joints, an arm at rest once a second, the perception loop's newest snapshot, ``harvest.plan`` events): it reads, never
 waits on the loops, and a failed update is logged and the next one tried. Node names come from
 :mod:`app.views.names`; the dashboard embeds the page viser serves (``GET /api/v1/scene``
 says where).
@@ -23,7 +23,13 @@ import numpy as np
 from app.service.perception import PerceptionSnapshot, RateMeter
 from app.service.supervisor import ErrorLog, Supervised
 from app.views import names as N
-from app.views.snapshot import SceneSources, cameras_of, fruits_of, match_truth
+from app.views.snapshot import (
+    RobotDeadband,
+    SceneSources,
+    cameras_of,
+    fruits_of,
+    match_truth,
+)
 from localisation.geometry import matrix_to_quat
 from robot.visual import arm_poses
 
@@ -84,6 +90,7 @@ class Scene3D:
         self._plan: dict | None = None
         self._plan_drawn: dict | None = None
         self._seq: int | None = None
+        self._robot_moved = RobotDeadband()  # an arm at rest is redrawn once a second
         self.thread = Supervised("scene", self._run)
         self.failures = ErrorLog(log, "3D scene update failed")
 
@@ -178,9 +185,9 @@ class Scene3D:
         snap = self.sources.snapshot()
         with self.server.atomic():
             if robot is not None:
-                self._draw_robot(
-                    np.asarray(robot["q"], dtype=np.float64), robot.get("gripper_width")
-                )
+                q, width = np.asarray(robot["q"], dtype=np.float64), robot.get("gripper_width")
+                if self._robot_moved.moved(q, width):
+                    self._draw_robot(q, width)
             if snap is not None and snap.seq != self._seq:
                 self._seq = snap.seq
                 self._draw_cameras(snap)

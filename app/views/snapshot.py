@@ -160,3 +160,34 @@ class TruthFeed:
                         log.warning("simulator truth unavailable: %s", message)
                     self._error, self._fruits = message, []
             return self._fruits
+
+
+class RobotDeadband:
+    """Whether a robot sample is worth drawing or logging: the joints or the hand moved by
+    more than ``rad`` / ``m`` since the last one that was, or ``every_s`` passed. An arm at rest
+    is drawn and logged once a second instead of at every sample; each one logged costs the
+    interpreter lock some twenty calls into viser or rerun, time ``POST /stop`` waited behind
+    (``pickpoint bench stop``). 0.1 mrad is 0.1 mm at a metre's reach: nothing a viewer sees,
+    and above an encoder's noise at rest."""
+
+    def __init__(self, rad: float = 1e-4, m: float = 1e-4, every_s: float = 1.0):
+        self.rad, self.m, self.every_s = rad, m, every_s
+        self._q: np.ndarray | None = None
+        self._width: float | None = None
+        self._at = -np.inf
+
+    def moved(self, q: np.ndarray, width: float | None, now: float | None = None) -> bool:
+        """True (and remembered as the last one) when this sample is to be drawn."""
+        now = time.monotonic() if now is None else now
+        q = np.asarray(q, dtype=np.float64)
+        due = (
+            self._q is None
+            or self._q.shape != q.shape
+            or float(np.max(np.abs(q - self._q))) > self.rad
+            or (width is None) != (self._width is None)
+            or (width is not None and abs(width - self._width) > self.m)
+            or now - self._at >= self.every_s
+        )
+        if due:
+            self._q, self._width, self._at = q.copy(), width, now
+        return due

@@ -146,3 +146,15 @@ def test_the_scene_redraws_at_10_hz_or_more(scene):
     assert scene.rate.hz >= 10, scene.rate.hz
     # the TCP's pose is sent on every redraw (orientation and position: two messages)
     assert n / 2 / seconds >= 10 * 0.8, n
+
+
+def test_an_arm_at_rest_is_redrawn_once_a_second_and_a_move_at_once(scene):
+    time.sleep(0.3)
+    seconds = 2.0
+    n = count_updates(scene.port, N.viser_name(N.TCP), seconds=seconds)
+    assert scene.rate.hz >= 10, scene.rate.hz  # the scene still redraws at its rate
+    assert n / 2 <= seconds + 1, n  # but the TCP at rest is sent about once a second
+    scene.state["q"] = scene_fakes.Q + 1e-3  # a move of 1 mrad is drawn at the next redraw
+    time.sleep(0.3)
+    T = FR3Kinematics().fk(scene.state["q"], "hand")
+    assert np.allclose(scene._links["hand"].position, T[:3, 3], atol=1e-6)
