@@ -12,7 +12,12 @@ keep-alive connection:
    the schema's largest batch without clouds, under the default body limit) and
    ``--mjpeg`` clients (default 50) read the cameras' annotated MJPEG streams, as
    dashboards do. The load runs in a process of its own, so that its clients do not share
-   the interpreter lock with the stops being timed.
+   the interpreter lock with the stops being timed, and at a lower CPU priority
+   (``--load-nice``, default 10): the clients it stands for are other machines (farm
+   software, operators' browsers), and on the cell's own cores at the service's priority
+   their side of the work (making 0.83 MB bodies, reading 50 streams) took CPU from the
+   service that no remote client takes. Niced, the service answered more of the load
+   (14–16 batches/s against 10–12, on the 2-core VM), since it got the CPU to do so.
 
 Reported per phase: median, p99, max (ms) and n, against the target p99 ≤ 20 ms, and what
 the load achieved (localise requests/s, MJPEG frames/s over all clients). A table on stdout,
@@ -28,6 +33,7 @@ import contextlib
 import json
 import logging
 import multiprocessing
+import os
 import queue
 import statistics
 import sys
@@ -51,7 +57,7 @@ def bench_stop(args: argparse.Namespace) -> dict:
     with _target(args) as (base, headers):
         _progress("the service is up; stops alone")
         alone, alone_ms = _stops(base, headers, n, "alone")
-        with _load(base, headers, args.localisers, args.mjpeg) as achieved:
+        with _load(base, headers, args.localisers, args.mjpeg, args.load_nice) as achieved:
             time.sleep(2.0)  # let the streams and the batches get going
             loaded, loaded_ms = _stops(base, headers, n, "under load")
     if not achieved:
@@ -61,7 +67,7 @@ def bench_stop(args: argparse.Namespace) -> dict:
         "machine": machine(),
         "target_p99_ms": TARGET_P99_MS,
         "alone": alone,
-        "under_load": {**loaded, "load": achieved},
+        "under_load": {**loaded, "load": {**achieved, "client_nice": args.load_nice}},
     }
     _table(result)
     if args.plot:
@@ -185,7 +191,7 @@ class _Load:
 
 
 @contextlib.contextmanager
-def _load(base: str, headers: dict, localisers: int, mjpeg: int):
+def _load(base: str, headers: dict, localisers: int, mjpeg: int, load_nice: int = 0):
     """The load, in a process of its own: its 50-odd client threads must not share the GIL
     with the stops being timed, or the figures are the client's contention, not the service's.
     Yields a dict that holds what the load achieved once the block is left."""
@@ -193,7 +199,7 @@ def _load(base: str, headers: dict, localisers: int, mjpeg: int):
     stop, ready, figures = ctx.Event(), ctx.Event(), ctx.Queue()
     proc = ctx.Process(
         target=_load_process,
-        args=(base, headers, localisers, mjpeg, stop, ready, figures),
+        args=(base, headers, localisers, mjpeg, load_nice, stop, ready, figures),
         name="bench-stop-load",
         daemon=True,
     )
@@ -221,6 +227,7 @@ def _load_process(
     headers: dict[str, str],
     localisers: int,
     mjpeg: int,
+    load_nice: int,
     stop: EventType,
     ready: EventType,
     figures: multiprocessing.Queue,
@@ -231,6 +238,7 @@ def _load_process(
     from app.service.api.schemas import MAX_OBSERVATIONS
 
     logging.getLogger("httpx2").setLevel(logging.WARNING)
+    os.nice(load_nice)
     load = _Load()
     observations = sample_observations(MAX_OBSERVATIONS, 0)
     for o in observations:  # every field an observation without clouds has: the largest body
@@ -332,7 +340,8 @@ def _table(result: dict) -> None:
         f"load: {load['localise_per_s']} /localise per s "
         f"({load['localise_body_bytes'] / 1e6:.2f} MB each), "
         f"{load['mjpeg_streams']} MJPEG streams ({load['mjpeg_refused']} refused), "
-        f"{load['mjpeg_frames_per_s']} frames/s over all",
+        f"{load['mjpeg_frames_per_s']} frames/s over all; the load's clients at nice "
+        f"{load['client_nice']}",
         flush=True,
     )
 
@@ -343,6 +352,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--token", help="stop: an operator token for --url's service")
     p.add_argument("--localisers", type=int, default=3, help="stop: /localise load threads")
     p.add_argument("--mjpeg", type=int, default=50, help="stop: MJPEG clients under load")
+    p.add_argument(
+        "--load-nice",
+        type=int,
+        default=10,
+        choices=range(20),
+        metavar="0-19",
+        help="stop: the load process's niceness (it stands for other machines; 0: the service's)",
+    )
     p.add_argument(
         "--plot",
         metavar="OUT.png",
