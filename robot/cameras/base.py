@@ -98,8 +98,11 @@ class EyeInHandMount:
             thread-safe: give each thread that reads poses its own instance.
         T_flange_cam: 4×4 camera pose in the flange frame, from hand-eye calibration.
 
-    The pose is sampled when :meth:`pose` is called, i.e. when the frame is read, not at the
-    sensor's exposure; for millimetre work read frames with the arm at rest.
+    :meth:`pose` is the pose when it is called; :meth:`pose_at` that at given joint
+    positions. A backend that knows the arm's joints at a frame's exposure (the simulated
+    cameras: the rig renders each frame from a snapshot of the robot's state) stamps the frame
+    with ``pose_at`` those; any other with :meth:`pose` when the frame is read, which lags a
+    moving arm by the frame's latency (read frames with the arm at rest for millimetre work).
     """
 
     def __init__(
@@ -123,7 +126,13 @@ class EyeInHandMount:
 
     def pose(self) -> np.ndarray:
         """``T_base_cam`` at the arm's current joint positions (4×4)."""
-        q = np.asarray(self._get_q(), dtype=np.float64)
+        return self.pose_at(self._get_q())
+
+    def pose_at(self, q: np.ndarray) -> np.ndarray:
+        """``T_base_cam`` with the arm at joint positions ``q`` (7,), rad (4×4)."""
+        q = np.asarray(q, dtype=np.float64)
+        if q.shape != (7,):
+            raise CameraError(f"eye-in-hand pose needs the arm's 7 joints, got shape {q.shape}")
         T = np.asarray(self._kinematics.eye_in_hand_pose(q, self._T_flange_cam), dtype=np.float64)
         if T.shape != (4, 4) or not np.all(np.isfinite(T)):
             raise CameraError(f"eye-in-hand pose is not a finite 4×4 transform (q={q.tolist()})")
@@ -237,9 +246,11 @@ class CameraBase:
         before the frame arrives on a loaded machine), so the next frame may still show the
         arm settling while the pose read with it is the one at rest, an eye-in-hand cloud off
         by millimetres. Where :meth:`clock` tells the time in the stamps' clock, frames are
-        read until one was exposed after the call. The pose is read when the frame arrives;
-        the mount must not have moved more than ``still`` (m, at a point 0.4 m in front)
-        between the call and then, or the frame is read again (an arm still settling).
+        read until one was exposed after the call. The frame's pose is the one its backend
+        stamped it with (at its exposure where the backend knows the arm's joints then, else
+        when it arrived); the mount must not have moved more than ``still`` (m, at a point
+        0.4 m in front) between the call and that pose, or the frame is read again (an arm
+        still settling).
         """
         deadline = time.monotonic() + timeout
 
@@ -272,9 +283,12 @@ class CameraBase:
         if not self.is_connected:
             raise CameraNotConnected(f"camera {self.name!r} is not connected; call connect()")
 
-    def _pose(self) -> np.ndarray:
-        """``T_base_cam`` from the mount, checked (4×4 float64)."""
-        T = np.asarray(self.mount.pose(), dtype=np.float64)
+    def _pose(self, q: np.ndarray | None = None) -> np.ndarray:
+        """``T_base_cam`` from the mount, checked (4×4 float64): with ``q``, the arm's joints
+        at a frame's exposure, where the mount is on the arm (a fixed one is where it is)."""
+        at = getattr(self.mount, "pose_at", None)
+        pose = self.mount.pose() if q is None or at is None else at(q)
+        T = np.asarray(pose, dtype=np.float64)
         if T.shape != (4, 4):
             raise CameraError(f"mount of {self.name!r} returned a pose of shape {T.shape}")
         return T

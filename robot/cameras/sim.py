@@ -2,12 +2,16 @@
 
 The rig renders at the true camera mounting and applies the D415 noise model; this backend
 only fetches the newest frame and stamps it with its *mount*'s pose (the calibration), like any
-other backend. See robot/sim/protocol.py for the channel.
+other backend: for the eye-in-hand camera, the calibration at the arm's joints when the frame
+was exposed (the rig sends them with each frame, the robot's own state then, not the camera's
+true mounting). See robot/sim/protocol.py for the channel.
 """
 
 from __future__ import annotations
 
 import logging
+
+import numpy as np
 
 from localisation.types import Intrinsics, RGBDFrame
 from robot.cameras.base import CameraBase, CameraError, CameraTimeout, Mount
@@ -83,7 +87,10 @@ class SimCamera(CameraBase):
             raise CameraTimeout(f"camera {self.name!r}: {e}") from e
         except RigUnavailable as e:
             raise CameraError(f"camera {self.name!r}: {e}") from e
-        pose = self._pose()  # the mount's pose when the frame arrives (see EyeInHandMount)
+        # the mount's pose at the frame's exposure: the arm's joints in the snapshot it was
+        # rendered from (a rig without them: when the frame arrives, see EyeInHandMount)
+        q = header.get("q")
+        pose = self._pose(None if q is None else np.asarray(q, dtype=np.float64))
         self._last_seq = int(header["seq"])
         return RGBDFrame(
             color=color.copy(),

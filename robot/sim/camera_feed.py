@@ -37,6 +37,7 @@ class PublishedFrame:
     depth: np.ndarray
     instances: np.ndarray | None = None
     labels: list[dict] | None = None
+    q: list[float] | None = None  # the arm's joints (rad) in the snapshot it was rendered from
 
 
 class CameraFeed:
@@ -127,7 +128,7 @@ class CameraFeed:
                             raise TimeoutError(f"no new {cam} frame within {timeout:.1f} s{why}")
                         self._cond.wait(left)
                         continue
-                seq, stamp, lab = latest
+                seq, stamp, lab, q = latest
                 data = self._slots.read(cam, seq)
                 if data is not None:
                     return PublishedFrame(
@@ -137,6 +138,7 @@ class CameraFeed:
                         data["depth"],
                         data["instances"] if lab is not None else None,
                         lab,
+                        q,
                     )
                 after = seq - 1  # overwritten while copying: take the next one
         finally:
@@ -163,9 +165,9 @@ class CameraFeed:
             if kind == "failed":  # then the process exits, and the pipe ends
                 self._failure = payload
                 continue
-            stamp, labels = payload
+            stamp, labels, q = payload
             with self._cond:
-                self._latest[cam] = (seq, stamp, labels)
+                self._latest[cam] = (seq, stamp, labels, q)
                 self._on_frame(cam)
                 self._cond.notify_all()
 

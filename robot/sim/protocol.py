@@ -14,7 +14,11 @@ JSON, ``{"ok": true, ...fields, "blobs": [{"name", "dtype", "shape"}, ...]}`` or
 ``frame``          newest frame of ``camera`` (``after``: wait for a newer seq than this;
                    ``labels``: also the instance mask and boxes): blobs ``color``
                    (uint8 H×W×3 RGB), ``depth`` (float32 H×W metres, 0 = none)
-                   and with labels ``instances`` (int16 H×W fruit id, −1 = none)
+                   and with labels ``instances`` (int16 H×W fruit id, −1 = none);
+                   the header's ``stamp`` (sim time) and ``q`` (the arm's joints, rad) are
+                   those of the physics snapshot it was rendered from: the robot's own
+                   state at exposure, as a real cell reads it from the robot's stamped
+                   state stream
 ``truth``          motion-capture truth: fruit centres (with the scenario's mocap noise),
                    attached / held / in-bin state. For collection and evaluation only.
 ``contacts``       contacts between the robot and the world (names, normal force, N), of the

@@ -9,7 +9,8 @@ process of its own and they share memory:
   consistent, even snapshot.
 - ``frames`` (written here, read by the rig channel): per camera :data:`SLOTS` slots of
   ``[seq, stamp]`` + colour + depth + instance mask; slot ``seq % SLOTS`` is written, then its
-  ``seq``. After writing, the worker sends ``(camera, seq, stamp, labels)`` on its pipe.
+  ``seq``. After writing, the worker sends ``(camera, seq, (stamp, labels, q))`` on its pipe,
+  ``q`` the arm's joints in the snapshot the frame was rendered from.
 
 The worker builds its own copy of the scene from the scenario (the world is deterministic in
 its seed), so both processes hold the same model.
@@ -172,7 +173,8 @@ def worker_main(scenario_json: str, state_name: str, frames_name: str, conn: Con
                 slot["depth"][:] = depth
                 slot["header"][1] = stamp
                 slot["header"][0] = seq
-                conn.send(("frame", cam, seq, (stamp, labels)))
+                # the arm's joints the frame was rendered at: its eye-in-hand pose at exposure
+                conn.send(("frame", cam, seq, (stamp, labels, qpos[index.arm_qpos].tolist())))
             next_t += period
             delay = next_t - time.perf_counter()
             if delay > 0:

@@ -50,6 +50,7 @@ class SceneIndex:
     stem_eq: np.ndarray  # (N,) equality id per fruit's stem
     board_qpos: int  # qpos address of the calibration board's free joint
     board_dof: int
+    arm_qpos: np.ndarray  # (7,) qpos addresses of the FR3's joints 1-7
     left_finger_geoms: np.ndarray
     right_finger_geoms: np.ndarray
     camera_id: dict[str, int]
@@ -91,6 +92,12 @@ class SceneIndex:
             stem_eq=np.array(eqs),
             board_qpos=int(model.jnt_qposadr[board]),
             board_dof=int(model.jnt_dofadr[board]),
+            arm_qpos=np.array(
+                [
+                    model.jnt_qposadr[model.joint(f"{ROBOT_PREFIX}fr3_joint{i}").id]
+                    for i in range(1, 8)
+                ]
+            ),
             left_finger_geoms=geoms_of("left_finger"),
             right_finger_geoms=geoms_of("right_finger"),
             camera_id={c: mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, c) for c in CAMERAS},

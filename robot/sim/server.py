@@ -259,7 +259,7 @@ class RigServer:
                 bool(req.get("labels", False)),
             )
             blobs = {"color": f.color, "depth": f.depth}
-            header = {"seq": f.seq, "stamp": f.stamp, "camera": req["camera"]}
+            header = {"seq": f.seq, "stamp": f.stamp, "camera": req["camera"], "q": f.q}
             if req.get("labels"):
                 blobs["instances"] = f.instances
                 header["labels"] = f.labels

@@ -21,3 +21,51 @@ def test_fresh_frames_after_a_motion_were_exposed_after_the_call(rig):
             moved = frames["eih"].T_base_cam[:3, 3] - cell.cameras["eih"].mount.pose()[:3, 3]
             assert np.linalg.norm(moved) < 5e-4  # at rest: the pose read with it still holds
         cell.arm.move_joints(Q_PARK)
+
+
+def test_a_moving_arms_frame_carries_the_pose_it_was_exposed_at(rig):
+    """While the arm moves, an eye-in-hand frame's pose is the calibration at the arm's joints
+    when it was exposed (the rig sends them with the frame), not when it arrived: checked
+    against the joints sampled from the rig's physics and interpolated at the frame's stamp."""
+    import threading
+
+    with Cell.simulated(rig) as cell:
+        cam = cell.cameras["eih"]
+        cell.arm.move_joints(Q_PARK)
+        assert cell.arm.wait_settled(timeout=8.0)
+        samples: list[tuple[float, np.ndarray]] = []
+        done = threading.Event()
+
+        def sample() -> None:  # the arm's joint trajectory, from the physics
+            while not done.is_set():
+                j = rig.channel.joints()
+                samples.append((j["sim_time"], np.asarray(j["q"])))
+
+        sampler = threading.Thread(target=sample)
+        sampler.start()
+        frames = []
+        try:
+            target = np.array(Q_PARK) + [0.8, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+            cell.arm.move_joints(target, dynamics_factor=0.3, asynchronous=True)
+            for _ in range(12):
+                frame = cam.read(timeout=5.0)
+                frames.append((frame, cam.mount.pose()))  # and the pose as it arrived
+            cell.arm.finish()
+        finally:
+            done.set()
+            sampler.join(10)
+        t = np.array([s[0] for s in samples])
+        q = np.stack([s[1] for s in samples])
+        off_exposed, off_arrived = [], []
+        for frame, at_arrival in frames:
+            if not t[0] < frame.stamp < t[-1]:
+                continue
+            q_then = np.array([np.interp(frame.stamp, t, q[:, i]) for i in range(7)])
+            truth = cam.mount.pose_at(q_then)[:3, 3]
+            off_exposed.append(np.linalg.norm(frame.T_base_cam[:3, 3] - truth))
+            off_arrived.append(np.linalg.norm(at_arrival[:3, 3] - truth))
+        assert len(off_exposed) >= 5, len(off_exposed)
+        moving = np.array(off_arrived) > 2e-3  # frames that arrived with the arm moved on
+        assert moving.sum() >= 3, off_arrived
+        assert max(off_exposed) < 5e-4, off_exposed  # (the joints sampled ~ms apart)
+        cell.arm.move_joints(Q_PARK)
