@@ -3,12 +3,12 @@ service (or a command) already has, so recording never slows the loops.
 
 - :class:`SessionRecording` (the service, and any command with a cell): joints and link poses at
   ``hz`` from the telemetry's robot view while the arm moves (at rest, once a second:
-  :class:`~app.views.snapshot.RobotDeadband`), each new perception snapshot (camera poses, colour and
-  boxes and the fruit clouds at most ``image_hz``, depth at most ``depth_hz``, fruits, G,
-  truth, timings), and every event (harvest state, plans, attempts, stops) as it happens.
-  Flushed every second; the disk rules of :mod:`app.views.quota` hold (a cap per file, a cap
-  for the folder, an age limit, a free-space minimum), and its thread is supervised
-  (:mod:`app.service.supervisor`).
+  :class:`~app.views.snapshot.RobotDeadband`), each new perception snapshot (camera poses,
+  colour and boxes and the fruit clouds at most ``image_hz``, depth at most ``depth_hz``,
+  fruits, G, truth, timings), and every event (harvest state, plans, attempts, stops) as it
+  happens. Flushed every second; the disk rules of :mod:`app.views.quota` hold (a cap per
+  file, a cap for the folder, an age limit, a free-space minimum), and its thread is
+  supervised (:mod:`app.service.supervisor`).
 - a command's recording is :mod:`app.views.command_recording`'s.
 """
 

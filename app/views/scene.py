@@ -4,10 +4,10 @@ enabled method in the method's colour, the simulator's truth where the rig is si
 planned pre-grasp and grasp poses and the current TCP.
 
 A thread of its own redraws it at ``hz`` from what the service already has (the telemetry's
-joints, an arm at rest once a second, the perception loop's newest snapshot, ``harvest.plan`` events): it reads, never
-waits on the loops, and a failed update is logged and the next one tried. Node names come from
-:mod:`app.views.names`; the dashboard embeds the page viser serves (``GET /api/v1/scene``
-says where).
+joints, an arm at rest once a second, the perception loop's newest snapshot, ``harvest.plan``
+events): it reads, never waits on the loops, and a failed update is logged and the next one
+tried. Node names come from :mod:`app.views.names`; the dashboard embeds the page viser serves
+(``GET /api/v1/scene`` says where).
 """
 
 from __future__ import annotations
