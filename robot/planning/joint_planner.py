@@ -57,6 +57,7 @@ STEP_TRIES = 8  # random tries per shortcutting step (each a segment check or tw
 QUIET_ROUNDS = 2  # shortcutting ends after this many rounds without a change
 SMOOTH_STEPS = 2  # B-spline smoothing passes per round
 GREEDY_UP_TO = 12  # a search path of at most this many states is shortcut greedily
+START_SLACK_RAD = 0.005  # a start this far past a joint's limit is an arm resting on it
 PLANNERS: dict[str, Callable[[Any], Any]] = {
     "RRTConnect": og.RRTConnect,
     "RRT": og.RRT,
@@ -169,7 +170,10 @@ class JointPlanner:
         """A free path ``q_start → q_goal`` (each (7,), rad), or :class:`PlanningError`."""
         t0 = time.perf_counter()
         s = self.settings
-        start, goal = self._in_limits(q_start, "start"), self._in_limits(q_goal, "goal")
+        start, goal = (
+            self._in_limits(self._on_limits(q_start), "start"),
+            self._in_limits(q_goal, "goal"),
+        )
         counted = Counted(self.validity.config_free, self.validity.segment_free)
         for q, name in ((start, "start"), (goal, "goal")):
             free = counted.config_free(q)
@@ -227,6 +231,18 @@ class JointPlanner:
             i = j
         counted.raise_kept()
         return np.stack(out)
+
+    def _on_limits(self, q_start: np.ndarray) -> np.ndarray:
+        """The start, where the arm is: an arm resting on a joint's limit can read a hair past
+        it (a trial's arm stood at joint 6's upper limit, 4.5169 rad, and its planning was
+        refused as above it). Within :data:`START_SLACK_RAD` of the bounds it is taken as on
+        them; the motion from where the arm is to the path's first waypoint is checked again
+        before anything moves (:meth:`~robot.safety.guarded.GuardedArm.move_joint_path`)."""
+        q = np.asarray(q_start, dtype=np.float64)
+        if q.shape != (limits.N_JOINTS,) or not np.all(np.isfinite(q)):
+            return q  # (refused, with its reason, by _in_limits)
+        on = np.clip(q, self.lower, self.upper)
+        return on if float(np.max(np.abs(on - q))) <= START_SLACK_RAD else q
 
     def _in_limits(self, q: np.ndarray, name: str) -> np.ndarray:
         try:

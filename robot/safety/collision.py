@@ -214,7 +214,8 @@ class CollisionChecker:
                 res = self._free.collisionResults[p]
                 if self._free.activeCollisionPairs[p] and res.isCollision():
                     o = self.objects[k]
-                    return Collision(self.robot.parts[i], o.name, o.kind)
+                    part = self.robot.parts[i]
+                    return Collision(part, o.name, o.kind, self.margin_of(part, k))
         return None
 
     def config_hits(self, q: np.ndarray) -> dict[str, int]:

@@ -72,7 +72,8 @@ def path_collision(checker: CollisionChecker, path: Sequence[np.ndarray]) -> str
         found = checker.segment_collision(a, b)
         if found is not None:
             at = f"{found[0]:.0%} of step {i + 1}" if len(path) > 2 else f"{found[0]:.0%}"
-            return f"at {at}: {found[1]} (margin {checker.margin * 1e3:.0f} mm)"
+            margin = checker.margin if found[1].margin is None else found[1].margin
+            return f"at {at}: {found[1]} (margin {margin * 1e3:.0f} mm)"
     return None
 
 

@@ -34,11 +34,13 @@ def collision_urdf_path() -> Path:
 
 @dataclass(frozen=True)
 class Collision:
-    """What touched what: the robot ``part`` (a link, the held fruit), the object's ``name``."""
+    """What touched what: the robot ``part`` (a link, the held fruit), the object's ``name``,
+    and the ``margin`` (m) that pair keeps, where known."""
 
     part: str
     name: str
     kind: str
+    margin: float | None = None
 
     def __str__(self) -> str:
         return f"the {self.part.removeprefix('fr3_')} would touch the {self.name}"

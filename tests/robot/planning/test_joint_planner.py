@@ -129,6 +129,20 @@ def test_start_or_goal_in_collision_or_out_of_limits_is_a_clear_error():
     assert e.value.reason == "limits"
 
 
+def test_an_arm_resting_a_hair_past_a_limit_is_planned_from_the_limit():
+    """The start is where the arm is: a trial's arm stood at joint 6's upper limit and read
+    4.5169 rad, just above it; its plan was refused. Past the slack it still is."""
+    boxes = JointBoxes([])
+    start, goal = _across_the_wall()
+    start[5] = limits.Q_MAX[5] + 1e-4
+    path = JointPlanner(boxes).plan(start, goal).waypoints
+    assert path[0][5] == limits.Q_MAX[5] and np.all(path <= limits.Q_MAX)
+    start[5] = limits.Q_MAX[5] + 2 * joint_planner.START_SLACK_RAD
+    with pytest.raises(PlanningError, match=r"start configuration is refused: joint 6") as e:
+        JointPlanner(boxes).plan(start, goal)
+    assert e.value.reason == "limits"
+
+
 def test_a_path_that_fails_the_final_check_is_never_returned(monkeypatch):
     """The simplifier's output is checked again: one through a wall (as a broken simplifier
     might return) falls back to the search's own path, which is free."""

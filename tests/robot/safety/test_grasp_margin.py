@@ -9,7 +9,7 @@ import pytest
 from robot.kinematics import Q_PARK
 from robot.planning.grasp import plan_grasp
 from robot.safety.collision import GRASP_MARGIN, MARGIN, CollisionChecker
-from robot.safety.guarded import CollisionRefused, GuardedArm
+from robot.safety.guarded import CollisionRefused, GuardedArm, path_collision
 from robot.safety.keepout import KeepOut
 from robot.safety.world_model import WorldModel
 from tests.fixtures.fake_franky import fake_cell
@@ -66,6 +66,11 @@ def test_a_grasp_on_a_fruit_with_bark_6_mm_behind_it_is_allowed(robot, kin):
     nearer = CollisionChecker(seen, robot, carrying=R, opening=2 * R)
     nearer.set_world(WorldModel(rigid=across([0.585, 0.0, 0.505]), target=(G, R)))
     assert not nearer.config_free(q_grasp)  # within GRASP_MARGIN (cells touching it): refused
+    touched = nearer.collision(q_grasp)
+    assert touched.name == "target's branch" and touched.margin == GRASP_MARGIN
+    # and a refusal says the margin that pair keeps, not the checker's 10 mm
+    why = path_collision(nearer, [q_pre, q_grasp])
+    assert why.endswith("would touch the target's branch (margin 4 mm)"), why
 
 
 def test_a_forearm_or_hand_crossing_a_branch_elsewhere_is_still_refused(robot, kin):
