@@ -48,6 +48,7 @@ class Located:
     g: np.ndarray  # (3,) metres, base frame
     method: str
     covariance: np.ndarray | None = None  # (3, 3) m², base frame, where the method has one
+    size: float | None = None  # m: the fruit's largest semi-axis, where the method fitted it
 
     def __bool__(self) -> bool:
         return True
@@ -312,7 +313,7 @@ class ShapeFitLocaliser(GeometricLocaliser):
         fit = self.fit_views(views)
         if isinstance(fit, str):
             return NotLocated(fit, self.name)
-        return Located(fit.centre, self.name, fit.covariance)
+        return Located(fit.centre, self.name, fit.covariance, float(np.max(fit.axes)))
 
     def _estimate(self, obs: Observation) -> np.ndarray | str:
         fit = self.fit(obs)

@@ -6,6 +6,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from localisation.observation import DEFAULT_RADIUS
+from robot.safety.limits import HAND_MAX_WIDTH
 
 TWIST_DEG = 35.0  # wrist twist about the approach axis when a straight pull does not detach
 OPEN_WIDTH = 0.075  # m: a hand this wide (of 80 mm) clears a 70 mm orange; else open it first
@@ -46,7 +47,19 @@ class HarvestConfig:
     reach_another_view: float = 0.005  # m
     reach_refused: float = 0.010  # m
     max_width_ratio: float = 1.08  # a grasp wider than this × the nominal diameter holds more
+    # the hand goes in opened to the fruit's fitted width plus this either side (G's 5 mm,
+    # the approach's 2 mm tolerance and a millimetre of the size's own error), never wider
+    # than the Franka Hand opens: 80 mm for a 70 mm orange as before, 66 mm for a 50 mm
+    # mandarin, whose fingers then keep 7 mm more from the branches beside it
+    preshape_margin: float = 0.008  # m
     defer_brushing: bool = True  # a fruit whose way in brushes another waits for the others
+
+    def opening_for(self, size: float | None) -> float:
+        """How wide (m) the hand opens to go in for a fruit whose largest semi-axis the
+        localiser fitted as ``size`` (None: fully)."""
+        if size is None or not size > 0.0:
+            return HAND_MAX_WIDTH
+        return float(min(HAND_MAX_WIDTH, 2.0 * (size + self.preshape_margin)))
 
     @classmethod
     def for_variety(cls, radius: float, largest: float | None = None) -> HarvestConfig:

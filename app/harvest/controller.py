@@ -292,7 +292,10 @@ class HarvestController:
             if (reach := reach_of(result)) is not None:
                 a.extra["reach_95_mm"] = round(reach * 1e3, 2)
             self._set(State.PLANNING)
-            plan = phases.plan(G, rough_centre(fruit.eih.surface, self.config.radius))
+            plan = phases.plan(
+                G, rough_centre(fruit.eih.surface, self.config.radius), size=result.size
+            )
+            a.extra["opening_mm"] = round(phases.opening * 1e3, 1)  # how wide the hand goes in
             mark("plan")  # (with the localisation)
             self._set(State.APPROACHING)
             phases.approach(plan)

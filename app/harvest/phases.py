@@ -40,11 +40,13 @@ from robot.planning.grasp import GraspPlan
 from robot.planning.viewpoints import NoViewpoint, Viewpoint
 from robot.safety.guarded import GuardedArm
 from robot.safety.limits import LimitError
+from robot.safety.robot_geometry import FINGER_OPENING
 from robot.safety.world_model import WorldModel
 
 log = logging.getLogger(__name__)
 
 TREE_FRAME_MOVED = 0.05  # rad: an arm moved this far since the frame at the bin was taken
+PRESHAPE_TOLERANCE = 0.002  # m: a hand this near the width it goes in at is not moved
 
 
 def reach_of(result: Result) -> float | None:
@@ -85,6 +87,7 @@ class AttemptPhases(Recovery):
         self.mark: Callable[[str], None] = lambda phase: None  # the attempt's (see look)
         self.upcoming: list[np.ndarray] = []  # the last scan's targets, in picking order
         self.target: np.ndarray | None = None  # the fruit looked for
+        self.opening = FINGER_OPENING  # how wide the hand goes in for the target (plan sets it)
         self.next_view: tuple[np.ndarray, Viewpoint] | None = None  # (see _plan_next_view)
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="tree-frame")
         # the fixed camera's frame taken at the bin, and where the arm was (see _tree_now)
@@ -254,9 +257,12 @@ class AttemptPhases(Recovery):
             raise Abort(Outcome.SINGLE_CAMERA, "only the eye-in-hand camera sees the target")
         return fruit
 
-    def plan(self, G: np.ndarray, seen: np.ndarray) -> GraspPlan:
+    def plan(self, G: np.ndarray, seen: np.ndarray, size: float | None = None) -> GraspPlan:
         """The plan to pick the fruit at ``G``; ``seen`` is its rough centre from the arm
-        camera's surface point (what lies near it is the fruit too, however far off G is)."""
+        camera's surface point (what lies near it is the fruit too, however far off G is);
+        ``size``, its largest semi-axis where the localiser fitted one, sets how wide the hand
+        goes in (:meth:`HarvestConfig.opening_for`), planned and checked at that width."""
+        self.opening = self.config.opening_for(size)
         world = self.set_world(G, seen)
         try:
             plan = plan_pick(
@@ -271,6 +277,7 @@ class AttemptPhases(Recovery):
                 prefer=self.view_approach,
                 world=world,
                 robot=self.arm.checker.robot,
+                opening=self.opening,
             )
         except PlanError as e:
             raise Abort(Outcome.UNREACHABLE if e.unreachable else Outcome.REFUSED, str(e)) from e
@@ -293,7 +300,7 @@ class AttemptPhases(Recovery):
         return world
 
     def approach(self, plan: GraspPlan) -> None:
-        self.open_hand()
+        self.preshape()
         state = self.arm.state()
         ws = self.cell.arm.workspace
         if not straight_in(self.kin, ws, plan, state.q, state.T_base_tcp, self.arm.checker):
@@ -307,6 +314,13 @@ class AttemptPhases(Recovery):
         if short > self.config.approach_tolerance:  # a branch held the hand back
             self.blocked.append(plan.axis)
             raise Abort(Outcome.BLOCKED, f"the hand stopped {short * 1e3:.0f} mm short of G")
+
+    def preshape(self) -> None:
+        """Open (or close) the empty hand to the width it goes in at, checked at it from now
+        on."""
+        if abs(self.gripper.width() - self.opening) > PRESHAPE_TOLERANCE:
+            self.gripper.move(self.opening)
+        self.arm.checker.hold(None, opening=self.opening)
 
     def _near_tree_factor(self, plan: GraspPlan) -> float:
         """The dynamics factor of the straight motions in and out: slowed where the hand

@@ -36,6 +36,7 @@ from robot.safety.collision import CollisionChecker, RobotCollision
 from robot.safety.keepout import KeepOut, KeepOutError
 from robot.safety.limits import LimitError, Workspace
 from robot.safety.motion_checks import check_linear_path
+from robot.safety.robot_geometry import FINGER_OPENING
 from robot.safety.world_model import WorldModel
 
 ELEVATIONS = (40.0, 30.0, 50.0, 20.0, 60.0)  # as in data collection: the learners' views
@@ -130,6 +131,7 @@ def plan_pick(
     prefer: tuple[float, float] | None = None,
     world: WorldModel | None = None,
     robot: RobotCollision | None = None,
+    opening: float = FINGER_OPENING,
 ) -> GraspPlan:
     """The grasp of the fruit at ``G`` with a checked pre-grasp configuration, or PlanError.
 
@@ -139,6 +141,7 @@ def plan_pick(
     the ``(yaw°, pitch°)`` of the approach the arm already looks along (its view), goes first:
     when it is clear, the hand goes straight in from where it is.
 
+    ``opening`` (m) is how wide the empty hand goes in (:meth:`HarvestConfig.opening_for`).
     ``world`` (the attempt's :class:`~robot.safety.world_model.WorldModel`; else made from
     ``obstacles``, what the cameras saw of the tree, and the keep-out zones) ranks the ways in:
     the first approach whose straight way in, one of whose pulls out (rising, level, falling;
@@ -150,7 +153,7 @@ def plan_pick(
     paths with no IK, sorts the candidates first (it touches no more than the whole robot)."""
     if world is None and obstacles is not None:
         world = WorldModel.from_obstacles(obstacles, keepout.zones, zone_margin=keepout.margin)
-    checks = None if world is None else Clearance.of(world, radius, robot)
+    checks = None if world is None else Clearance.of(world, radius, robot, opening)
     solver = _Solver(kin, keepout, workspace, q_now, checks)
     cos_avoid = np.cos(np.radians(AVOID_WITHIN_DEG))
     candidates: list[GraspPlan] = []

@@ -23,6 +23,7 @@ import pinocchio as pin
 
 from robot.safety.collision import MAX_CONTACTS, STEP, CollisionChecker, RobotCollision
 from robot.safety.motion_checks import LINEAR_PATH_SAMPLES, interpolated
+from robot.safety.robot_geometry import FINGER_OPENING
 from robot.safety.world_model import KINDS, WorldModel
 
 if TYPE_CHECKING:
@@ -102,9 +103,16 @@ class Clearance:
     holding_hand: HandSweep
 
     @classmethod
-    def of(cls, world: WorldModel, radius: float, robot: RobotCollision | None = None) -> Clearance:
+    def of(
+        cls,
+        world: WorldModel,
+        radius: float,
+        robot: RobotCollision | None = None,
+        opening: float = FINGER_OPENING,
+    ) -> Clearance:
+        """``opening``: how wide (m) the empty hand goes in."""
         robot = robot or shared_robot()
-        empty = CollisionChecker(world, robot)
+        empty = CollisionChecker(world, robot, opening=opening)
         holding = CollisionChecker(world, robot, carrying=radius)
         return cls(empty, holding, HandSweep(empty), HandSweep(holding))
 

@@ -19,8 +19,9 @@ import numpy as np
 import pinocchio as pin
 
 from robot.kinematics import FR3Kinematics
+from robot.safety.limits import HAND_MAX_WIDTH
 
-FINGER_OPENING = 0.08  # m between the open hand's fingertips
+FINGER_OPENING = HAND_MAX_WIDTH  # m between the open hand's fingertips
 MAX_FRUIT_RADIUS = 0.06  # m: the largest held fruit the lever arms allow for
 N_ARM = 7  # arm joints
 

@@ -145,6 +145,9 @@ def test_the_localiser_carries_a_covariance_and_evaluate_scores_its_coverage():
     assert isinstance(res, Located) and res.covariance.shape == (3, 3)
     assert np.all(np.linalg.eigvalsh(res.covariance) > 0)
     assert np.linalg.norm(res.g - truth[0]) < 1e-3
+    fit = GEOMETRIC["shape_fit"]().fit(obs[0])
+    assert res.size == pytest.approx(float(np.max(fit.axes)))  # the width the hand opens to
+    assert GEOMETRIC["sphere_fit"]().locate(obs[0]).size is None  # (it fits no size)
     out = evaluate(list(obs), np.array(truth), methods=["shape_fit", "sphere_fit"], splits=3)
     m = out["methods"]
     assert 0.0 <= m["shape_fit"]["coverage_95"] <= 1.0 and "coverage_95" not in m["sphere_fit"]
