@@ -18,6 +18,7 @@ which latches it; nothing moves again until the operator releases it. franky's e
 from __future__ import annotations
 
 import logging
+import threading
 import time
 from collections.abc import Callable
 from typing import Any, Self
@@ -46,6 +47,7 @@ from robot.safety.motion_checks import mm as _mm
 log = logging.getLogger(__name__)
 
 MOTION_TIMEOUT_S = 60.0  # s of wall time a blocking motion may take before it is stopped
+JOIN_SLICE_S = 0.005  # s a wait joins the motion for at a time (see FrankyArm._control)
 
 
 class FrankyArm:
@@ -91,6 +93,11 @@ class FrankyArm:
         self._stop_epoch = 0  # bumped by stop(): a motion started before a bump was stopped
         self._motion_epoch = 0
         self._motion_action = "the last motion"
+        # franky's move() and join_motion() from two threads at once crashed the process (a
+        # segfault: the job joining its motion while a stop commanded the hold). Both run
+        # under this lock, joins in slices of JOIN_SLICE_S so that the hold waits one slice at
+        # most; robot.stop(), made to be called from another thread, takes no lock.
+        self._control = threading.Lock()
 
     @property
     def is_connected(self) -> bool:
@@ -241,9 +248,15 @@ class FrankyArm:
         """Wait for the motion to finish; False if ``timeout`` (s) passed first. Raises the
         motion's failure: :class:`ReflexError`, :class:`MotionStopped`, …."""
         robot, epoch = self._require(), self._motion_epoch
+        end = None if timeout is None else time.monotonic() + timeout
         try:
             with self._translate(self._motion_action, epoch):
-                done = bool(robot.join_motion(timeout))
+                while True:
+                    left = JOIN_SLICE_S if end is None else end - time.monotonic()
+                    with self._control:
+                        done = bool(robot.join_motion(max(0.0, min(JOIN_SLICE_S, left))))
+                    if done or (end is not None and time.monotonic() >= end):
+                        break
             if epoch != self._stop_epoch:
                 raise MotionStopped(f"{self._motion_action} was stopped by stop()")
         except MotionStopped:
@@ -295,7 +308,8 @@ class FrankyArm:
             robot.stop()
         if on_preempted is not None:
             on_preempted()
-        hold_still(f, robot)
+        with self._control:
+            hold_still(f, robot)
         log.info("arm stopped")
 
     def recover(self) -> bool:
@@ -326,7 +340,7 @@ class FrankyArm:
         with self.latch.clear_to_move(action, MotionStopped):
             epoch = self._stop_epoch
             log.info("%s", action)
-            with self._translate(action, epoch):
+            with self._translate(action, epoch), self._control:
                 robot.move(motion, asynchronous=True)
             self._motion_epoch, self._motion_action = epoch, action
         if not asynchronous:

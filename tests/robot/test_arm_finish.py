@@ -34,6 +34,9 @@ def test_a_stop_during_an_asynchronous_motion_halts_latches_and_raises_in_finish
     with pytest.raises(MotionStopped):
         cell.arm.finish()
     assert cell.latch.tripped and robot.stops == 1
+    # the stop's hold was not commanded while this thread was joining the motion (franky
+    # crashed the process so: a segfault in the test suite's e-stop test)
+    assert robot.moved_while_joined == []
     assert np.allclose(cell.arm.state().q, Q_HOME)  # halted where it was, not at the target
     with pytest.raises(MotionStopped):  # and nothing moves until the operator releases it
         cell.arm.move_joints(Q_HOME - STEP)
