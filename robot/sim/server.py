@@ -105,13 +105,12 @@ class RigServer:
             self._stem_force = np.zeros(len(self.world.fruits))
             self._neq = self.model.neq
             self._break_force = self.scenario.fruit.stem_break_force
-            self._arm_qpos = [
-                self.model.jnt_qposadr[self.model.joint(f"{ROBOT_PREFIX}{name}").id]
-                for name in [
-                    *(f"fr3_joint{i}" for i in range(1, 8)),
-                    "finger_joint1",
-                    "finger_joint2",
-                ]
+            self._arm_qpos = [  # the arm's joints, then the fingers'
+                *self.index.arm_qpos.tolist(),
+                *(
+                    self.model.jnt_qposadr[self.model.joint(f"{ROBOT_PREFIX}{name}").id]
+                    for name in ("finger_joint1", "finger_joint2")
+                ),
             ]
             self._fruit_qpos0 = {
                 a: self.data.qpos[a : a + 7].copy() for a in self.index.fruit_joint_qpos

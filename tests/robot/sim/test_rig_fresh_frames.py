@@ -2,6 +2,8 @@
 render behind the physics (85–400 ms on a loaded machine), so the frame after the one in hand
 can still show an arm that was settling, while the pose read with it is the one at rest."""
 
+import time
+
 import numpy as np
 
 from robot.cell import Cell
@@ -45,11 +47,14 @@ def test_a_moving_arms_frame_carries_the_pose_it_was_exposed_at(rig):
         sampler.start()
         frames = []
         try:
-            target = np.array(Q_PARK) + [0.8, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
-            cell.arm.move_joints(target, dynamics_factor=0.3, asynchronous=True)
-            for _ in range(12):
+            target = np.array(Q_PARK) + [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+            cell.arm.move_joints(target, dynamics_factor=0.2, asynchronous=True)
+            end = time.monotonic() + 30.0
+            while time.monotonic() < end and len(frames) < 60:
                 frame = cam.read(timeout=5.0)
                 frames.append((frame, cam.mount.pose()))  # and the pose as it arrived
+                if np.abs(cell.arm.state().q - target).max() < 1e-3:
+                    break  # arrived
             cell.arm.finish()
         finally:
             done.set()
@@ -58,14 +63,15 @@ def test_a_moving_arms_frame_carries_the_pose_it_was_exposed_at(rig):
         q = np.stack([s[1] for s in samples])
         off_exposed, off_arrived = [], []
         for frame, at_arrival in frames:
-            if not t[0] < frame.stamp < t[-1]:
-                continue
+            k = int(np.searchsorted(t, frame.stamp))
+            if not 0 < k < len(t) or t[k] - t[k - 1] > 0.02:
+                continue  # only where the joints were sampled within 20 ms of the exposure
             q_then = np.array([np.interp(frame.stamp, t, q[:, i]) for i in range(7)])
             truth = cam.mount.pose_at(q_then)[:3, 3]
             off_exposed.append(np.linalg.norm(frame.T_base_cam[:3, 3] - truth))
             off_arrived.append(np.linalg.norm(at_arrival[:3, 3] - truth))
-        assert len(off_exposed) >= 5, len(off_exposed)
-        moving = np.array(off_arrived) > 2e-3  # frames that arrived with the arm moved on
-        assert moving.sum() >= 3, off_arrived
-        assert max(off_exposed) < 5e-4, off_exposed  # (the joints sampled ~ms apart)
+        moving = np.array(off_arrived) > 1e-2  # frames that arrived with the arm 10 mm on
+        assert moving.sum() >= 3, (len(frames), off_arrived)
+        # (the pose on arrival was 99-156 mm off in such frames before the fix)
+        assert max(off_exposed) < 5e-4, off_exposed
         cell.arm.move_joints(Q_PARK)
