@@ -40,7 +40,6 @@ from robot.planning.grasp import GraspPlan
 from robot.planning.viewpoints import NoViewpoint, Viewpoint
 from robot.safety.guarded import GuardedArm
 from robot.safety.limits import LimitError
-from robot.safety.robot_geometry import FINGER_OPENING
 from robot.safety.world_model import WorldModel
 
 log = logging.getLogger(__name__)
@@ -87,7 +86,7 @@ class AttemptPhases(Recovery):
         self.mark: Callable[[str], None] = lambda phase: None  # the attempt's (see look)
         self.upcoming: list[np.ndarray] = []  # the last scan's targets, in picking order
         self.target: np.ndarray | None = None  # the fruit looked for
-        self.opening = FINGER_OPENING  # how wide the hand goes in for the target (plan sets it)
+        self.opening = config.opening_for(None)  # how wide the hand goes in (plan sets it)
         self.next_view: tuple[np.ndarray, Viewpoint] | None = None  # (see _plan_next_view)
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="tree-frame")
         # the fixed camera's frame taken at the bin, and where the arm was (see _tree_now)

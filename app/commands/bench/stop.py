@@ -191,7 +191,7 @@ class _Load:
 
 
 @contextlib.contextmanager
-def _load(base: str, headers: dict, localisers: int, mjpeg: int, load_nice: int = 0):
+def _load(base: str, headers: dict, localisers: int, mjpeg: int, load_nice: int):
     """The load, in a process of its own: its 50-odd client threads must not share the GIL
     with the stops being timed, or the figures are the client's contention, not the service's.
     Yields a dict that holds what the load achieved once the block is left."""
