@@ -52,18 +52,20 @@ PARENT_CHECK_S = 0.5  # how often the worker looks for the service that started 
 _registry: MethodRegistry | None = None  # the worker process's own
 
 
-def _start_worker(models_dir: Path, methods: list[str]) -> None:
+def _start_worker(models_dir: Path, methods: list[str], service: int) -> None:
     global _registry
     os.nice(WORKER_NICE)
-    _watch_parent(os.getppid())
+    _watch_parent(service)
     _registry = MethodRegistry(models_dir, methods)
 
 
 def _watch_parent(parent: int, period: float = PARENT_CHECK_S) -> None:
-    """End this worker when the service that started it is gone. A service killed outright
-    (``kill -9``, the out-of-memory killer) never closes the pool, and the worker, which holds
-    both ends of its call queue, would wait on it for ever: one orphan of some 300 MB per
-    restart (seen after the test suite's killed services)."""
+    """End this worker when the service that started it, process ``parent``, is gone. A
+    service killed outright (``kill -9``, the out-of-memory killer) never closes the pool, and
+    the worker, which holds both ends of its call queue, would wait on it for ever: one orphan
+    of some 300 MB per restart (seen after the test suite's killed services). The service
+    passes its own pid: asked here, ``os.getppid()`` is already init's when the service died
+    while the worker was still importing, and that worker was never let go."""
 
     def watch() -> None:  # (a daemon thread: it ends with the process)
         while os.getppid() == parent:
@@ -148,7 +150,11 @@ class LocaliseWorker:
                     max_workers=1,
                     mp_context=multiprocessing.get_context("spawn"),
                     initializer=_start_worker,
-                    initargs=(self.registry.models_dir, self.registry.enabled_names),
+                    initargs=(
+                        self.registry.models_dir,
+                        self.registry.enabled_names,
+                        os.getpid(),
+                    ),
                 )
             return self._pool
 

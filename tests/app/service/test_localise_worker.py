@@ -136,3 +136,24 @@ def test_the_worker_of_a_service_killed_outright_ends_with_it(tmp_path):
     finally:
         parent.kill()
         parent.wait(10)
+
+
+def test_a_worker_whose_service_died_before_it_started_ends_too(tmp_path):
+    """The service may die while its worker is still importing: by then the worker's parent
+    is already init, so the worker is told the service's pid rather than asking for its
+    parent (here the worker's parent, the test, lives on: only the pid it is told is gone)."""
+    import subprocess
+    import sys
+
+    gone = subprocess.Popen([sys.executable, "-c", "pass"])
+    gone.wait(10)  # a service that has ended
+    code = (
+        "import time; from app.service.api.localise_worker import _start_worker; "
+        f"_start_worker({str(tmp_path)!r}, ['analytical_ray'], {gone.pid}); time.sleep(30)"
+    )
+    worker = subprocess.Popen([sys.executable, "-c", code])
+    try:
+        assert worker.wait(10) == 0  # it ended by itself, long before its 30 s
+    finally:
+        worker.kill()
+        worker.wait(10)
