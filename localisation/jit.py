@@ -1,4 +1,5 @@
-"""Compile the numba kernels (``spherefit``, ``surface_pixels``) into their on-disk cache.
+"""Compile the numba kernels (``spherefit``, ``ellipsoidfit``, ``surface_pixels``) into their
+on-disk cache.
 
 Compiling them takes a few seconds, once per install; loading them from the cache a fraction
 of one. ``make install`` runs ``python -m localisation.jit`` so that the first perception
@@ -18,7 +19,7 @@ log = logging.getLogger(__name__)
 def warm_up() -> list[str]:
     """Run every kernel once with the argument types the project gives it; the kernels and
     their compiled signatures."""
-    from localisation import spherefit
+    from localisation import ellipsoidfit, spherefit
     from localisation.surface import kernels as surface_pixels
     from localisation.surface.points import fruit_colour_mask, surface_point
     from localisation.types import Detection, Intrinsics
@@ -39,9 +40,10 @@ def warm_up() -> list[str]:
     pts = 0.035 * pts / np.linalg.norm(pts, axis=1, keepdims=True)
     spherefit.fit_sphere(pts, np.full(3, 0.01), 0.035)
     spherefit.fit_sphere(pts, np.full(3, 0.01), 0.035, radius_bounds=(0.01, 0.1))
+    ellipsoidfit.fit_ellipsoid(pts, np.full(3, 0.001), 0.035, 0.035, np.full(6, 0.2), 0.002)
     kernels = [
         f"{mod.__name__}.{name}: {len(k.signatures)} signature(s)"
-        for mod in (spherefit, surface_pixels)
+        for mod in (spherefit, ellipsoidfit, surface_pixels)
         for name, k in vars(mod).items()
         if getattr(k, "signatures", None)  # the inlined helpers have none of their own
     ]

@@ -7,7 +7,9 @@ The two cameras' steps (detections, then surface points) are independent; given 
 the arm camera's runs on it while the fixed camera's runs in the caller's thread. onnxruntime
 releases the GIL, and so do the compiled pixel loops of the surface points
 (``localisation.surface.kernels``), so on two cores the two cameras' steps overlap. The
-association and the localisers run in the caller's thread once both are done.
+association runs in the caller's thread once both are done; then the fruits are localised,
+every other one on the executor (the sphere and ellipsoid fits are compiled and release the
+GIL too).
 """
 
 from __future__ import annotations
@@ -98,11 +100,12 @@ def perceive(
         gate=gate,
     )
     timings["associate"] = (time.perf_counter() - t0) * 1e3
-    fruits = []
     T_fix = frames["fix"].T_base_cam if frames.get("fix") is not None else None
     T_eih = frames["eih"].T_base_cam if frames.get("eih") is not None else None
     t0 = time.perf_counter()
-    for k, m in enumerate(matches):
+
+    def fruit(k: int) -> FruitEstimate:
+        m = matches[k]
         fix = sights["fix"][m.fix] if m.fix is not None else None
         eih = sights["eih"][m.eih] if m.eih is not None else None
         obs = observation(
@@ -113,9 +116,17 @@ def perceive(
             radius=radius,
             fruit_id=k,
         )
-        fruits.append(
-            FruitEstimate(fix, eih, obs, {loc.name: loc.locate(obs) for loc in localisers})
-        )
+        return FruitEstimate(fix, eih, obs, {loc.name: loc.locate(obs) for loc in localisers})
+
+    # side by side, every other fruit is localised in the executor meanwhile (the fits run
+    # without the GIL for the most part)
+    ks = range(len(matches))
+    side = executor is not None and len(ks) > 1 and bool(localisers)
+    odd = executor.submit(lambda: {k: fruit(k) for k in ks[1::2]}) if side else None
+    done = {k: fruit(k) for k in (ks[::2] if odd else ks)}
+    if odd is not None:
+        done |= odd.result()
+    fruits = [done[k] for k in ks]
     timings["localise"] = (time.perf_counter() - t0) * 1e3
     return Perception(fruits, detections, rejected, timings)
 

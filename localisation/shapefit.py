@@ -35,10 +35,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from localisation import uncertainty as u
+from localisation.ellipsoidfit import fit_ellipsoid, from_sphere, residuals, shape_matrix
 from localisation.spherefit import fit_sphere
 
 MODELS = ("sphere", "sphere_free", "ellipsoid")
-_SYM = ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))  # S's six entries, the diagonal first
 
 
 @dataclass(frozen=True)
@@ -176,7 +176,7 @@ def fit_shape(
             ((r - prior.radius) / (prior.size_sd * prior.radius)) ** 2,
         )
     if arc >= o.arc_ellipsoid and len(Pin) >= o.min_points_ellipsoid:
-        ell = _fit_ellipsoid(Pin, c, r, prior, o.scale)
+        ell = fit_ellipsoid(Pin, c, r, prior.radius, prior.s_sd(), o.scale)
         if ell is not None:
             consider("ellipsoid", ell, 9, float(np.sum((ell[3:] / prior.s_sd()) ** 2)))
     model = min(scores, key=scores.__getitem__)
@@ -185,7 +185,7 @@ def fit_shape(
         # The points could not tell a sphere from an ellipsoid (too small an arc, too few): the
         # centre's region is that of the variety's full shape model at the chosen sphere, the
         # prior on the shape being what bounds it.
-        e, J, sd = _model("ellipsoid", Pin, _as_ellipsoid(x, prior.radius), prior)
+        e, J, sd = _model("ellipsoid", Pin, from_sphere(x, prior.radius), prior)
         w = _weights(e, o.scale)
     cov = u.centre_covariance(u.fit_covariance(J, e, w, sd), arc=arc, floor=o.floor)
     axes = _axes(model, x, prior)
@@ -230,7 +230,7 @@ def _model(
     sphere's radius is a parameter here too, held by its prior alone: the centre's covariance
     then carries what a wrong nominal radius would do."""
     if name == "ellipsoid":
-        e, J = _ellipsoid_residuals(P, x, prior.radius)
+        e, J = residuals(P, x, prior.radius)
         return e, J, np.r_[np.full(3, np.inf), prior.s_sd()]
     d = P - x[:3]
     n = np.maximum(np.linalg.norm(d, axis=1), 1e-12)
@@ -239,73 +239,9 @@ def _model(
     return n - x[3], J, np.r_[np.full(3, np.inf), sd]
 
 
-def _ellipsoid_residuals(P: np.ndarray, x: np.ndarray, r0: float) -> tuple[np.ndarray, np.ndarray]:
-    """Sampson's distance ``(dᵀAd − 1) / (2 |Ad|)`` (the distance to the surface along its
-    normal, to first order) and its Jacobian over ``(c, S₀₀, S₁₁, S₂₂, S₀₁, S₀₂, S₁₂)``."""
-    c, A = x[:3], _A(x[3:], r0)
-    d = P - c
-    Ad = d @ A
-    s = np.einsum("ij,ij->i", d, Ad) - 1.0
-    m = np.maximum(np.linalg.norm(Ad, axis=1), 1e-12)
-    e = s / (2.0 * m)
-    J = np.empty((len(P), 9))
-    k = (s / (2.0 * m**3))[:, None]  # −de/dm / m
-    J[:, :3] = -Ad / m[:, None] + k * (Ad @ A)
-    inv_r2 = 1.0 / (r0 * r0)
-    for j, (a, b) in enumerate(_SYM):
-        if a == b:
-            ds, dm = d[:, a] * d[:, a], Ad[:, a] * d[:, a]
-        else:
-            ds, dm = 2.0 * d[:, a] * d[:, b], Ad[:, a] * d[:, b] + Ad[:, b] * d[:, a]
-        J[:, 3 + j] = inv_r2 * (ds / (2.0 * m) - k[:, 0] * dm)
-    return e, J
-
-
-def _A(s: np.ndarray, r0: float) -> np.ndarray:
-    S = np.zeros((3, 3))
-    for v, (a, b) in zip(s, _SYM, strict=True):
-        S[a, b] = S[b, a] = v
-    return (np.eye(3) + S) / (r0 * r0)
-
-
-def _fit_ellipsoid(
-    P: np.ndarray, c: np.ndarray, r: float, prior: VarietyPrior, scale: float
-) -> np.ndarray | None:
-    """Reweighted, damped Gauss–Newton from the sphere ``(c, r)``, the prior on S as residuals
-    of their own; None when it does not settle (then the sphere stands)."""
-    r0 = prior.radius
-    x = _as_ellipsoid(np.r_[c, r], r0)
-    inv_sd2 = np.r_[np.zeros(3), 1.0 / prior.s_sd() ** 2]
-    e, _ = _ellipsoid_residuals(P, x, r0)
-    mad = 1.4826 * float(np.median(np.abs(e - np.median(e))))
-    inv_var = 1.0 / max(mad, 2e-4) ** 2  # the points' residuals in the prior's units
-    damping = 1e-6
-    for _ in range(50):
-        e, J = _ellipsoid_residuals(P, x, r0)
-        w = _weights(e, scale) * inv_var
-        H = (J * w[:, None]).T @ J + np.diag(inv_sd2)
-        g = J.T @ (w * e) + inv_sd2 * x
-        H[np.diag_indices(9)] *= 1.0 + damping
-        try:
-            step = -np.linalg.solve(H, g)
-        except np.linalg.LinAlgError:
-            return None
-        x = x + step
-        if not np.isfinite(x).all() or np.any(np.linalg.eigvalsh(_A(x[3:], r0)) <= 0):
-            return None
-        if np.linalg.norm(step[:3]) < 1e-7 and np.abs(step[3:]).max() < 1e-6:
-            return x
-    return x
-
-
-def _as_ellipsoid(x: np.ndarray, r0: float) -> np.ndarray:
-    """The sphere ``(c, r)`` as the ellipsoid model's parameters."""
-    return np.r_[x[:3], np.full(3, r0 * r0 / (x[3] * x[3]) - 1.0), np.zeros(3)]
-
-
 def _axes(model: str, x: np.ndarray, prior: VarietyPrior) -> np.ndarray:
     """Semi-axes, m, largest first."""
     if model != "ellipsoid":
         return np.full(3, float(x[3]))
-    lam = np.linalg.eigvalsh(_A(x[3:], prior.radius))
+    lam = np.linalg.eigvalsh(shape_matrix(x[3:], prior.radius))
     return np.sort(1.0 / np.sqrt(lam))[::-1]

@@ -165,7 +165,7 @@ def _cholesky_solve(  # pragma: no cover (compiled)
 ) -> bool:
     """``x[:k]`` solving ``A[:k, :k] x = b[:k]`` (upper triangle of A given); False when A is
     not positive definite (LAPACK ``dposv``'s ``info != 0``)."""
-    L = np.zeros((4, 4))
+    L = np.zeros((k, k))
     for j in range(k):
         s = A[j, j]
         for m in range(j):

@@ -1,5 +1,6 @@
 """One perception cycle on two synthetic RGB-D frames of two oranges (exact depth, flat colour)."""
 
+import threading
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
@@ -34,6 +35,26 @@ def test_the_cameras_side_by_side_give_the_same_result_as_in_turn():
         assert a.estimates.keys() == b.estimates.keys()
         for name in a.estimates:
             np.testing.assert_array_equal(a.estimates[name].g, b.estimates[name].g)
+
+
+def test_side_by_side_every_other_fruit_is_localised_on_the_executor_in_order():
+    class Where:
+        name = "where"
+
+        def __init__(self):
+            self.threads = {}
+
+        def locate(self, obs):
+            self.threads[obs.fruit_id] = threading.current_thread().name
+            return GEOMETRIC["sphere_fit"]().locate(obs)
+
+    where = Where()
+    frames = {cam: frame(cam) for cam in EYES}
+    with ThreadPoolExecutor(1, thread_name_prefix="side") as executor:
+        side = perceive(frames, ColourDetector(), [where], radius=R, executor=executor)
+    assert [f.observation.fruit_id for f in side.fruits] == [0, 1]
+    assert where.threads[0] == threading.current_thread().name
+    assert where.threads[1].startswith("side")
 
 
 def test_a_missing_camera_frame_leaves_the_fruit_seen_by_one_camera():
