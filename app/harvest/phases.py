@@ -348,9 +348,7 @@ class AttemptPhases(Recovery):
         """Pull straight back and up; if the stem holds (the TCP lags the pull), twist the wrist
         about the approach axis and pull again."""
         for twist_deg in (0.0, TWIST_DEG):
-            T = plan.T_detach.copy()
-            T[:3, :3] = g.rotvec_to_matrix(np.radians(twist_deg) * plan.axis) @ T[:3, :3]
-            self.arm.move_linear(T, dynamics_factor=self._near_tree_factor(plan))
+            T = self._pull(plan, twist_deg)
             # caught up with the pull: the stem broke (a stem that holds keeps the TCP behind)
             self.arm.wait_settled(timeout=1.0, until=_near(T[:3, 3], self.config.detach_tolerance))
             lag = np.linalg.norm(self.arm.state().T_base_tcp[:3, 3] - T[:3, 3])
@@ -361,6 +359,26 @@ class AttemptPhases(Recovery):
                 return
             log.info("the stem held (TCP %.0f mm behind the pull): twisting", lag * 1e3)
         raise Abort(Outcome.NOT_DETACHED, f"the stem held: the TCP lags {lag * 1e3:.0f} mm")
+
+    def _pull(self, plan: GraspPlan, twist_deg: float) -> np.ndarray:
+        """Pull to the plan's detach pose with the wrist twisted ``twist_deg`` about the
+        approach axis, either way round: the other where the guard refuses the first before
+        anything moves (a wrist near joint 7's limit has room one way only; seen in the
+        trial, where the refused twist ended the attempt). The pose pulled to."""
+        turns = (twist_deg, -twist_deg) if twist_deg else (0.0,)
+        for k, turn in enumerate(turns):
+            T = plan.T_detach.copy()
+            T[:3, :3] = g.rotvec_to_matrix(np.radians(turn) * plan.axis) @ T[:3, :3]
+            try:
+                self.arm.move_linear(T, dynamics_factor=self._near_tree_factor(plan))
+                return T
+            except LimitError as e:
+                if k + 1 == len(turns):
+                    raise
+                log.info(
+                    "the pull twisted %+.0f° was refused (%s): twisting the other way", turn, e
+                )
+        raise AssertionError("unreachable")  # (the loop returns or raises)
 
     def bin_pose(self, yaw_deg: float = 0.0) -> np.ndarray:
         return bin_pose(self.layout, self.config.bin_clearance, yaw_deg)

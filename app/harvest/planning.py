@@ -47,6 +47,10 @@ APPROACH_YAWS_DEG = (0.0, 25.0, -25.0)  # turned about the vertical, away from t
 MORE_YAWS_DEG = (45.0, -45.0, 60.0, -60.0)  # when none of the above is clear of the tree
 MORE_PITCHES_DEG = (0.0, 20.0)
 FROM_BELOW_PITCHES_DEG = (-20.0, -35.0)  # tilted up: from under a branch over the fruit
+# the first ways in with the hand turned about its axis, when none of the above is clear: a
+# branch beside the fruit at the fingers' height (4 of 6 refusals in a trial of the default
+# cell) is passed by fingers closing on a slant
+MORE_ROLLS_DEG = (45.0, -45.0)
 AVOID_WITHIN_DEG = 12.0  # an approach this close to a blocked one is not tried again
 IK_TOLERANCE = {"position_tolerance": 1e-4, "rotation_tolerance": 1e-3}  # 0.1 mm, 0.06°
 ON_AXIS = 0.02  # m: from this close to the approach line, go straight in
@@ -147,7 +151,8 @@ def plan_pick(
     the first approach whose straight way in, one of whose pulls out (rising, level, falling;
     the fruit of ``radius`` in the hand) and the joint motion to whose pre-grasp from
     ``q_now`` the whole robot keeps clear of is chosen; when none is, more are tried (turned
-    further, from below); when none of those is clear either, the reachable one that touches
+    further, from below, the first ones with the hand turned 45° about its axis); when none of
+    those is clear either, the reachable one that touches
     the least (its ``clearance_hits`` of the tree's rigid parts and the zones, ``fruit_hits``
     of other fruit; fewer rigid ones break a tie). The hand alone, placed along the straight
     paths with no IK, sorts the candidates first (it touches no more than the whole robot)."""
@@ -160,9 +165,15 @@ def plan_pick(
     for more in (False, True):
         if more and (checks is None or any(_clear(p) for p in candidates)):
             break
-        for yaw, pitch in _approaches(more, first=prefer):
+        ways = [(yaw, pitch, 0.0) for yaw, pitch in _approaches(more, first=prefer)]
+        if more:
+            ways += [(y, p, roll) for roll in MORE_ROLLS_DEG for y, p in _approaches(first=prefer)]
+        for yaw, pitch, roll in ways:
             try:
-                plans = [plan_grasp(G, pitch_deg=pitch, yaw_deg=yaw, pull_up=u) for u in PULLS_UP]
+                plans = [
+                    plan_grasp(G, pitch_deg=pitch, yaw_deg=yaw, pull_up=u, roll_deg=roll)
+                    for u in PULLS_UP
+                ]
             except ValueError as e:
                 raise PlanError(str(e), unreachable=True) from None
             if any(float(plans[0].axis @ a) > cos_avoid for a in avoid):
@@ -280,14 +291,15 @@ def _with_moves(
 
 def _clearest(plans: list[GraspPlan], checks: Clearance | None) -> GraspPlan:
     """Of one approach's plans (its pulls), the first whose way in and out the hand alone
-    keeps clear of, else the one touching the least, with its hits (where the way in is not
-    clear, whatever the pull: the first pull's)."""
+    keeps clear of, else the one touching the least, with its hits. (Where the way in is not
+    clear the pulls are still told apart: a rising pull that drags the held fruit along its
+    own branch was taken with a level one clear, and the guard refused it.)"""
     if checks is None:
         return plans[0]
     first = plans[0]  # (the pulls share the way in)
     way_in = checks.empty_hand.hits(sweep(first.T_pregrasp, first.T_grasp))
     scored = []
-    for p in plans if not any(way_in.values()) else plans[:1]:
+    for p in plans:
         scored.append(_counted(p, way_in, checks.holding_hand.hits(sweep(p.T_grasp, p.T_detach))))
         if _clear(scored[-1]):
             break
@@ -317,15 +329,19 @@ def straight_in(
     T_base_tcp: np.ndarray,
     checker: CollisionChecker | None = None,
 ) -> bool:
-    """Is the hand already behind the fruit on the approach axis, pointing along it, with a
-    continuous straight path in (that the whole robot keeps clear of what ``checker``
-    blocks, as the guarded arm will check it), and the pull out from where that path ends?
+    """Is the hand already behind the fruit on the approach axis, pointing along it (and turned
+    about it as the plan's hand is), with a continuous straight path in (that the whole robot
+    keeps clear of what ``checker`` blocks, as the guarded arm will check it), and the pull
+    out from where that path ends?
     (Else it goes to the pre-grasp configuration first, whose paths :func:`plan_pick`
     checked.)"""
     d = plan.G - T_base_tcp[:3, 3]
     along = float(d @ plan.axis)
     off_line = np.linalg.norm(d - along * plan.axis)
-    aligned = float(T_base_tcp[:3, 2] @ plan.axis) > np.cos(np.radians(5.0))
+    cos5 = np.cos(np.radians(5.0))
+    # pointing along the axis, the fingers closing the way the plan has them (a turned hand)
+    aligned = float(T_base_tcp[:3, 2] @ plan.axis) > cos5
+    aligned = aligned and float(T_base_tcp[:3, 1] @ plan.T_grasp[:3, 1]) > cos5
     if not (aligned and off_line < ON_AXIS and along >= 0.1):
         return False
     if checker is not None and not checker.tcp_path_free(line(T_base_tcp, plan.T_grasp), q):

@@ -61,12 +61,15 @@ def plan_grasp(
     pitch_deg: float = 0.0,
     yaw_deg: float = 0.0,
     pull_up: float = PULL_UP,
+    roll_deg: float = 0.0,
 ) -> GraspPlan:
     """The grasp of a fruit at G; ``pitch_deg`` tilts the approach down from the horizontal
     (for fruit hanging low, where a horizontal hand cannot reach the pre-grasp pose), and
     ``yaw_deg`` turns it about the vertical away from the line from the base (to come past a
     branch that blocked the first way in). The pull rises ``pull_up`` (negative: falls) over
-    its ``PULL_BACK``."""
+    its ``PULL_BACK``. ``roll_deg`` turns the hand about the approach axis, so that the fingers
+    close on a slant past a branch beside the fruit (at 45° the stem above still passes
+    between them)."""
     G = np.asarray(G, dtype=np.float64)
     if G.shape != (3,) or not np.all(np.isfinite(G)):
         raise ValueError(f"G must be a finite 3-vector, got {G!r}")
@@ -76,7 +79,7 @@ def plan_grasp(
     p, y = np.radians(pitch_deg), np.radians(yaw_deg)
     horizontal = g.rotvec_to_matrix([0.0, 0.0, y]) @ (horizontal / np.linalg.norm(horizontal))
     axis = np.cos(p) * horizontal + np.array([0.0, 0.0, -np.sin(p)])
-    R = approach_rotation(axis)
+    R = approach_rotation(axis) @ g.rotvec_to_matrix([0.0, 0.0, np.radians(roll_deg)])
     up = np.array([0.0, 0.0, 1.0])
     detach = G - PULL_BACK * axis + pull_up * up
     return GraspPlan(

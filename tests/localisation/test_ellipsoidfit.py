@@ -49,7 +49,7 @@ def test_the_jacobian_is_the_residuals_derivative():
     rng = np.random.default_rng(1)
     P, centre = tilted_cap(rng)
     x = np.r_[centre + 0.002, 0.05, -0.04, 0.1, 0.02, -0.03, 0.01]
-    e, J = ef.residuals(P, x, R0)
+    _, J = ef.residuals(P, x, R0)
     for j in range(9):
         h = 1e-7 if j < 3 else 1e-6
         dx = np.zeros(9)

@@ -1,9 +1,12 @@
 """Grasp planning for the harvest loop (pure: kinematics only)."""
 
+import dataclasses
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 
-from app.harvest.planning import PlanError, plan_pick, straight_in
+from app.harvest.planning import PULLS_UP, PlanError, _clearest, plan_pick, straight_in
 from localisation.obstacles import Obstacles
 from robot.kinematics import Q_PARK, FR3Kinematics
 from robot.planning.grasp import plan_grasp
@@ -43,6 +46,8 @@ def test_straight_in_only_from_the_approach_line(kin):
     T_off = T.copy()
     T_off[:3, 3] += [0.0, 0.05, 0.0]
     assert not straight_in(kin, Workspace(), plan, plan.q_pregrasp, T_off)
+    turned = dataclasses.replace(plan, T_grasp=plan_grasp(plan.G, roll_deg=45.0).T_grasp)
+    assert not straight_in(kin, Workspace(), turned, plan.q_pregrasp, T)  # fingers the other way
 
 
 def test_a_blocked_approach_is_not_tried_again(kin):
@@ -159,6 +164,55 @@ def test_a_branch_over_the_front_of_the_fruit_keeps_the_pull_from_rising_into_it
     plan = plan_pick(kin, KeepOut([], kin), Workspace(), G, at_view, obstacles=rigid(branch))
     assert plan.clearance_hits == 0
     assert plan.T_detach[2, 3] <= G[2] + 1e-9  # level or falling (on whichever axis is feasible)
+
+
+def test_where_the_way_in_touches_the_pull_touching_least_is_still_chosen():
+    # the way in brushes something whatever the pull; the rising pull drags the held fruit
+    # along its own branch, the level one is clear (seen in the trial: the guard refused the
+    # rising one, which the planner had taken without looking at the others)
+    G = np.array([0.55, 0.0, 0.5])
+    plans = [plan_grasp(G, pull_up=u) for u in PULLS_UP]
+
+    class Hand:
+        def __init__(self, hits):
+            self.hits = hits
+
+    def pulled(poses):
+        rigid = 5 if poses[-1][2, 3] > G[2] + 0.05 else 0  # rising: along the branch
+        return {"rigid": rigid, "zone": 0, "fruit": 0}
+
+    checks = SimpleNamespace(
+        empty_hand=Hand(lambda poses: {"rigid": 2, "zone": 0, "fruit": 0}),
+        holding_hand=Hand(pulled),
+    )
+    chosen = _clearest(plans, checks)
+    assert chosen.T_detach[2, 3] == pytest.approx(G[2])  # the level pull
+    assert chosen.clearance_hits == 2  # the way in's, and nothing of the pull's
+
+
+def test_a_branch_beside_the_fruit_at_the_fingers_height_is_passed_with_the_hand_turned(
+    kin, monkeypatch
+):
+    # one way in only (and its turned hands): branches along both sides of the fruit at its
+    # height, where fingers closing horizontally go, are clear of fingers closing on a slant
+    import app.harvest.planning as planning
+
+    monkeypatch.setattr(planning, "_approaches", lambda more=False, first=None: [(0.0, 0.0)])
+    G = np.array([0.55, 0.0, 0.5])
+    free = plan_pick(kin, KeepOut([], kin), Workspace(), G, Q_PARK)
+    side = np.cross([0.0, 0.0, 1.0], free.axis)
+    rods = np.vstack(
+        [
+            _rod(G + s * side - 0.03 * free.axis, G + s * side + 0.02 * free.axis)
+            for s in (-0.055, 0.055)
+        ]
+    )
+    assert hand_only(rods, free.T_pregrasp, free.T_grasp) > 0
+    plan = plan_pick(kin, KeepOut([], kin), Workspace(), G, Q_PARK, obstacles=rigid(rods))
+    assert plan.clearance_hits == 0
+    fingers = plan.T_grasp[:3, 1]  # the direction they close along
+    assert abs(fingers[2]) == pytest.approx(np.sin(np.radians(45.0)), abs=1e-6)
+    assert plan.axis @ free.axis == pytest.approx(1.0)  # the same way in, turned
 
 
 def test_when_no_way_is_clear_the_least_touching_is_taken_and_said(kin, caplog):
