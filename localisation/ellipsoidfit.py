@@ -21,7 +21,7 @@ import math
 import numba
 import numpy as np
 
-from localisation.spherefit import _FAST, _cholesky_solve
+from localisation.spherefit import _FAST, _cholesky_solve, _extension
 
 SYM = ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))  # S's six entries, the diagonal first
 DAMPING = 1e-6  # relative, on the normal matrix's diagonal
@@ -101,6 +101,7 @@ def _fit(  # pragma: no cover (compiled)
     H = np.zeros((9, 9))
     g = np.zeros(9)
     step = np.zeros(9)
+    scaled = np.zeros(9)
     last = np.zeros(9)
     last_size = -1.0  # no step of a series yet
     for _ in range(MAX_STEPS):
@@ -124,23 +125,11 @@ def _fit(  # pragma: no cover (compiled)
                 x[a] += step[a]
             return abs(np.sum(x)) < math.inf and _positive_definite(x)
         # the series is judged in metres: S's entries times r0 (a semi-axis's change, about)
-        size = dot = 0.0
+        size = 0.0
         for a in range(9):
-            v = step[a] * (r0 if a >= 3 else 1.0)
-            size += v * v
-            dot += v * last[a]
-        size = math.sqrt(size)
-        extend = 1.0
-        if last_size > 0.0:
-            ratio = size / last_size
-            if ratio < 0.9 and dot > 0.9 * size * last_size:
-                extend = 1.0 / (1.0 - ratio)
-        if extend != 1.0:
-            last_size = -1.0  # a new series after each extension
-        else:
-            last_size = size
-            for a in range(9):
-                last[a] = step[a] * (r0 if a >= 3 else 1.0)
+            scaled[a] = step[a] * (r0 if a >= 3 else 1.0)
+            size += scaled[a] * scaled[a]
+        extend, last_size = _extension(scaled, 9, math.sqrt(size), last, last_size)
         for a in range(9):
             x[a] += extend * step[a]
         if extend != 1.0 and not _positive_definite(x):  # extended too far: the plain step

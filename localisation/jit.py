@@ -45,7 +45,9 @@ def warm_up() -> list[str]:
         f"{mod.__name__}.{name}: {len(k.signatures)} signature(s)"
         for mod in (spherefit, ellipsoidfit, surface_pixels)
         for name, k in vars(mod).items()
-        if getattr(k, "signatures", None)  # the inlined helpers have none of their own
+        # the inlined helpers have no signatures of their own; one imported from another of
+        # these modules is listed there
+        if getattr(k, "signatures", None) and k.py_func.__module__ == mod.__name__
     ]
     log.info("numba kernels ready in %.1f s: %s", time.perf_counter() - t0, "; ".join(kernels))
     return kernels

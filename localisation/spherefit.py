@@ -135,20 +135,7 @@ def _fit(  # pragma: no cover (compiled)
             for j in range(3):
                 c[j] += step[j]
             return OK, (min(max(r + step[3], lo), hi) if free else r)
-        extend = 1.0
-        if last_size > 0.0:
-            ratio = size / last_size
-            dot = 0.0
-            for j in range(k):
-                dot += step[j] * last[j]
-            if ratio < 0.9 and dot > 0.9 * size * last_size:
-                extend = 1.0 / (1.0 - ratio)
-        if extend != 1.0:
-            last_size = -1.0  # a new series after each extension
-        else:
-            last_size = size
-            for j in range(k):
-                last[j] = step[j]
+        extend, last_size = _extension(step, k, size, last, last_size)
         for j in range(3):
             c[j] += extend * step[j]
         if free:
@@ -157,6 +144,26 @@ def _fit(  # pragma: no cover (compiled)
         if not abs(c[0] + c[1] + c[2]) < math.inf:
             return DIVERGED, r
     return NOT_CONVERGED, r
+
+
+@numba.njit(cache=True, nogil=True, fastmath=_FAST)
+def _extension(  # pragma: no cover (compiled)
+    step: np.ndarray, k: int, size: float, last: np.ndarray, last_size: float
+) -> tuple[float, float]:
+    """Aitken's extension of a step ``step[:k]`` of norm ``size``, given the series' last step
+    ``last`` (of norm ``last_size``; negative: none yet): ``(factor, last_size)``. When the two
+    point the same way and shrink, the factor sums the geometric series they start (and a new
+    series begins); else 1, and the step becomes the series' last (``last`` in place)."""
+    if last_size > 0.0:
+        ratio = size / last_size
+        dot = 0.0
+        for j in range(k):
+            dot += step[j] * last[j]
+        if ratio < 0.9 and dot > 0.9 * size * last_size:
+            return 1.0 / (1.0 - ratio), -1.0  # a new series after each extension
+    for j in range(k):
+        last[j] = step[j]
+    return 1.0, size
 
 
 @numba.njit(cache=True, nogil=True, fastmath=_FAST)

@@ -13,9 +13,7 @@ import time
 import numpy as np
 import pytest
 
-from app.harvest.config import HarvestConfig
 from app.harvest.layout import CellLayout
-from app.harvest.phases import AttemptPhases
 from app.harvest.release import quickest_bin_pose
 from robot.arm.base import MotionStopped
 from robot.kinematics import Q_PARK, FR3Kinematics
@@ -27,6 +25,7 @@ from robot.safety.keepout import KeepOut
 from robot.safety.world_model import WorldModel
 from robot.sim.scenario import load_scenario
 from tests.fixtures.fake_franky import fake_cell
+from tests.fixtures.phases import stand_in_phases
 
 G = np.array([0.55, 0.05, 0.55])  # the fruit just pulled off its stem
 LAYOUT = CellLayout.from_scenario(load_scenario("default"))  # its bin (its trunk not used)
@@ -43,17 +42,7 @@ def _carry(robot, *, detours: bool = True, motion_s: float = 0.002):
     cell, kin = fake_cell(motion_s), FR3Kinematics()
     kw = {} if detours else {"detours": None}
     guarded = GuardedArm(cell.arm, KeepOut([], cell.kinematics), robot=robot, **kw)
-    phases = AttemptPhases(
-        cell=cell,
-        arm=guarded,
-        detector=None,
-        localisers={},
-        layout=LAYOUT,
-        config=HarvestConfig(),
-        on_event=lambda *a: None,
-        step=lambda s: None,
-        state=lambda: None,
-    )
+    phases = stand_in_phases(cell, guarded, layout=LAYOUT)
     ik = kin.ik(plan_grasp(G).T_detach, Q_PARK)
     assert ik.success
     cell.arm.robot.q = ik.q.copy()

@@ -10,9 +10,8 @@ from types import SimpleNamespace
 import numpy as np
 
 from app.harvest.config import HarvestConfig
-from app.harvest.layout import CellLayout
-from app.harvest.phases import AttemptPhases
 from robot.kinematics import Q_HOME, FR3Kinematics
+from tests.fixtures.phases import stand_in_phases
 
 
 class _Cell:
@@ -54,17 +53,7 @@ class _Arm:
 
 def _phases(config=None):
     cell, arm = _Cell(), _Arm()
-    phases = AttemptPhases(
-        cell=cell,
-        arm=arm,
-        detector=None,
-        localisers={},
-        layout=CellLayout(np.array([0.3, -0.4]), 0.14, ()),
-        config=config or HarvestConfig(),
-        on_event=lambda *a: None,
-        step=lambda s: None,
-        state=lambda: None,
-    )
+    phases = stand_in_phases(cell, arm, config=config)
     return phases, cell, arm
 
 

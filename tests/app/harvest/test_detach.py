@@ -9,12 +9,11 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from app.harvest.config import TWIST_DEG, HarvestConfig
-from app.harvest.layout import CellLayout
-from app.harvest.phases import AttemptPhases
+from app.harvest.config import TWIST_DEG
 from localisation import geometry as g
 from robot.planning.grasp import plan_grasp
 from robot.safety.limits import LimitError
+from tests.fixtures.phases import stand_in_phases
 
 G = np.array([0.55, 0.0, 0.5])
 
@@ -50,17 +49,7 @@ class _Arm:
 
 def _phases(arm):
     hand = SimpleNamespace(width=lambda: 0.07)
-    return AttemptPhases(
-        cell=SimpleNamespace(gripper=hand, kinematics=None),
-        arm=arm,
-        detector=None,
-        localisers={},
-        layout=CellLayout(np.array([0.3, -0.4]), 0.14, ()),
-        config=HarvestConfig(),
-        on_event=lambda *a: None,
-        step=lambda s: None,
-        state=lambda: None,
-    )
+    return stand_in_phases(SimpleNamespace(gripper=hand, kinematics=None), arm)
 
 
 def test_a_stem_that_holds_gets_the_wrist_twisted():

@@ -10,12 +10,11 @@ import numpy as np
 import pytest
 
 from app.harvest.config import HarvestConfig
-from app.harvest.layout import CellLayout
-from app.harvest.phases import AttemptPhases
 from robot.planning.grasp import plan_grasp
 from robot.safety.clearance import Clearance, sweep
 from robot.safety.limits import HAND_MAX_WIDTH
 from robot.safety.world_model import WorldModel
+from tests.fixtures.phases import stand_in_phases
 
 
 def test_the_opening_is_the_fitted_width_and_a_margin_up_to_the_hands():
@@ -56,17 +55,8 @@ class _Hand:
 def _phases(hand: _Hand):
     held = []
     checker = SimpleNamespace(hold=lambda radius, opening: held.append((radius, opening)))
-    phases = AttemptPhases(
-        cell=SimpleNamespace(gripper=hand, kinematics=None),
-        arm=SimpleNamespace(checker=checker),
-        detector=None,
-        localisers={},
-        layout=CellLayout(np.array([0.3, -0.4]), 0.14, ()),
-        config=HarvestConfig(),
-        on_event=lambda *a: None,
-        step=lambda s: None,
-        state=lambda: None,
-    )
+    cell = SimpleNamespace(gripper=hand, kinematics=None)
+    phases = stand_in_phases(cell, SimpleNamespace(checker=checker))
     return phases, held
 
 

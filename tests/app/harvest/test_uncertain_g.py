@@ -10,14 +10,12 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from app.harvest.config import HarvestConfig
-from app.harvest.layout import CellLayout
-from app.harvest.phases import AttemptPhases
 from app.harvest.states import Abort, NotSeen, Outcome
 from app.harvest.world import Sightings
 from localisation.localisers import Located
 from localisation.uncertainty import CHI2_3_95
 from robot.kinematics import Q_HOME, FR3Kinematics
+from tests.fixtures.phases import stand_in_phases
 
 TARGET = np.array([0.5, 0.0, 0.6])
 
@@ -61,17 +59,8 @@ def phases_seeing(reaches: list[float | None], *, unseen: frozenset[int] = froze
     """Phases whose view ``i`` (0-based) sees the fruit (unless in ``unseen``), located with a
     95 % reach of ``reaches[i]``."""
     arm = _Arm()
-    phases = AttemptPhases(
-        cell=SimpleNamespace(kinematics=FR3Kinematics()),
-        arm=arm,
-        detector=None,
-        localisers={"m": _Localiser(reaches)},
-        layout=CellLayout(np.array([0.3, -0.4]), 0.14, ()),
-        config=HarvestConfig(),
-        on_event=lambda *a: None,
-        step=lambda s: None,
-        state=lambda: None,
-    )
+    cell = SimpleNamespace(kinematics=FR3Kinematics())
+    phases = stand_in_phases(cell, arm, localisers={"m": _Localiser(reaches)})
     phases._tree_now = Sightings
     phases.set_world = lambda *a: None
 
