@@ -300,8 +300,9 @@ def _clearest(plans: list[GraspPlan], checks: Clearance | None) -> GraspPlan:
     way_in = checks.empty_hand.hits(sweep(first.T_pregrasp, first.T_grasp))
     scored = []
     for p in plans:
-        scored.append(_counted(p, way_in, checks.holding_hand.hits(sweep(p.T_grasp, p.T_detach))))
-        if _clear(scored[-1]):
+        pull = checks.holding_hand.hits(sweep(p.T_grasp, p.T_detach))
+        scored.append(_counted(p, way_in, pull))
+        if not any(pull.values()):  # the first clear pull: no later one touches less
             break
     return min(scored, key=_score)  # (the first of equals)
 
