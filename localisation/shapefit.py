@@ -8,10 +8,10 @@ Three models of the fruit, from the fewest parameters up:
   entries of S drawn towards 0 by the variety's spread of sizes and shapes (a prior, so that a
   few noisy points cannot bend it far). No axis is assumed: S holds the tilt.
 
-The spheres are fitted by the robust kernel of :mod:`localisation.spherefit`; the ellipsoid by
-reweighted, damped Gauss–Newton on Sampson's distance ``e = (dᵀAd − 1) / (2 |Ad|)``, d = p − c
-(the distance to the surface along its normal, to first order), soft-L1 weighted as the sphere
-is.
+The spheres are fitted by the robust kernel of :mod:`localisation.spherefit`; the ellipsoid
+(:mod:`localisation.ellipsoidfit`) by reweighted, damped Gauss–Newton on Sampson's distance
+``e = (dᵀAd − 1) / (2 |Ad|)``, d = p − c (the distance to the surface along its normal, to
+first order), soft-L1 weighted as the sphere is.
 
 Before any model is compared, points that cannot be the fruit's visible skin are set aside: a
 point whose outward normal turns away from its own camera (behind the limb, seen through a

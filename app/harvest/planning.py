@@ -152,10 +152,10 @@ def plan_pick(
     the fruit of ``radius`` in the hand) and the joint motion to whose pre-grasp from
     ``q_now`` the whole robot keeps clear of is chosen; when none is, more are tried (turned
     further, from below, the first ones with the hand turned 45° about its axis); when none of
-    those is clear either, the reachable one that touches
-    the least (its ``clearance_hits`` of the tree's rigid parts and the zones, ``fruit_hits``
-    of other fruit; fewer rigid ones break a tie). The hand alone, placed along the straight
-    paths with no IK, sorts the candidates first (it touches no more than the whole robot)."""
+    those is clear either, the reachable one that touches the least (its ``clearance_hits`` of
+    the tree's rigid parts and the zones, ``fruit_hits`` of other fruit; fewer rigid ones break
+    a tie). The hand alone, placed along the straight paths with no IK, sorts the candidates
+    first (it touches no more than the whole robot)."""
     if world is None and obstacles is not None:
         world = WorldModel.from_obstacles(obstacles, keepout.zones, zone_margin=keepout.margin)
     checks = None if world is None else Clearance.of(world, radius, robot, opening)
