@@ -47,14 +47,14 @@ def from_sphere(x: np.ndarray, r0: float) -> np.ndarray:
     return np.r_[x[:3], np.full(3, r0 * r0 / (x[3] * x[3]) - 1.0), np.zeros(3)]
 
 
+def distances(P: np.ndarray, x: np.ndarray, r0: float) -> np.ndarray:
+    """Sampson's distance of each point (N,) at ``x``."""
+    return _sampson(P, x, r0)[0]
+
+
 def residuals(P: np.ndarray, x: np.ndarray, r0: float) -> tuple[np.ndarray, np.ndarray]:
     """Sampson's distance of each point (N,) and its Jacobian (N, 9) over ``x``."""
-    c, A = x[:3], shape_matrix(x[3:], r0)
-    d = P - c
-    Ad = d @ A
-    s = np.einsum("ij,ij->i", d, Ad) - 1.0
-    m = np.maximum(np.linalg.norm(Ad, axis=1), 1e-12)
-    e = s / (2.0 * m)
+    e, d, Ad, s, m, A = _sampson(P, x, r0)
     J = np.empty((len(P), 9))
     k = (s / (2.0 * m**3))[:, None]  # −de/dm / m
     J[:, :3] = -Ad / m[:, None] + k * (Ad @ A)
@@ -68,6 +68,17 @@ def residuals(P: np.ndarray, x: np.ndarray, r0: float) -> tuple[np.ndarray, np.n
     return e, J
 
 
+def _sampson(P: np.ndarray, x: np.ndarray, r0: float) -> tuple[np.ndarray, ...]:
+    """Sampson's distance ``e``, and what its Jacobian is made of: ``d = p − c``, ``A d``,
+    ``s = dᵀAd − 1``, ``m = |Ad|`` and ``A``."""
+    A = shape_matrix(x[3:], r0)
+    d = P - x[:3]
+    Ad = d @ A
+    s = np.einsum("ij,ij->i", d, Ad) - 1.0
+    m = np.maximum(np.linalg.norm(Ad, axis=1), 1e-12)
+    return s / (2.0 * m), d, Ad, s, m, A
+
+
 def fit_ellipsoid(
     P: np.ndarray, c: np.ndarray, r: float, r0: float, s_sd: np.ndarray, scale: float
 ) -> np.ndarray | None:
@@ -78,7 +89,7 @@ def fit_ellipsoid(
     (a singular step, a non-finite or not positive definite A; then the sphere stands)."""
     P = np.asarray(P, dtype=np.float64).reshape(-1, 3)
     x = from_sphere(np.r_[c, r], r0)
-    e, _ = residuals(P, x, r0)
+    e = distances(P, x, r0)  # (the Jacobian is the kernel's)
     mad = 1.4826 * float(np.median(np.abs(e - np.median(e))))
     inv_var = 1.0 / max(mad, MIN_SPREAD) ** 2
     prior = 1.0 / np.asarray(s_sd, dtype=np.float64) ** 2

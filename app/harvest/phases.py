@@ -365,20 +365,21 @@ class AttemptPhases(Recovery):
         approach axis, either way round: the other where the guard refuses the first before
         anything moves (a wrist near joint 7's limit has room one way only; seen in the
         trial, where the refused twist ended the attempt). The pose pulled to."""
-        turns = (twist_deg, -twist_deg) if twist_deg else (0.0,)
-        for k, turn in enumerate(turns):
-            T = plan.T_detach.copy()
-            T[:3, :3] = g.rotvec_to_matrix(np.radians(turn) * plan.axis) @ T[:3, :3]
-            try:
-                self.arm.move_linear(T, dynamics_factor=self._near_tree_factor(plan))
-                return T
-            except LimitError as e:
-                if k + 1 == len(turns):
-                    raise
-                log.info(
-                    "the pull twisted %+.0f° was refused (%s): twisting the other way", turn, e
-                )
-        raise AssertionError("unreachable")  # (the loop returns or raises)
+        try:
+            return self._pull_to(plan, twist_deg)
+        except LimitError as e:
+            if not twist_deg:
+                raise
+            log.info(
+                "the pull twisted %+.0f° was refused (%s): twisting the other way", twist_deg, e
+            )
+            return self._pull_to(plan, -twist_deg)
+
+    def _pull_to(self, plan: GraspPlan, twist_deg: float) -> np.ndarray:
+        T = plan.T_detach.copy()
+        T[:3, :3] = g.rotvec_to_matrix(np.radians(twist_deg) * plan.axis) @ T[:3, :3]
+        self.arm.move_linear(T, dynamics_factor=self._near_tree_factor(plan))
+        return T
 
     def bin_pose(self, yaw_deg: float = 0.0) -> np.ndarray:
         return bin_pose(self.layout, self.config.bin_clearance, yaw_deg)
