@@ -22,6 +22,7 @@ from app.service.api.errors import invalid_request, store_unavailable
 from app.service.api.localise_fast import FastLocalise
 from app.service.api.localise_worker import LocaliseWorker
 from app.service.api.protect import install as install_protection
+from app.service.priority import raise_this_thread
 from app.service.runtime import Runtime
 from app.service.settings import Settings
 
@@ -54,6 +55,8 @@ def create_app(settings: Settings | None = None, runtime: Runtime | None = None)
 
     @contextlib.asynccontextmanager
     async def lifespan(app: FastAPI):
+        if settings.stop_priority:
+            raise_this_thread(what="the event loop")  # /stop is answered here
         await run_in_threadpool(runtime.start)  # starting a rig takes ~20 s
         base = f"http://{settings.host}:{settings.port}"
         log.info(

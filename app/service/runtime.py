@@ -22,6 +22,7 @@ import threading
 import time
 from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
+from functools import partial
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -31,6 +32,7 @@ from app.service.events import EventBus
 from app.service.mqtt import MqttLink, start_link
 from app.service.open_cell import CalibrationInfo, CellSite, open_cell
 from app.service.perception import PerceptionLoop
+from app.service.priority import raise_this_thread
 from app.service.settings import Settings
 from app.service.store import Heartbeat, Store
 from app.service.telemetry import TelemetryLoop
@@ -88,7 +90,13 @@ class Runtime:
         self.motion_lock = threading.Lock()
         self.guarded: GuardedArm | None = None  # how the service moves the arm
         # halts run here, never in the request thread pool (two: one may hang on a lost arm)
-        self._halts = ThreadPoolExecutor(2, thread_name_prefix="estop")
+        self._halts = ThreadPoolExecutor(
+            2,
+            thread_name_prefix="estop",
+            initializer=partial(raise_this_thread, what="the halt threads")
+            if settings.stop_priority
+            else None,
+        )
         self._halt_lock = threading.Lock()
         self._halt_running: tuple[int, Future, Future] | None = None  # (releases, both futures)
         self.session_id: int | None = None

@@ -132,6 +132,11 @@ class Settings(BaseSettings):
     )
     detector_model: Path = DEFAULT_MODEL
     detector_score: float = Field(0.25, ge=0.0, le=1.0)
+    stop_priority: bool = Field(
+        True,
+        description="run the stop path (the event loop, the halt threads) at a raised CPU "
+        "priority where the system allows it (CAP_SYS_NICE); see app/service/priority.py",
+    )
     perception_max_hz: float = Field(15.0, gt=0.0, le=100.0)
     telemetry_hz: float = Field(25.0, ge=1.0, le=200.0)
     ws_queue: int = Field(64, ge=1, le=10_000, description="messages buffered per WS client")
