@@ -27,6 +27,10 @@ the held fruit, checked with coal against a :class:`robot.safety.world_model.Wor
   certificate's worst case (no interval is split finer than STEP).
 - ``tcp_path_free(poses, q_start)``: a Cartesian path along its IK (from ``q_start``, each
   pose's solution seeding the next), each step between solutions checked as a joint segment.
+- The robot against itself (:mod:`robot.safety.self_collision`): ``config_free``,
+  ``collision`` and the segment checks also ask that no two of the robot's parts that are
+  not neighbours come within :data:`~robot.safety.self_collision.SELF_MARGIN` (5 mm), a
+  joint motion certified by conservative advancement pair by pair (its proof is there).
 - ``config_hits``, ``segment_hits``, ``path_hits``: how much of each kind a
   motion touches, for the planner's ranking. ``checks`` counts what was checked (the bench).
 """
@@ -48,6 +52,7 @@ from robot.safety.robot_geometry import (
     Collision,
     RobotCollision,
 )
+from robot.safety.self_collision import SELF_MARGIN, SelfCollision
 from robot.safety.world_model import KINDS, WorldModel
 
 # the last joint of each group of parts certified on its own (short lever arms near the base)
@@ -72,6 +77,7 @@ class CollisionChecker:
             between the fingers.
         continuous: certify joint motions from graded samples (else the fixed resolution;
             both proofs in the module docstring).
+        self_margin: metres between two of the robot's own parts.
     """
 
     def __init__(
@@ -84,12 +90,14 @@ class CollisionChecker:
         carrying: float | None = None,
         opening: float = FINGER_OPENING,
         continuous: bool = True,
+        self_margin: float = SELF_MARGIN,
     ):
         self.world, self.robot = world, robot or RobotCollision()
         self.blocking, self.margin = tuple(blocking), margin
         self.opening, self.continuous = opening, continuous
         self.checks = 0
         self.kin = self.robot.kin
+        self.own = SelfCollision(self.robot, self_margin)  # the robot against itself
         self._build(carrying)
 
     # ------------------------------------------------------------------ set-up
@@ -188,10 +196,13 @@ class CollisionChecker:
     def config_free(self, q: np.ndarray) -> bool:
         """No part of the robot at ``q`` (7,) within the margin of a blocking object."""
         if not self.continuous:
-            return not self._collide(q, self._free, first=True)
+            return not self._collide(q, self._free, first=True) and self._self_clear(q)
         self.checks += 1
         full = self.robot.full_q(q, self.opening)
-        return all(grader.grade(full) > 0.0 for grader in self._graders)
+        return all(grader.grade(full) > 0.0 for grader in self._graders) and self._self_clear(q)
+
+    def _self_clear(self, q: np.ndarray) -> bool:
+        return self.own.collision(q, carrying=self.carrying) is None
 
     def grade(self, q: np.ndarray, want: float = 0.0, group: int | None = None) -> float:
         """How clear ``q`` (7,) is of every blocking object, m: a level of
@@ -208,7 +219,8 @@ class CollisionChecker:
         return self.checks
 
     def collision(self, q: np.ndarray) -> Collision | None:
-        """The first blocking contact at ``q``, or None."""
+        """The first blocking contact at ``q`` (the world's, then the robot's own parts'),
+        or None."""
         if self._collide(q, self._free, first=False):  # (every pair: the first to name)
             for p, (i, k) in enumerate(self.pairs):
                 res = self._free.collisionResults[p]
@@ -216,7 +228,7 @@ class CollisionChecker:
                     o = self.objects[k]
                     part = self.robot.parts[i]
                     return Collision(part, o.name, o.kind, self.margin_of(part, k))
-        return None
+        return self.own.collision(q, carrying=self.carrying)
 
     def config_hits(self, q: np.ndarray) -> dict[str, int]:
         """Octree cells (per robot part) and zones within the margin at ``q``, by kind."""
@@ -265,9 +277,12 @@ class CollisionChecker:
             named = None if at is None else self.collision(q0 + at * (q1 - q0))
             if at is not None and named is None:  # (cannot be: the same pairs and margin)
                 named = Collision("robot", "an obstacle", "rigid")
+            found = (at, named) if at is not None else None
+            if found is None:  # clear of the world: and of itself?
+                found = self.own.segment_collision(q0, q1, carrying=self.carrying)
             if len(self._segments) >= CACHED:
                 self._segments.clear()
-            self._segments[key] = None if at is None else (at, named)
+            self._segments[key] = found
         return self._segments[key]
 
     def _sampled(self, q0: np.ndarray, q1: np.ndarray) -> tuple[float, Collision] | None:
@@ -280,7 +295,7 @@ class CollisionChecker:
                 c = self.collision(q)
                 if c is not None:
                     return k / n, c
-        return None
+        return self.own.segment_collision(q0, q1, carrying=self.carrying)
 
     def segment_free(self, q0: np.ndarray, q1: np.ndarray) -> bool:
         """The joint motion ``q0`` → ``q1`` keeps clear (the bound of the module docstring)."""

@@ -13,6 +13,7 @@ from robot.safety import limits
 from robot.safety.collision import MARGIN, CollisionChecker
 from robot.safety.continuous import LEVELS, certify, coarse
 from robot.safety.keepout import Cylinder
+from robot.safety.self_collision import SELF_MARGIN
 from robot.safety.world_model import WorldModel
 
 TRUNK = Cylinder("tree trunk", 0.55, 0.0, 0.05, 0.0, 0.5)
@@ -55,8 +56,10 @@ def test_a_graded_configuration_is_free_exactly_where_the_exact_check_says(robot
 def test_a_certified_motion_keeps_half_the_margin_all_along(robot, kin):
     world = branch_world(kin)
     checker = CollisionChecker(world, robot)
-    dense = CollisionChecker(world, robot, margin=MARGIN / 2, continuous=False)
-    free = blocked = 0
+    dense = CollisionChecker(
+        world, robot, margin=MARGIN / 2, self_margin=SELF_MARGIN / 2, continuous=False
+    )
+    free = blocked = own = 0
     for a, b in segments(120, 2):
         if checker.segment_free(a, b):
             free += 1
@@ -64,8 +67,10 @@ def test_a_certified_motion_keeps_half_the_margin_all_along(robot, kin):
         else:
             blocked += 1
             at, what = checker.segment_collision(a, b)
-            assert not checker.config_free(a + at * (b - a)) and what.kind in ("rigid", "zone")
-    assert free > 10 and blocked > 10
+            assert not checker.config_free(a + at * (b - a))
+            assert what.kind in ("rigid", "zone", "self")
+            own += what.kind == "self"
+    assert free > 10 and blocked > 10 and own >= 1  # (the robot against itself asked too)
 
 
 def test_a_thin_twig_between_far_apart_samples_is_found(robot, kin):
