@@ -58,7 +58,10 @@ def test_only_the_raised_thread_runs_raised_not_what_it_starts():
     raised, before, after, child, proc = _in_thread(raise_then_start)
     assert raised == _may_raise()
     assert after == (priority.STOP_NICE if raised else before)
-    assert child == before and proc == before  # neither thread nor process inherits it
+    # neither a thread nor a process started after inherits it (a raised niceness is reset to
+    # the ordinary 0 in them; without the raise they keep this thread's, whatever it was)
+    ordinary = 0 if raised else before
+    assert child == ordinary and proc == ordinary
     assert _nice() == before  # the test's own thread untouched
 
 
@@ -73,7 +76,7 @@ def test_a_refusal_leaves_the_priority_says_so_once_and_stops_asking(monkeypatch
     with caplog.at_level(logging.INFO, logger="app.service.priority"):
         first = _in_thread(lambda: (priority.raise_this_thread(what="the event loop"), _nice()))
         second = _in_thread(lambda: priority.raise_this_thread(what="the halt threads"))
-    assert first == (False, _nice()) and second is False
+    assert first == (False, _in_thread(_nice)) and second is False  # (left as it was)
     assert len(calls) == 1  # asked once
     said = [r.getMessage() for r in caplog.records]
     assert len(said) == 1 and "CAP_SYS_NICE" in said[0] and "the event loop" in said[0]
@@ -89,7 +92,7 @@ def test_the_halt_threads_run_raised_when_the_setting_asks(tmp_path, on):
         nice = runtime._halts.submit(_nice).result(10)
     finally:
         runtime._halts.shutdown()
-    ordinary = _nice()
+    ordinary = _in_thread(_nice)  # what a thread started here gets
     assert nice == (priority.STOP_NICE if on and _may_raise() else ordinary)
 
 
