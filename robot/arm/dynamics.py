@@ -76,3 +76,64 @@ def joint_motion_time(q0: np.ndarray, q1: np.ndarray, dynamics_factor: float = 1
     d = np.abs(np.asarray(q1, dtype=np.float64) - np.asarray(q0, dtype=np.float64))
     t = np.where(d > v**2 / a, d / v + v / a, 2.0 * np.sqrt(d / a))
     return float(t.max())
+
+
+# franky's joint jerks (rad/s³): its defaults, which apply_fr3_limits leaves as they are
+JOINT_JERK = np.array([7500.0, 3750.0, 5000.0, 6250.0, 7500.0, 10000.0, 10000.0])
+PATH_TOLERANCE = 0.001  # m: how far the robot may be from the polyline commanded_path returns
+
+
+def joint_trajectory(q0: np.ndarray, q1: np.ndarray, dynamics_factor: float) -> Any:
+    """franky's joint motion from rest at ``q0`` to rest at ``q1`` at ``dynamics_factor``, as
+    its trajectory generator (Ruckig, time-synchronised) computes it: a ``ruckig.Trajectory``
+    (``duration``, ``at_time(t)`` → position, velocity, acceleration)."""
+    from ruckig import InputParameter, Result, Ruckig, Synchronization, Trajectory
+
+    f = limits.check_dynamics_factor(dynamics_factor)
+    v = f * np.minimum(fr3_limits()["joint_velocity_limit"], FRANKY_JOINT_VELOCITY_MAX)
+    inp = InputParameter(7)
+    inp.current_position = np.asarray(q0, dtype=np.float64).tolist()
+    inp.target_position = np.asarray(q1, dtype=np.float64).tolist()
+    inp.max_velocity = v.tolist()
+    inp.max_acceleration = (f * JOINT_ACCELERATION).tolist()
+    inp.max_jerk = (f * JOINT_JERK).tolist()
+    inp.synchronization = Synchronization.Time
+    trajectory = Trajectory(7)
+    result = Ruckig(7).calculate(inp, trajectory)
+    if result not in (Result.Working, Result.Finished):
+        raise ValueError(f"no trajectory from {inp.current_position} to {inp.target_position}")
+    return trajectory
+
+
+def commanded_path(
+    q0: np.ndarray,
+    q1: np.ndarray,
+    dynamics_factor: float,
+    lever: np.ndarray,
+    tolerance: float = PATH_TOLERANCE,
+) -> np.ndarray:
+    """The path franky's joint motion from rest at ``q0`` to rest at ``q1`` takes, as a
+    polyline ``(K, 7)`` (``q0`` first, ``q1`` last) that no point of the robot strays more than
+    ``tolerance`` from.
+
+    franky's trajectory generator (Ruckig) synchronises the joints in time, not in phase, so
+    the path is not the straight line from ``q0`` to ``q1``: on the moves between home and the
+    views it bows 4–7 mm away from it (``tests/bench/joint_path_deviation.py``). This is that
+    trajectory, computed as franky does (the same limits, :func:`apply_fr3_limits`'s, each
+    scaled by ``dynamics_factor``; it follows what franky commands within 0.05 mrad, median),
+    sampled every ``h`` of its time. Between two samples a joint whose acceleration never
+    exceeds ``a_i`` strays at most ``a_i h² / 8`` from the straight line through them, and a
+    point of the robot at most ``r_i`` (``lever``, m) from joint ``i``'s origin moves at most
+    ``r_i`` times a joint's error, so ``h`` is taken with ``Σ r_i a_i h² / 8 ≤ tolerance``.
+    """
+    q0, q1 = np.asarray(q0, dtype=np.float64), np.asarray(q1, dtype=np.float64)
+    if np.array_equal(q0, q1):
+        return np.stack([q0, q1])
+    trajectory = joint_trajectory(q0, q1, dynamics_factor)
+    a = dynamics_factor * JOINT_ACCELERATION
+    h = np.sqrt(8.0 * tolerance / float(np.asarray(lever) @ a))
+    n = max(1, int(np.ceil(trajectory.duration / h)))
+    ts = np.linspace(0.0, trajectory.duration, n + 1)
+    path = np.array([trajectory.at_time(float(t))[0] for t in ts])
+    path[0], path[-1] = q0, q1
+    return path

@@ -221,6 +221,9 @@ class CollisionChecker:
     def collision(self, q: np.ndarray) -> Collision | None:
         """The first blocking contact at ``q`` (the world's, then the robot's own parts'),
         or None."""
+        return self._world_collision(q) or self.own.collision(q, carrying=self.carrying)
+
+    def _world_collision(self, q: np.ndarray) -> Collision | None:
         if self._collide(q, self._free, first=False):  # (every pair: the first to name)
             for p, (i, k) in enumerate(self.pairs):
                 res = self._free.collisionResults[p]
@@ -228,7 +231,7 @@ class CollisionChecker:
                     o = self.objects[k]
                     part = self.robot.parts[i]
                     return Collision(part, o.name, o.kind, self.margin_of(part, k))
-        return self.own.collision(q, carrying=self.carrying)
+        return None
 
     def config_hits(self, q: np.ndarray) -> dict[str, int]:
         """Octree cells (per robot part) and zones within the margin at ``q``, by kind."""
@@ -262,10 +265,26 @@ class CollisionChecker:
 
     def segment_collision(self, q0: np.ndarray, q1: np.ndarray) -> tuple[float, Collision] | None:
         """Where (the fraction of the motion) and what the joint motion ``q0`` → ``q1`` first
-        touches, or None. Coarse to fine (the end first, then halves), so a blocked motion is
-        found after few checks; certified from graded samples or at the fixed resolution
-        (``continuous``, module docstring)."""
-        q0, q1 = np.asarray(q0, dtype=np.float64), np.asarray(q1, dtype=np.float64)
+        touches (the world, then the robot itself), or None."""
+        found = self.path_collision(np.stack([q0, q1]))
+        return None if found is None else (found[1], found[2])
+
+    def path_collision(self, path: np.ndarray) -> tuple[int, float, Collision] | None:
+        """Where (the piece, the fraction of it) and what the joint path through ``path``
+        (K, 7), straight in q between its points, first touches: the world along each piece
+        (:meth:`_world_segment`), then the robot itself along the whole path; or None."""
+        path = np.asarray(path, dtype=np.float64)
+        for k in range(len(path) - 1):
+            found = self._world_segment(path[k], path[k + 1])
+            if found is not None:
+                return k, found[0], found[1]
+        return self.own.path_collision(path, carrying=self.carrying)
+
+    def _world_segment(self, q0: np.ndarray, q1: np.ndarray) -> tuple[float, Collision] | None:
+        """Where and what of the world the joint motion ``q0`` → ``q1`` first touches, or
+        None. Coarse to fine (the end first, then halves), so a blocked motion is found after
+        few checks; certified from graded samples or at the fixed resolution (``continuous``,
+        module docstring)."""
         if not self.continuous:
             return self._sampled(q0, q1)
         key = q0.tobytes() + q1.tobytes()  # (the planner checks its path's segments again)
@@ -274,28 +293,25 @@ class CollisionChecker:
             at = certify(
                 lambda s, want, g: self.grade(q0 + s * (q1 - q0), want, g), lengths, self.keeps
             )
-            named = None if at is None else self.collision(q0 + at * (q1 - q0))
+            named = None if at is None else self._world_collision(q0 + at * (q1 - q0))
             if at is not None and named is None:  # (cannot be: the same pairs and margin)
                 named = Collision("robot", "an obstacle", "rigid")
-            found = (at, named) if at is not None else None
-            if found is None:  # clear of the world: and of itself?
-                found = self.own.segment_collision(q0, q1, carrying=self.carrying)
             if len(self._segments) >= CACHED:
                 self._segments.clear()
-            self._segments[key] = found
+            self._segments[key] = None if at is None else (at, named)
         return self._segments[key]
 
     def _sampled(self, q0: np.ndarray, q1: np.ndarray) -> tuple[float, Collision] | None:
-        """:meth:`segment_collision` at the fixed resolution (the check before issue 19's
+        """:meth:`_world_segment` at the fixed resolution (the check before issue 19's
         speed-up, kept for the benchmark's comparison)."""
         n = self.samples(q0, q1)
         for k in coarse_to_fine(n):
             q = q0 + (k / n) * (q1 - q0)
-            if not self.config_free(q):
-                c = self.collision(q)
+            if self._collide(q, self._free, first=True):
+                c = self._world_collision(q)
                 if c is not None:
                     return k / n, c
-        return self.own.segment_collision(q0, q1, carrying=self.carrying)
+        return None
 
     def segment_free(self, q0: np.ndarray, q1: np.ndarray) -> bool:
         """The joint motion ``q0`` → ``q1`` keeps clear (the bound of the module docstring)."""

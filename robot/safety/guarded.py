@@ -39,6 +39,7 @@ from typing import Any, Unpack
 import numpy as np
 
 from robot.arm.base import Arm, MotionOptions, MotionRefused, MotionStopped, checked_waypoints
+from robot.arm.dynamics import commanded_path
 from robot.planning.joint_planner import JointPath, JointPlanner, PlannerSettings, PlanningError
 from robot.safety import limits
 from robot.safety.collision import MARGIN, CollisionChecker, RobotCollision
@@ -60,32 +61,60 @@ class CollisionRefused(KeepOutError):
     """A motion would bring the robot within the margin of an obstacle or a keep-out zone."""
 
 
-def path_collision(checker: CollisionChecker, path: Sequence[np.ndarray]) -> str | None:
-    """What the motion through the configurations ``path`` touches first, or None. From a
-    configuration in contact, the samples until the first clear one are not held against it."""
-    path = [np.asarray(q, dtype=np.float64) for q in path]
+def path_collision(
+    checker: CollisionChecker, path: Sequence[np.ndarray], steps: Sequence[int] | None = None
+) -> str | None:
+    """What the motion through the configurations ``path`` touches first, or None. ``steps``:
+    which step of the motion (0-based) each piece of ``path`` belongs to (default: each piece
+    a step of its own), for the message. From a configuration in contact, the samples until
+    the first clear one are not held against it."""
+    path = np.asarray(path, dtype=np.float64)
+    steps = list(range(len(path) - 1)) if steps is None else list(steps)
+    n_steps = steps[-1] + 1 if steps else 1
     if not checker.config_free(path[0]):
-        end, path = path[-1], _from_first_clear(checker, path)
-        if not path:
-            return f"from contact: it never comes clear ({checker.collision(end)})"
-    for i, (a, b) in enumerate(itertools.pairwise(path)):
-        found = checker.segment_collision(a, b)
-        if found is not None:
-            at = f"{found[0]:.0%} of step {i + 1}" if len(path) > 2 else f"{found[0]:.0%}"
-            margin = checker.margin if found[1].margin is None else found[1].margin
-            return f"at {at}: {found[1]} (margin {margin * 1e3:.0f} mm)"
-    return None
+        start = _first_clear(checker, path)
+        if start is None:
+            return f"from contact: it never comes clear ({checker.collision(path[-1])})"
+        k, q = start  # (k: the piece q starts; past the last piece, q is the end)
+        path, steps = np.vstack([q[None], path[k + 1 :]]), steps[k:]
+        if len(path) < 2:
+            return None
+    found = checker.path_collision(path)
+    if found is None:
+        return None
+    k, fraction, what = found
+    step = steps[k]
+    pieces = [i for i, s in enumerate(steps) if s == step]
+    at = (k - pieces[0] + fraction) / len(pieces)
+    where = f"{at:.0%} of step {step + 1}" if n_steps > 1 else f"{at:.0%}"
+    margin = checker.margin if what.margin is None else what.margin
+    return f"at {where}: {what} (margin {margin * 1e3:.0f} mm)"
 
 
-def _from_first_clear(checker: CollisionChecker, path: list[np.ndarray]) -> list[np.ndarray]:
-    """``path`` from its first clear sample on (empty: none is)."""
+def _first_clear(checker: CollisionChecker, path: np.ndarray) -> tuple[int, np.ndarray] | None:
+    """``(piece, configuration)``: the first clear sample of ``path`` and the piece it starts
+    (the piece's end: the next piece's start), or None when none is clear."""
     for i, (a, b) in enumerate(itertools.pairwise(path)):
         n = checker.samples(a, b)
         for k in range(1, n + 1):
             q = a + (k / n) * (b - a)
             if checker.config_free(q):
-                return [q, *path[i + 1 :]] if k < n else path[i + 1 :]
-    return []
+                return (i, q) if k < n else (i + 1, b)
+    return None
+
+
+def commanded(
+    robot: RobotCollision, waypoints: Sequence[np.ndarray], dynamics_factor: float
+) -> tuple[np.ndarray, list[int]]:
+    """The path the arm's joint motion through ``waypoints`` (from rest to rest at each, the
+    first where the arm is) takes, as :func:`robot.arm.dynamics.commanded_path`'s polyline,
+    with the step each of its pieces belongs to."""
+    path, steps = [np.asarray(waypoints[0], dtype=np.float64)], []
+    for i, (a, b) in enumerate(itertools.pairwise(waypoints)):
+        piece = commanded_path(a, b, dynamics_factor, robot.lever)
+        path.extend(piece[1:])
+        steps += [i] * (len(piece) - 1)
+    return np.stack(path), steps
 
 
 class GuardedArm:
@@ -127,7 +156,7 @@ class GuardedArm:
         q_now = self.arm.state().q
         try:
             self.keepout.check_joint_path(q_now, q)
-            touches = path_collision(self.checker, [q_now, q])
+            touches = path_collision(self.checker, *self._commanded([q_now, q], kw))
         except KeepOutError as e:
             self._refuse(e)
         if touches is not None:
@@ -136,6 +165,16 @@ class GuardedArm:
             return self.arm.move_joints(q, **kw)
         except MotionRefused as e:
             self._refuse(e)
+
+    def _commanded(
+        self, waypoints: Sequence[np.ndarray], kw: MotionOptions
+    ) -> tuple[np.ndarray, list[int]]:
+        """The path franky will command through ``waypoints`` at the motion's dynamics
+        factor (:func:`commanded`): what is checked, not the straight line."""
+        factor = kw.get("dynamics_factor")
+        if factor is None:
+            factor = getattr(self.arm, "dynamics_factor", limits.DEFAULT_DYNAMICS_FACTOR)
+        return commanded(self.checker.robot, waypoints, factor)
 
     def _detour(self, q_now: np.ndarray, q: np.ndarray, touches: str) -> np.ndarray:
         """The planner's way round a straight joint motion that ``touches`` something (its
@@ -214,7 +253,7 @@ class GuardedArm:
             except KeepOutError as e:
                 self._refuse(KeepOutError(f"joint path segment {i + 1}/{len(path)}: {e}"))
             q = q1
-        touches = path_collision(self.checker, [q_now, *path])
+        touches = path_collision(self.checker, *self._commanded([q_now, *path], kw))
         if touches is not None:
             self._refuse(CollisionRefused(f"joint path refused {touches}"))
         try:

@@ -36,10 +36,11 @@ from robot.safety.robot_geometry import FINGER_OPENING, N_ARM, Collision, RobotC
 
 SELF_MARGIN = 0.005  # m between two of the robot's parts at a checked configuration
 END = N_ARM + 1  # the hand, its fingers and the held fruit: one body past link 7
-# A pair due to be looked at within this much of the motion is looked at with the sample taken
-# now: a check's guarantee runs from where it is made, so an early one is as sound, and the
-# pairs then share samples (the placements cost as much as the queries: 3× fewer samples).
-AHEAD = 0.05
+# A pair whose parts may come less than this much nearer before it must be looked at again is
+# looked at with the sample taken now: a check's guarantee runs from where it is made, so an
+# early one is as sound, and the pairs then share samples (the placements cost as much as the
+# queries: about 3× fewer samples).
+AHEAD = 0.1  # m
 
 
 def body(part: str) -> int:
@@ -124,21 +125,39 @@ class SelfCollision:
         """Where (the fraction of the motion) two parts first come within the margin along
         the joint motion ``q0 → q1``, or None: then every pair keeps half the margin all along
         (the bound of the module docstring)."""
-        q0, q1 = np.asarray(q0, dtype=np.float64), np.asarray(q1, dtype=np.float64)
-        speed = self._levers @ np.abs(q1 - q0)  # per pair: B, m per unit of the motion
-        due = np.where(self._active(carrying), 0.0, np.inf)  # where each is looked at next
+        found = self.path_collision(np.stack([q0, q1]), carrying=carrying)
+        return None if found is None else (found[1], found[2])
+
+    def path_collision(
+        self, path: np.ndarray, *, carrying: float | None = None
+    ) -> tuple[int, float, Collision] | None:
+        """Where (the piece, the fraction of it) two parts first come within the margin along
+        the joint path through ``path`` (K, 7), straight in q between its points, or None: then
+        every pair keeps half the margin all along. Each pair carries, from piece to piece, how
+        much nearer its parts may still come before it is looked at again (the module's bound,
+        its B summed over the pieces it runs through)."""
+        path = np.asarray(path, dtype=np.float64)
+        speed = np.abs(np.diff(path, axis=0)) @ self._levers.T  # (K - 1, pairs): B per piece
         keep = 0.5 * self.margin
-        while (s := float(due.min())) < np.inf:
-            self._place(q0 + s * (q1 - q0))
-            now = np.flatnonzero(due <= s + AHEAD)  # (early is as sound: see AHEAD)
-            d = np.empty(len(now))
-            for k, p in enumerate(now):
-                d[k] = pin.computeDistance(self.geometry, self._geom_data, int(p)).min_distance
-                if d[k] < self.margin:
-                    return s, self._named(int(p))
-            with np.errstate(divide="ignore"):
-                step = (d - keep) / speed[now]  # (nothing between them moves: inf)
-            due[now] = np.where(s >= 1.0, np.inf, np.minimum(1.0, s + step))
+        budget = np.where(self._active(carrying), 0.0, np.inf)  # m each pair may still close
+        for k in range(len(path) - 1):
+            s = 0.0
+            while True:
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    runs_out = np.where(speed[k] > 0.0, budget / speed[k], np.inf)
+                at = s + max(float(runs_out.min()), 0.0)
+                if at > 1.0:  # every pair clear through this piece: on into the next
+                    budget = budget - (1.0 - s) * speed[k]
+                    break
+                budget = budget - (at - s) * speed[k]
+                s = at
+                self._place(path[k] + s * (path[k + 1] - path[k]))
+                due = np.flatnonzero(budget <= AHEAD)
+                for p in due:
+                    d = pin.computeDistance(self.geometry, self._geom_data, int(p)).min_distance
+                    if d < self.margin:
+                        return k, s, self._named(int(p))
+                    budget[p] = d - keep
         return None
 
     def _named(self, p: int) -> Collision:

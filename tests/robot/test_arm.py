@@ -292,3 +292,46 @@ def test_reflex_is_raised_after_one_automatic_recovery(kin):
     with pytest.raises(ReflexError, match="cartesian_reflex") as info:
         arm.move_joints(Q_HOME)
     assert info.value.recovered and fake.recoveries == 1 and not fake.has_errors
+
+
+def test_franky_commands_the_path_the_guard_checks_not_the_straight_line(home):
+    """What franky commands (``q_d``, read every ~2 ms of a joint motion) lies on
+    ``commanded_path``'s polyline, and off the straight line the guard used to check."""
+    from robot.arm.dynamics import commanded_path
+    from robot.safety.clearance import shared_robot
+
+    start = np.array(home._robot.state.q_d)  # (franky plans from what it commanded last)
+    target = Q_HOME + np.array([0.5, -0.2, 0.3, 0.3, -0.4, 0.3, 1.0])
+    path = commanded_path(start, target, home.dynamics_factor, shared_robot().lever, 1e-4)
+    home.move_joints(target, asynchronous=True)
+    q_d = []
+    deadline = time.monotonic() + 10.0
+    while not home.wait(0.0) and time.monotonic() < deadline:
+        q_d.append(np.array(home._robot.state.q_d))
+        time.sleep(0.002)
+    home.finish()
+    q_d = np.array(q_d)
+    d = target - start
+    s = ((q_d - start) @ d) / (d @ d)
+    body = q_d[(s > 0.02) & (s < 0.97)]  # (franky settles onto the target its own way)
+    assert len(body) > 50
+    a, step = path[:-1], np.diff(path, axis=0)  # the polyline's pieces
+
+    def to_polyline(q: np.ndarray) -> float:
+        u = np.clip(np.einsum("ij,ij->i", q - a, step) / np.einsum("ij,ij->i", step, step), 0, 1)
+        return float(np.abs(q - (a + u[:, None] * step)).max(axis=1).min())
+
+    off = np.array([to_polyline(q) for q in body])
+    chord = np.abs(body - (start + np.clip(s[(s > 0.02) & (s < 0.97)], 0, 1)[:, None] * d)).max(1)
+    log.info(
+        "q_d from the commanded path: max %.2f mrad; from the chord: max %.2f mrad",
+        off.max() * 1e3,
+        chord.max() * 1e3,
+    )
+    log.info(
+        "median %.3f mrad, worst at s=%.3f",
+        np.median(off) * 1e3,
+        s[(s > 0.02) & (s < 0.97)][int(np.argmax(off))],
+    )
+    assert off.max() < 5e-4  # rad
+    assert chord.max() > 5 * off.max()

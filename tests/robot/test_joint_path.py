@@ -86,3 +86,26 @@ def test_the_guarded_arm_refuses_limits_and_a_stop_first(cell):
     with pytest.raises(MotionStopped, match="the cell is stopped"):
         guarded.move_joint_path(PATH)
     assert _commanded(cell) == []
+
+
+@pytest.mark.parametrize("factor", [None, 0.6])
+def test_the_guard_checks_the_path_franky_will_command_not_the_straight_line(cell, factor):
+    from robot.arm.dynamics import commanded_path
+
+    guarded = GuardedArm(cell.arm, KeepOut([], cell.arm.kinematics))
+    checked = []
+    real = guarded.checker.path_collision
+    guarded.checker.path_collision = lambda path: checked.append(path) or real(path)
+    q0, target = cell.arm.state().q, PATH[1]
+    guarded.move_joints(target, dynamics_factor=factor)
+    want = commanded_path(
+        q0, target, factor or cell.arm.dynamics_factor, guarded.checker.robot.lever
+    )
+    assert len(checked) == 1 and len(want) > 10
+    np.testing.assert_allclose(checked[0], want)
+    guarded.move_joint_path(PATH[1:] + 0.05, dynamics_factor=factor)  # each step's own path
+    pieces = [
+        commanded_path(a, b, factor or cell.arm.dynamics_factor, guarded.checker.robot.lever)
+        for a, b in zip([target, *(PATH[1:-1] + 0.05)], PATH[1:] + 0.05, strict=True)
+    ]
+    np.testing.assert_allclose(checked[1], np.vstack([pieces[0], *(p[1:] for p in pieces[1:])]))
