@@ -10,21 +10,22 @@ the held fruit, checked with coal against a :class:`robot.safety.world_model.Wor
   few millimetres, and a 1 cm octree cell already covers the point that filled it. The one
   exception: the hand and the held fruit against the target's own branch keep
   :data:`GRASP_MARGIN` (4 mm; :mod:`robot.safety.world_model` says which cells and why).
-- ``segment_free(q0, q1)``: the straight joint motion (as the FR3's joint motions are, in q)
-  keeps MARGIN / 2 (5 mm) from every blocking object all along (GRASP_MARGIN / 2 for the
-  exception, and then the hand's other pairs 8 mm). The bound it rests on: a
-  point of the robot at distance d from joint i's origin moves at most d·|Δq_i| when that
+- ``segment_free(q0, q1)``: the straight joint motion keeps MARGIN / 2 (5 mm) from every
+  blocking object all along (franky's joint motions are not straight in q: the guard hands
+  ``path_collision`` the path franky will command, :func:`robot.arm.dynamics.commanded_path`)
+  (GRASP_MARGIN / 2 for the exception, and then the hand's other pairs 8 mm). The bound it rests
+  on: a point of the robot at distance d from joint i's origin moves at most d·|Δq_i| when that
   joint turns by Δq_i, so |Δp| ≤ Σ_i r_i |Δq_i|, with r_i (:attr:`RobotCollision.lever`) the
-  farthest any collision geometry (fingers fully open, the largest held fruit) can be from
-  joint i's origin — by the triangle inequality, the lengths of the links between plus the
-  geometry's own extent. With ``continuous`` (the default) the motion is certified from
-  graded samples (:mod:`robot.safety.continuous`: each sample's clearance, bracketed by coal
-  queries at a few margins, lets the samples be as far apart as that clearance allows, and
-  the proof is there); without it, sampled at a fixed resolution: no point of the robot
-  moving more than :data:`STEP` between two samples, each sample clear by MARGIN, every
-  configuration between two samples lies within STEP / 2 of one of them, so with STEP =
-  MARGIN every point keeps MARGIN / 2. Both keep the same 5 mm; the fixed resolution is the
-  certificate's worst case (no interval is split finer than STEP).
+  farthest any collision geometry (fingers fully open, the largest held fruit) can be from joint
+  i's origin — by the triangle inequality, the lengths of the links between plus the geometry's
+  own extent. With ``continuous`` (the default) the motion is certified from graded samples
+  (:mod:`robot.safety.continuous`: each sample's clearance, bracketed by coal queries at a few
+  margins, lets the samples be as far apart as that clearance allows, and the proof is there);
+  without it, sampled at a fixed resolution: no point of the robot moving more than :data:`STEP`
+  between two samples, each sample clear by MARGIN, every configuration between two samples lies
+  within STEP / 2 of one of them, so with STEP = MARGIN every point keeps MARGIN / 2. Both keep
+  the same 5 mm; the fixed resolution is the certificate's worst case (no interval is split
+  finer than STEP).
 - ``tcp_path_free(poses, q_start)``: a Cartesian path along its IK (from ``q_start``, each
   pose's solution seeding the next), each step between solutions checked as a joint segment.
 - The robot against itself (:mod:`robot.safety.self_collision`): ``config_free``,

@@ -1,9 +1,13 @@
 """Motions that pass the keep-out and collision checks before the arm's own limit and
 workspace checks.
 
-:class:`GuardedArm` wraps an :class:`robot.arm.base.Arm`: a joint motion is checked along its
-joint path, a Cartesian goal through its IK solution, a linear motion along the line (and its
-IK); only then is the arm asked, and the arm checks the joint limits and the workspace again.
+:class:`GuardedArm` wraps an :class:`robot.arm.base.Arm`: a joint motion is checked along the
+path franky will command (:func:`robot.arm.dynamics.commanded_path`: its trajectory generator
+synchronises the joints in time, so the path bows up to ~7 mm off the straight line), a
+Cartesian goal through its IK solution, a linear motion along the line (and its IK); only then
+is the arm asked, and the arm checks the joint limits and the workspace again. The path is
+planned from the measured ``q`` (franky plans from its last command, within the settling
+tolerance of it at rest).
 Each is checked twice: against the keep-out zones (:mod:`robot.safety.keepout`, the arm as
 spheres) and with the whole robot (every link, the hand at its width, the held fruit) against
 ``checker``'s world (:mod:`robot.safety.collision`): the keep-out zones as primitives always,

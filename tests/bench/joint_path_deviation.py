@@ -7,8 +7,9 @@ first fruits the fixed camera sees and back, as the harvest loop does; every 2 m
 ``q`` and franky's commanded ``q_d`` are read. For each sample, its nearest point on the chord
 (by projection in q) is compared with it: the largest joint deviation (mrad) and the largest
 distance (mm) between where any of the robot's collision geometries is and where it would be
-on the chord. The certificate keeps 5 mm between samples on the chord; a deviation near that
-eats the margin.
+on the chord. The certificate keeps 5 mm between samples on the path it is given; the guard
+gives it the path franky will command (``robot.arm.dynamics.commanded_path``), not the chord,
+since this measured that they differ by most of the margin.
 
     MUJOCO_GL=egl python tests/bench/joint_path_deviation.py [--views 4]
 
