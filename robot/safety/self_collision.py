@@ -14,15 +14,16 @@ A configuration is clear when every pair keeps :data:`SELF_MARGIN` (5 mm between
 the parts: link 7 comes within 5.6 mm of link 5 at joint 6's upper limit, and 16–23 mm over the
 rest of its range, at home otherwise). A joint motion ``q0 → q1``, straight in q (a path is a
 polyline of them: the guard gives franky's commanded path so), is certified by conservative
-advancement, pair by pair: the distance between parts ``a`` and ``b`` (``a`` nearer the base) is
-the same in ``a``'s frame, where only the joints between them move ``b``; a point of ``b`` at
-most ``r_i`` from joint ``i``'s origin (:attr:`RobotCollision.levers`) moves at most ``r_i
-|Δq_i|`` when it turns by ``Δq_i``, so along the motion their distance changes by at most ``B =
-Σ_{a < i ≤ b} r_i |q1_i - q0_i|`` per unit of the motion. From a sample at distance ``d ≥
-SELF_MARGIN``, the pair keeps ``SELF_MARGIN / 2`` for ``(d - SELF_MARGIN / 2) / B`` of the
-motion, where it is looked at again; along a polyline each pair carries what is left of that
-allowance from piece to piece. Every pair thus keeps ``SELF_MARGIN / 2`` (2.5 mm) all along, and
-the hulls are supersets of the parts.
+advancement, pair by pair:
+the distance between parts ``a`` and ``b`` (``a`` nearer the base) is the same in ``a``'s frame,
+where only the joints between them move ``b``; a point of ``b`` at most ``r_i`` from joint
+``i``'s origin (:attr:`RobotCollision.levers`) moves at most ``r_i |Δq_i|`` when it turns by
+``Δq_i``, so along the motion their distance changes by at most
+``B = Σ_{a < i ≤ b} r_i |q1_i - q0_i|`` per unit of the motion. From a sample at distance
+``d ≥ SELF_MARGIN``, the pair keeps ``SELF_MARGIN / 2`` for ``(d - SELF_MARGIN / 2) / B`` of
+the motion, where it is looked at again; along a polyline each pair carries what is left of
+that allowance from piece to piece. Every pair thus keeps ``SELF_MARGIN / 2`` (2.5 mm) all
+along, and the hulls are supersets of the parts.
 """
 
 from __future__ import annotations
