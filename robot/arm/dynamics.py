@@ -62,6 +62,15 @@ def apply_fr3_limits(robot: Any) -> dict[str, np.ndarray | float]:
 
 # franky's joint accelerations (rad/s²), Franka's for the FR3 as for the Panda
 JOINT_ACCELERATION = np.array([15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0])
+# franky's joint jerks (rad/s³): its defaults, which apply_fr3_limits leaves as they are
+JOINT_JERK = np.array([7500.0, 3750.0, 5000.0, 6250.0, 7500.0, 10000.0, 10000.0])
+
+
+def joint_limits(dynamics_factor: float = 1.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The joint velocity, acceleration and jerk limits (7,) franky plans a joint motion with
+    at ``dynamics_factor`` (each scaled by it), with :func:`apply_fr3_limits`'s limits."""
+    v = np.minimum(fr3_limits()["joint_velocity_limit"], FRANKY_JOINT_VELOCITY_MAX)
+    return dynamics_factor * v, dynamics_factor * JOINT_ACCELERATION, dynamics_factor * JOINT_JERK
 
 
 def joint_motion_time(q0: np.ndarray, q1: np.ndarray, dynamics_factor: float = 1.0) -> float:
@@ -69,17 +78,12 @@ def joint_motion_time(q0: np.ndarray, q1: np.ndarray, dynamics_factor: float = 1
     with :func:`apply_fr3_limits`'s limits at ``dynamics_factor``: the slowest joint's time at its
     velocity and acceleration limits (the joints are synchronised; jerk adds a little), to
     compare motions, not to time one."""
-    v = dynamics_factor * np.minimum(
-        fr3_limits()["joint_velocity_limit"], FRANKY_JOINT_VELOCITY_MAX
-    )
-    a = dynamics_factor * JOINT_ACCELERATION
+    v, a, _ = joint_limits(dynamics_factor)
     d = np.abs(np.asarray(q1, dtype=np.float64) - np.asarray(q0, dtype=np.float64))
     t = np.where(d > v**2 / a, d / v + v / a, 2.0 * np.sqrt(d / a))
     return float(t.max())
 
 
-# franky's joint jerks (rad/s³): its defaults, which apply_fr3_limits leaves as they are
-JOINT_JERK = np.array([7500.0, 3750.0, 5000.0, 6250.0, 7500.0, 10000.0, 10000.0])
 PATH_TOLERANCE = 0.001  # m: how far the robot may be from the polyline commanded_path returns
 
 
@@ -89,14 +93,11 @@ def joint_trajectory(q0: np.ndarray, q1: np.ndarray, dynamics_factor: float) -> 
     (``duration``, ``at_time(t)`` → position, velocity, acceleration)."""
     from ruckig import InputParameter, Result, Ruckig, Synchronization, Trajectory
 
-    f = limits.check_dynamics_factor(dynamics_factor)
-    v = f * np.minimum(fr3_limits()["joint_velocity_limit"], FRANKY_JOINT_VELOCITY_MAX)
+    v, a, j = joint_limits(limits.check_dynamics_factor(dynamics_factor))
     inp = InputParameter(7)
     inp.current_position = np.asarray(q0, dtype=np.float64).tolist()
     inp.target_position = np.asarray(q1, dtype=np.float64).tolist()
-    inp.max_velocity = v.tolist()
-    inp.max_acceleration = (f * JOINT_ACCELERATION).tolist()
-    inp.max_jerk = (f * JOINT_JERK).tolist()
+    inp.max_velocity, inp.max_acceleration, inp.max_jerk = v.tolist(), a.tolist(), j.tolist()
     inp.synchronization = Synchronization.Time
     trajectory = Trajectory(7)
     result = Ruckig(7).calculate(inp, trajectory)
@@ -130,7 +131,7 @@ def commanded_path(
     if np.array_equal(q0, q1):
         return np.stack([q0, q1])
     trajectory = joint_trajectory(q0, q1, dynamics_factor)
-    a = dynamics_factor * JOINT_ACCELERATION
+    _, a, _ = joint_limits(dynamics_factor)
     h = np.sqrt(8.0 * tolerance / float(np.asarray(lever) @ a))
     n = max(1, int(np.ceil(trajectory.duration / h)))
     ts = np.linspace(0.0, trajectory.duration, n + 1)

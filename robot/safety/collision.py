@@ -39,7 +39,7 @@ the held fruit, checked with coal against a :class:`robot.safety.world_model.Wor
 from __future__ import annotations
 
 import itertools
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import coal
 import numpy as np
@@ -55,6 +55,8 @@ from robot.safety.robot_geometry import (
 )
 from robot.safety.self_collision import SELF_MARGIN, SelfCollision
 from robot.safety.world_model import KINDS, WorldModel
+
+_Found = tuple[float, Collision] | None  # where along a segment, and what it touches
 
 # the last joint of each group of parts certified on its own (short lever arms near the base)
 GROUPS = (4,)
@@ -134,7 +136,7 @@ class CollisionChecker:
         for p, (_, k) in enumerate(self.pairs):
             if self.objects[k].kind not in self.blocking:
                 self._free.deactivateCollisionPair(p)
-        self._segments: dict[bytes, tuple[float, Collision] | None] = {}
+        self._segments: dict[bytes, _Found] = {}
         blocks = [self.objects[k].kind in self.blocking for _, k in self.pairs]
         joints = [robot_geom.geometryObjects[i].parentJoint for i in range(n_robot)]
         group = [sum(j > end for end in GROUPS) for j in joints]
@@ -267,8 +269,14 @@ class CollisionChecker:
     def segment_collision(self, q0: np.ndarray, q1: np.ndarray) -> tuple[float, Collision] | None:
         """Where (the fraction of the motion) and what the joint motion ``q0`` → ``q1`` first
         touches (the world, then the robot itself), or None."""
-        found = self.path_collision(np.stack([q0, q1]))
-        return None if found is None else (found[1], found[2])
+        q0, q1 = np.asarray(q0, dtype=np.float64), np.asarray(q1, dtype=np.float64)
+        found = self._world_segment(q0, q1)
+        if found is None:
+            found = self._cached(
+                b"self" + q0.tobytes() + q1.tobytes(),
+                lambda: self.own.segment_collision(q0, q1, carrying=self.carrying),
+            )
+        return found
 
     def path_collision(self, path: np.ndarray) -> tuple[int, float, Collision] | None:
         """Where (the piece, the fraction of it) and what the joint path through ``path``
@@ -288,18 +296,27 @@ class CollisionChecker:
         module docstring)."""
         if not self.continuous:
             return self._sampled(q0, q1)
-        key = q0.tobytes() + q1.tobytes()  # (the planner checks its path's segments again)
-        if key not in self._segments:
+
+        def certified() -> tuple[float, Collision] | None:
             lengths = self._levers @ np.abs(q1 - q0)
             at = certify(
                 lambda s, want, g: self.grade(q0 + s * (q1 - q0), want, g), lengths, self.keeps
             )
-            named = None if at is None else self._world_collision(q0 + at * (q1 - q0))
-            if at is not None and named is None:  # (cannot be: the same pairs and margin)
-                named = Collision("robot", "an obstacle", "rigid")
+            if at is None:
+                return None
+            named = self._world_collision(q0 + at * (q1 - q0))
+            # (None cannot be: the same pairs and margin)
+            return at, named or Collision("robot", "an obstacle", "rigid")
+
+        return self._cached(q0.tobytes() + q1.tobytes(), certified)
+
+    def _cached(self, key: bytes, compute: Callable[[], _Found]) -> _Found:
+        """A segment's result, computed once (the planner checks its path's segments again;
+        the world's and the robot's own under keys of their own)."""
+        if key not in self._segments:
             if len(self._segments) >= CACHED:
                 self._segments.clear()
-            self._segments[key] = None if at is None else (at, named)
+            self._segments[key] = compute()
         return self._segments[key]
 
     def _sampled(self, q0: np.ndarray, q1: np.ndarray) -> tuple[float, Collision] | None:
@@ -354,9 +371,8 @@ class CollisionChecker:
         self, poses: Sequence[np.ndarray], q_start: np.ndarray
     ) -> tuple[int, Collision] | None:
         """The first step (0-based) of a Cartesian path, and what it touches, or None."""
-        path = self.tcp_path(poses, q_start)
-        steps = (self.segment_collision(a, b) for a, b in itertools.pairwise(path))
-        return next(((i, f[1]) for i, f in enumerate(steps) if f is not None), None)
+        found = self.path_collision(np.stack(self.tcp_path(poses, q_start)))
+        return None if found is None else (found[0], found[2])
 
     def tcp_path_free(self, poses: Sequence[np.ndarray], q_start: np.ndarray) -> bool:
         try:
